@@ -1,0 +1,1 @@
+"""The on-board side: estimator, controllers, guidance, parameters. Never imports sim."""

@@ -1,0 +1,56 @@
+"""Reference prefilter W_f(s) = 1 / (T_f s + 1)^3 of (2.94), one per channel, discretised exactly.
+
+Each channel's state is (y, dy/dt, d2y/dt2), so the filter also delivers the smooth first and second
+derivatives that the controllers feed forward. The discretisation holds the input over each step
+(zero-order hold), which is what happens on board.
+"""
+
+import numpy as np
+from scipy.linalg import expm
+
+
+def third_order_lag(tf: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(Ad, Bd) of x' = A x + B u for 1/(tf s + 1)^3 in phase-variable form, x = (y, y', y'')."""
+    a = np.array(
+        [
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [-1.0 / tf**3, -3.0 / tf**2, -3.0 / tf],
+        ]
+    )
+    b = np.array([0.0, 0.0, 1.0 / tf**3])
+    m = np.zeros((4, 4))
+    m[:3, :3] = a * dt
+    m[:3, 3] = b * dt
+    e = expm(m)
+    return e[:3, :3], e[:3, 3]
+
+
+class Prefilter:
+    """Channels x, y, z (time constant tf_pos) and yaw (tf_yaw)."""
+
+    def __init__(self, tf_pos: float, tf_yaw: float, dt: float):
+        self.dt = dt
+        self.state = np.zeros((3, 4))  # rows: value, rate, acceleration; columns: x, y, z, yaw
+        self.set_time_constants(tf_pos, tf_yaw)
+
+    def set_time_constants(self, tf_pos: float, tf_yaw: float) -> None:
+        ap, bp = third_order_lag(tf_pos, self.dt)
+        ay, by = third_order_lag(tf_yaw, self.dt)
+        self._a = np.stack([ap, ap, ap, ay])  # (4, 3, 3)
+        self._b = np.stack([bp, bp, bp, by], axis=1)  # (3, 4)
+        self.tf_pos, self.tf_yaw = tf_pos, tf_yaw
+
+    def reset(self, position, yaw: float) -> None:
+        """At rest at the given reference."""
+        self.state[:] = 0.0
+        self.state[0, :3] = position
+        self.state[0, 3] = yaw
+
+    def step(self, target_position, target_yaw: float) -> np.ndarray:
+        """Advance one step toward the (step) target; returns the (3, 4) state."""
+        u = np.empty(4)
+        u[:3] = target_position
+        u[3] = target_yaw
+        self.state = np.einsum("cij,jc->ic", self._a, self.state) + self._b * u
+        return self.state

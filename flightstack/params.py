@@ -1,0 +1,159 @@
+"""The one parameter registry: every gain, noise setting and limit of the flight stack, declared once.
+
+Each parameter has its MAVLink name (at most 16 characters), type, default, min, max, unit, description
+and whether it may change in flight. Values are SI, angles in radians. The registry feeds the controllers
+(through `flightstack.config`), and later the PARAM protocol, the ground station and the log.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Iterable
+
+DEG = math.pi / 180.0
+
+
+@dataclass(frozen=True)
+class Param:
+    name: str
+    kind: type  # int or float
+    default: float
+    min: float
+    max: float
+    unit: str
+    description: str
+    in_flight: bool = True
+
+    def __post_init__(self):
+        if not (1 <= len(self.name) <= 16) or not self.name.replace("_", "").isalnum() or self.name.upper() != self.name:
+            raise ValueError(f"bad parameter name {self.name!r}")
+        if not (self.min <= self.default <= self.max):
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.min}, {self.max}]")
+
+
+def _p(name, kind, default, lo, hi, unit, description, in_flight=True) -> Param:
+    return Param(name, kind, kind(default), kind(lo), kind(hi), unit, description, in_flight)
+
+
+# Table 2.8 gains are defaults; where simulation demanded another value the reason is in the description.
+PARAMETERS: tuple[Param, ...] = (
+    # --- backstepping controller, Fig. 2.1 ---
+    _p("BS_POS_A1", float, 0.7, 0.01, 20.0, "1/s", "Position loop gain A_xi1 (2.31), Table 2.8."),
+    _p("BS_POS_A2", float, 0.525, 0.01, 20.0, "1/s", "Position loop gain A_xi2 (2.31), Table 2.8."),
+    _p("BS_ATT_A1", float, 10.5, 0.1, 100.0, "1/s", "Attitude loop gain A_eta1 (2.42), Table 2.8."),
+    _p("BS_ATT_A2", float, 7.0, 0.1, 100.0, "1/s", "Attitude loop gain A_eta2 (2.42), Table 2.8."),
+    _p("BS_MOT_A1", float, 0.4, 0.0, 100.0, "1/s", "Motor loop gain A_m1 (2.46), Table 2.8."),
+    _p("BS_MOT_A2", float, 0.016, 0.0, 100.0, "1/s", "Motor loop gain A_m2 (2.46), Table 2.8."),
+    _p("BS_MOT_RATE_TAU", float, 0.05, 0.0, 1.0, "s", "Low-pass time constant of dOmega_d/dt fed forward in (2.46); 0: raw difference (amplifies gyro noise into +-5 V swings)."),
+    _p("BS_FULL_MODEL", int, 1, 0, 1, "", "1: model terms (2.19)-(2.21); 0: simplified terms (2.43)."),
+    _p("BS_REF_ACC_FF", int, 1, 0, 1, "", "1: feed forward the reference's second derivatives; 0: assume them zero."),
+    _p("BS_TILT_MAX", float, 0.5, 0.05, 1.2, "rad", "Largest roll or pitch reference the position loop may ask for."),
+    _p("BS_LIFT_MIN", float, 0.5, 0.0, 10.0, "N", "Smallest total lift the position loop may ask for in flight."),
+    # --- on-board model used by the controller and estimator (Table 2.6, b/d corrected) ---
+    _p("MDL_MASS", float, 1.4, 0.1, 10.0, "kg", "Vehicle mass m.", in_flight=False),
+    _p("MDL_ARM", float, 0.23, 0.05, 1.0, "m", "Distance l from CoG to motor axes.", in_flight=False),
+    _p("MDL_LIFT_B", float, 3.05e-5, 1e-7, 1e-3, "N s^2", "Lift coefficient b (Table 2.6 reads 3.05e-1; see sim/vehicle_model.py).", in_flight=False),
+    _p("MDL_DRAG_D", float, 3.05e-7, 1e-9, 1e-4, "N m s^2", "Rotor drag torque coefficient d (Table 2.6 reads 3.05e-2).", in_flight=False),
+    _p("MDL_IXX", float, 1.32e-2, 1e-4, 1.0, "kg m^2", "Inertia about body x.", in_flight=False),
+    _p("MDL_IYY", float, 1.32e-2, 1e-4, 1.0, "kg m^2", "Inertia about body y.", in_flight=False),
+    _p("MDL_IZZ", float, 2.33e-2, 1e-4, 1.0, "kg m^2", "Inertia about body z.", in_flight=False),
+    _p("MDL_IROTOR", float, 5.63e-5, 0.0, 1e-2, "kg m^2", "Rotor inertia I_r.", in_flight=False),
+    _p("MDL_KT_XY", float, 0.1, 0.0, 5.0, "N s/m", "Translational drag K_t, body x and y.", in_flight=False),
+    _p("MDL_KT_Z", float, 0.15, 0.0, 5.0, "N s/m", "Translational drag K_t, body z.", in_flight=False),
+    _p("MDL_KR_XY", float, 0.1, 0.0, 5.0, "N m s", "Rotational drag K_r, body x and y.", in_flight=False),
+    _p("MDL_KR_Z", float, 0.15, 0.0, 5.0, "N m s", "Rotational drag K_r, body z.", in_flight=False),
+    _p("MDL_KOMEGA0", float, 94.37, 0.0, 1000.0, "rad/s^2", "Rotor friction k_Omega,0 (2.15).", in_flight=False),
+    _p("MDL_KOMEGA1", float, 3.02, 0.0, 100.0, "1/s", "Rotor back-EMF term k_Omega,1 (2.15).", in_flight=False),
+    _p("MDL_KOMEGA2", float, 0.005, 0.0, 1.0, "1/rad", "Rotor drag term k_Omega,2 (2.15).", in_flight=False),
+    _p("MDL_KU", float, 139.44, 1.0, 1000.0, "rad/(V s^2)", "Rotor voltage gain k_u (2.15).", in_flight=False),
+    _p("MOT_V_MAX", float, 16.8, 1.0, 60.0, "V", "Largest motor voltage: the battery's (a full 4S LiPo)."),
+    # --- EKF1 (2.55): attitude and gyro bias ---
+    # Noise parameters are standard deviations in physical units. Table 2.9's R^(eta) corresponds to
+    # EKF1_GYR_NSD = 0.2 deg/s, EKF1_GB_NSD = 0.04 deg/s^2, EKF1_ATT_MSD = 0.006 deg; its measurement
+    # value is 100x more confident than Table 2.7's 2 deg noise, so that EKF1 repeats the measurement noise
+    # and the attitude gains (1 + a1 a2 = 74.5 1/s^2) turn it into torque chatter. Defaults are matched to
+    # the Table 2.7 sensors instead (sigma = range / 3, see sim/sensors.py); the bias walk is Table 2.9's.
+    _p("EKF1_GYR_NSD", float, 2.0 / 3.0 * DEG, 1e-6, 1.0, "rad/s", "Gyro white noise std (w1). Table 2.9: 0.2 deg/s."),
+    _p("EKF1_GB_NSD", float, 0.04 * DEG, 1e-8, 1.0, "rad/s^2", "Gyro bias random walk std (w2). Table 2.9: 0.04 deg/s^2."),
+    _p("EKF1_ATT_MSD", float, 2.0 / 3.0 * DEG, 1e-8, 1.0, "rad", "Attitude measurement std (z). Table 2.9: 0.006 deg."),
+    _p("EKF1_P0_ATT", float, 5.0 * DEG, 1e-6, 3.2, "rad", "Initial attitude std."),
+    _p("EKF1_P0_GB", float, 1.0 * DEG, 1e-8, 1.0, "rad/s", "Initial gyro bias std."),
+    # --- EKF2 (2.66): body velocity, accel bias, position ---
+    # Table 2.9's R^(xi): EKF2_ACC_NSD = 0.01 m/s^2, EKF2_AB_NSD = 0.003 m/s^3, EKF2_VEL_NSD = 0.0025 m/s and,
+    # since (2.66) measures y = x3 + Ts z, EKF2_POS_MSD = Ts * sqrt(3.6e-6) = 1.9e-5 m. Defaults as for EKF1.
+    _p("EKF2_ACC_NSD_XY", float, 1.0 / 3.0, 1e-6, 10.0, "m/s^2", "Accelerometer white noise std, sensor x and y (w1). Table 2.9: 0.01."),
+    _p("EKF2_ACC_NSD_Z", float, 0.1 / 3.0, 1e-6, 10.0, "m/s^2", "Accelerometer white noise std, sensor z (w1). Table 2.9: 0.01."),
+    _p("EKF2_AB_NSD", float, 0.003, 1e-8, 1.0, "m/s^3", "Accel bias random walk std (w2). Table 2.9: 0.003."),
+    _p("EKF2_VEL_NSD", float, 0.0025, 1e-8, 10.0, "m/s", "Velocity kinematics noise std (w3). Table 2.9: 0.0025."),
+    _p("EKF2_POS_MSD", float, 0.02 / 3.0, 1e-8, 1.0, "m", "Position measurement std (Ts z). Table 2.9: 1.9e-5 m."),
+    _p("EKF2_P0_VEL", float, 0.1, 1e-6, 10.0, "m/s", "Initial body velocity std."),
+    _p("EKF2_P0_AB", float, 0.1, 1e-6, 10.0, "m/s^2", "Initial accel bias std."),
+    _p("EKF2_P0_POS", float, 0.05, 1e-6, 10.0, "m", "Initial position std."),
+    # --- robust exact differentiator (Levant [39]) for the angular acceleration beta ---
+    _p("RED_LIPSCHITZ", float, 30.0, 0.01, 1e4, "rad/s^3", "Bound L on |d(beta)/dt| of the differentiated body rates."),
+    # --- IMU mounting A_s, p_s (known on board, section 2.4.2) ---
+    _p("IMU_ROT_ROLL", float, 0.03, -3.2, 3.2, "rad", "A_s as roll of K_s in K_h.", in_flight=False),
+    _p("IMU_ROT_PITCH", float, -0.02, -1.6, 1.6, "rad", "A_s as pitch of K_s in K_h.", in_flight=False),
+    _p("IMU_ROT_YAW", float, math.pi / 4, -3.2, 3.2, "rad", "A_s as yaw of K_s in K_h.", in_flight=False),
+    _p("IMU_POS_X", float, 0.04, -1.0, 1.0, "m", "p_s, x: IMU position in K_h.", in_flight=False),
+    _p("IMU_POS_Y", float, -0.03, -1.0, 1.0, "m", "p_s, y.", in_flight=False),
+    _p("IMU_POS_Z", float, 0.05, -1.0, 1.0, "m", "p_s, z.", in_flight=False),
+    # --- guidance: waypoint switching (2.92)-(2.93) and reference prefilter (2.94) ---
+    _p("WPT_LAMBDA", float, 0.75, 0.0, 1.0, "", "lambda of (2.92b)."),
+    _p("WPT_RADIUS", float, 0.1, 0.01, 5.0, "m", "Delta xi_0 of (2.92a)."),
+    _p("WPT_YAW_TOL", float, 5.0 * DEG, 0.1 * DEG, 3.2, "rad", "Delta Psi_0 of (2.93)."),
+    _p("REF_TF_POS", float, 0.5, 0.01, 10.0, "s", "Prefilter time constant T_f for position (2.94)."),
+    _p("REF_TF_YAW", float, 5.0, 0.01, 30.0, "s", "Prefilter time constant T_f for yaw (2.94)."),
+    _p("TKO_ALT", float, 1.0, 0.2, 3.5, "m", "Take-off climbs to this height above the floor."),
+    _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
+    _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
+)
+
+
+class ParamError(ValueError):
+    """A refused parameter change; the message says why."""
+
+
+class ParamRegistry:
+    """Current values of every declared parameter, with validation. Indices are stable (declaration order)."""
+
+    def __init__(self, params: Iterable[Param] = PARAMETERS):
+        self._params = {p.name: p for p in params}
+        if len(self._params) != len(tuple(params)):
+            raise ValueError("duplicate parameter name")
+        self._values = {p.name: p.default for p in self._params.values()}
+        self.version = 0  # bumps on every accepted change, so consumers can rebuild cheaply
+
+    def __len__(self) -> int:
+        return len(self._params)
+
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def declaration(self, name: str) -> Param:
+        return self._params[name]
+
+    def names(self) -> list[str]:
+        return list(self._params)
+
+    def index(self, name: str) -> int:
+        return self.names().index(name)
+
+    def set(self, name: str, value: float, in_flight: bool = False) -> float:
+        """Set a parameter; raises ParamError and keeps the old value if refused. Returns the new value."""
+        if name not in self._params:
+            raise ParamError(f"{name}: no such parameter")
+        p = self._params[name]
+        if in_flight and not p.in_flight:
+            raise ParamError(f"{name}: cannot change in flight")
+        if p.kind is int and float(value) != int(value):
+            raise ParamError(f"{name}: must be an integer")
+        v = p.kind(value)
+        if not (p.min <= v <= p.max) or v != v:
+            raise ParamError(f"{name}: {value} outside [{p.min}, {p.max}] {p.unit}")
+        if v != self._values[name]:
+            self._values[name] = v
+            self.version += 1
+        return v
+
+    def values(self) -> dict[str, float]:
+        return dict(self._values)

@@ -1,0 +1,39 @@
+"""Lockstep pairing of one simulated vehicle (sim.World) with its flight stack (flightstack.FlightStack).
+
+Per control period: the flight stack turns the samples of the last period into motor voltages, then the
+world integrates one period with those voltages held and returns the next samples. Physics never runs
+ahead of the controller, so a run is a pure function of its seed and parameters.
+"""
+
+import numpy as np
+
+from flightstack.config import CONTROL_PERIOD
+from flightstack.onboard import FlightStack
+from flightstack.params import ParamRegistry
+from sim.world import SensorBatch, World
+
+CONTROL_PERIOD_NS = int(round(CONTROL_PERIOD * 1e9))
+
+
+class LockstepVehicle:
+    def __init__(self, seed: int | np.random.SeedSequence = 0, registry: ParamRegistry | None = None,
+                 world: World | None = None):
+        self.world = world or World(seed)
+        self.stack = FlightStack(registry)
+        self.batch: SensorBatch = self.world.advance(np.zeros(4), CONTROL_PERIOD_NS)
+        self.volts = np.zeros(4)
+
+    @property
+    def time_ns(self) -> int:
+        return self.world.time_ns
+
+    def step(self) -> None:
+        b = self.batch
+        gyro = b.imu[-1].gyro if len(b.imu) == 1 else np.mean([s.gyro for s in b.imu], axis=0)
+        accel = b.imu[-1].accel if len(b.imu) == 1 else np.mean([s.accel for s in b.imu], axis=0)
+        pose = b.pose[-1] if b.pose else None
+        self.volts = self.stack.step(
+            gyro, accel, b.rotors[-1].speeds,
+            pose.position if pose else None, pose.attitude if pose else None,
+        )
+        self.batch = self.world.advance(self.volts, CONTROL_PERIOD_NS)

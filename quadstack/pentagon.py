@@ -1,0 +1,113 @@
+"""The headless pentagon flight of section 2.6 and its metrics (`quadstack fly pentagon`)."""
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from flightstack.mission import Pentagon
+from flightstack.navigator import Phase
+from flightstack.params import ParamRegistry
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.recorder import FlightRecord, attitude_error
+
+GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
+TIMEOUT_S = 900.0  # s of simulated time before the flight is declared failed
+AFTER_LANDING_S = 2.0  # s recorded after the motors stop
+
+
+@dataclass
+class PentagonFlight:
+    record: FlightRecord
+    pentagon: Pentagon
+    legs: list[int]
+    waypoints_reached: int
+    waypoints_total: int
+    landed: bool
+    wall_seconds: float
+
+
+def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
+                 record: bool = True) -> PentagonFlight:
+    """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`."""
+    vehicle = LockstepVehicle(seed, registry)
+    rec = FlightRecord()
+    rec.true_gyro_bias = vehicle.world.imu.gyro_bias.copy()
+    rec.true_accel_bias = vehicle.world.imu.accel_bias.copy()
+    takeoff_height = vehicle.stack.params["TKO_ALT"]
+    start_xy = tuple(vehicle.world.state[0:2])
+    items = pentagon.items(start_xy, takeoff_height)
+    legs = pentagon.waypoint_legs(start_xy, takeoff_height)
+    settle_steps = int(GROUND_SETTLE_S * 1e9 / CONTROL_PERIOD_NS)
+    max_steps = int(TIMEOUT_S * 1e9 / CONTROL_PERIOD_NS)
+    after_steps = int(AFTER_LANDING_S * 1e9 / CONTROL_PERIOD_NS)
+    wall = time.perf_counter()
+    landed_at = None
+    for k in range(max_steps):
+        if k == settle_steps:
+            vehicle.stack.start_mission(items)
+        vehicle.step()
+        if record:
+            rec.sample(vehicle)
+        if landed_at is None and vehicle.stack.phase is Phase.LANDED:
+            landed_at = k
+        if landed_at is not None and k - landed_at >= after_steps:
+            break
+    wall = time.perf_counter() - wall
+    nav = vehicle.stack.navigator
+    return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall)
+
+
+def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance of points p (n, 3) from the segment a-b."""
+    ab = b - a
+    t = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+    return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+
+def metrics(flight: PentagonFlight) -> dict:
+    """The JSON line of `quadstack fly pentagon` (see README for each field's meaning)."""
+    r = flight.record.arrays()
+    t = r["time"]
+    sim_seconds = float(t[-1] - t[0] + CONTROL_PERIOD_NS * 1e-9)
+    active = r["active_waypoint"]
+    legs = np.array(flight.legs)
+    on_edge = (active >= 0) & (legs[np.maximum(active, 0)] >= 1)
+    edges = flight.pentagon.edges()
+    cross = np.zeros(int(on_edge.sum()))
+    pos_on_edge = r["true_pos"][on_edge]
+    leg_on_edge = legs[active[on_edge]]
+    for leg in range(1, 6):
+        sel = leg_on_edge == leg
+        a, b = (np.array(v) for v in edges[leg - 1])
+        cross[sel] = _segment_distance(pos_on_edge[sel], a, b)
+
+    flying = r["armed"]
+    est_err = r["est_pos"][flying] - r["true_pos"][flying]
+    meas_in_flight = np.isin(np.round(r["meas_time"], 6), np.round(t[flying], 6))
+    meas_err = r["meas_pos"][meas_in_flight] - r["meas_true_pos"][meas_in_flight]
+    att_err = attitude_error(r["est_att"][flying], r["true_att"][flying])
+    half = slice(len(t) // 2, None)
+    gyro_err = np.mean(r["est_gyro_bias"][half], axis=0) - r["true_gyro_bias"]
+    accel_err = np.mean(r["est_accel_bias"][half], axis=0) - r["true_accel_bias"]
+
+    def rms(e):
+        return float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) if len(e) else float("nan")
+
+    wall = flight.wall_seconds
+    return {
+        "waypoints_reached": int(flight.waypoints_reached),
+        "waypoints_total": int(flight.waypoints_total),
+        "landed": bool(flight.landed),
+        "rms_cross_track_m": rms(cross[:, None]),
+        "max_cross_track_m": float(cross.max()) if len(cross) else float("nan"),
+        "est_pos_rms_m": rms(est_err),
+        "meas_pos_rms_m": rms(meas_err),
+        "est_att_rms_deg": math.degrees(rms(att_err)),
+        "gyro_bias_err_dps": [round(math.degrees(v), 6) for v in gyro_err],
+        "accel_bias_err_mps2": [round(float(v), 6) for v in accel_err],
+        "sim_seconds": round(sim_seconds, 3),
+        "wall_seconds": round(wall, 3),
+        "realtime_factor": round(sim_seconds / wall, 1) if wall > 0 else None,
+    }
