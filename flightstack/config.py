@@ -13,8 +13,8 @@ CONTROL_PERIOD = 0.01  # s, Ts of the thesis: every cascade, both EKFs and the g
 def control_config(r: ParamRegistry) -> ControlConfig:
     return ControlConfig(
         pos_a1=r["BS_POS_A1"], pos_a2=r["BS_POS_A2"], att_a1=r["BS_ATT_A1"], att_a2=r["BS_ATT_A2"],
-        mot_a1=r["BS_MOT_A1"], mot_a2=r["BS_MOT_A2"], mot_rate_tau=r["BS_MOT_RATE_TAU"], full_model=bool(r["BS_FULL_MODEL"]),
-        ref_acc_ff=bool(r["BS_REF_ACC_FF"]), tilt_max=r["BS_TILT_MAX"], lift_min=r["BS_LIFT_MIN"],
+        mot_a1=r["BS_MOT_A1"], mot_a2=r["BS_MOT_A2"], mot_rate_tau=r["BS_MOT_RATE_TAU"], full_model=float(r["BS_FULL_MODEL"]),
+        ref_acc_ff=float(r["BS_REF_ACC_FF"]), tilt_max=r["BS_TILT_MAX"], lift_min=r["BS_LIFT_MIN"],
         mass=r["MDL_MASS"], arm=r["MDL_ARM"], lift_b=r["MDL_LIFT_B"], drag_d=r["MDL_DRAG_D"],
         ixx=r["MDL_IXX"], iyy=r["MDL_IYY"], izz=r["MDL_IZZ"], rotor_inertia=r["MDL_IROTOR"],
         kt_xy=r["MDL_KT_XY"], kt_z=r["MDL_KT_Z"], kr_xy=r["MDL_KR_XY"], kr_z=r["MDL_KR_Z"],
@@ -24,14 +24,17 @@ def control_config(r: ParamRegistry) -> ControlConfig:
 
 
 def estimator_config(r: ParamRegistry) -> EstimatorConfig:
-    mount_rot = rot_body_to_world(r["IMU_ROT_ROLL"], r["IMU_ROT_PITCH"], r["IMU_ROT_YAW"])
-    mount_pos = np.array([r["IMU_POS_X"], r["IMU_POS_Y"], r["IMU_POS_Z"]])
     return EstimatorConfig(
-        dt=CONTROL_PERIOD, mount_rot=mount_rot, mount_pos=mount_pos,
-        gyro_nsd=r["EKF1_GYR_NSD"], gyro_bias_nsd=r["EKF1_GB_NSD"], att_msd=r["EKF1_ATT_MSD"],
-        acc_nsd=np.array([r["EKF2_ACC_NSD_XY"], r["EKF2_ACC_NSD_XY"], r["EKF2_ACC_NSD_Z"]]), acc_bias_nsd=r["EKF2_AB_NSD"], vel_nsd=r["EKF2_VEL_NSD"],
-        pos_msd=r["EKF2_POS_MSD"], lipschitz=r["RED_LIPSCHITZ"],
+        dt=CONTROL_PERIOD, gyro_nsd=r["EKF1_GYR_NSD"], gyro_bias_nsd=r["EKF1_GB_NSD"], att_msd=r["EKF1_ATT_MSD"],
+        acc_nsd_xy=r["EKF2_ACC_NSD_XY"], acc_nsd_z=r["EKF2_ACC_NSD_Z"], acc_bias_nsd=r["EKF2_AB_NSD"],
+        vel_nsd=r["EKF2_VEL_NSD"], pos_msd=r["EKF2_POS_MSD"], lipschitz=r["RED_LIPSCHITZ"],
     )
+
+
+def imu_mounting(r: ParamRegistry) -> tuple[np.ndarray, np.ndarray]:
+    """(A_s, p_s) as the flight stack knows them."""
+    mount_rot = rot_body_to_world(r["IMU_ROT_ROLL"], r["IMU_ROT_PITCH"], r["IMU_ROT_YAW"])
+    return mount_rot, np.array([r["IMU_POS_X"], r["IMU_POS_Y"], r["IMU_POS_Z"]])
 
 
 def estimator_initial_std(r: ParamRegistry) -> tuple[float, float, float, float, float]:

@@ -2,7 +2,7 @@
 
 Take-off climbs straight up by TKO_ALT; waypoints advance by (2.92)-(2.93); landing lowers the reference
 at LND_SPEED until it is below the floor, and reports `landed` once the estimate has stayed near the
-take-off height, still, for LND_DETECT_T.
+take-off height, still, for LND_DETECT_T. A mission that ends without a landing holds its last waypoint.
 """
 
 from enum import Enum
@@ -16,6 +16,7 @@ from flightstack.mission import ItemKind, MissionItem
 class Phase(Enum):
     TAKEOFF = "takeoff"
     WAYPOINTS = "waypoints"
+    HOLD = "hold"
     LANDING = "landing"
     LANDED = "landed"
 
@@ -51,7 +52,7 @@ class Navigator:
     def _enter(self, index: int, yaw: float) -> None:
         self.index = index
         if index >= len(self.items):
-            self.phase = Phase.LANDING
+            self.phase = Phase.HOLD
             return
         item = self.items[index]
         if item.kind is ItemKind.TAKEOFF:
@@ -69,7 +70,7 @@ class Navigator:
 
     def update(self, position, yaw: float, velocity, dt: float, radius: float, lam: float, yaw_tol: float,
                land_speed: float, landed_time: float) -> None:
-        if self.phase is Phase.LANDED:
+        if self.phase in (Phase.LANDED, Phase.HOLD):
             return
         if self.phase is Phase.LANDING:
             floor = self.home[2] - 0.2

@@ -8,11 +8,13 @@ estimates, never the true state.
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from flightstack.config import CONTROL_PERIOD, control_config, estimator_config, estimator_initial_std
-from flightstack.control.backstepping import ControlMemory, control_step
+from flightstack.config import CONTROL_PERIOD, control_config, estimator_config, estimator_initial_std, imu_mounting
+from flightstack.control import backstepping
+from flightstack.control.backstepping import ControlMemory
 from flightstack.estimation.estimator import Estimate, StateEstimator
-from flightstack.guidance.prefilter import Prefilter
+from flightstack.guidance.prefilter import Prefilter, prefilter_step
 from flightstack.mission import MissionItem
 from flightstack.navigator import Navigator, Phase
 from flightstack.params import ParamRegistry
@@ -24,37 +26,68 @@ class ControlOutput:
 
     volts: np.ndarray  # V, motors 1..4
     lift: float = 0.0  # f, N
-    torque: np.ndarray = None  # T, N m
-    attitude_ref: np.ndarray = None  # (phi_d, theta_d, psi_d)
-    rotor_speed_ref: np.ndarray = None  # Omega_d, rad/s
-    reference: np.ndarray = None  # prefilter state (3, 4): value, rate, accel of x, y, z, yaw
+    torque: np.ndarray | None = None  # T, N m
+    attitude_ref: np.ndarray | None = None  # (phi_d, theta_d, psi_d), rad
+    rotor_speed_ref: np.ndarray | None = None  # Omega_d, rad/s
+    reference: np.ndarray | None = None  # prefilter state (3, 4): value, rate, accel of x, y, z, yaw
+
+
+@njit(cache=True)
+def _reference_and_control(est, rotor_speeds, pf_state, target, memory, config, out, dt):
+    """Prefilter one step toward the target, then run the cascades on the estimate rows `est`.
+
+    config: packed ControlConfig, then the prefilter's a (4x3x3) and b (3x4); memory: ControlMemory's
+    buffer; out: volts (4), lift, torque (3), attitude reference (3).
+    """
+    n = backstepping.N_CONFIG
+    prefilter_step(pf_state, config[n:n + 36].reshape((4, 3, 3)), config[n + 36:n + 48].reshape((3, 4)), target)
+    c = backstepping.unpack(config[0:n])
+    volts, lift, torque, att_ref = backstepping.control_step(
+        est[4], est[5], est[0], est[1], rotor_speeds, pf_state, memory[0:4], memory[4:8], dt, c)
+    out[0:4] = volts
+    out[4] = lift
+    out[5:8] = torque
+    out[8:11] = att_ref
 
 
 class FlightStack:
     def __init__(self, registry: ParamRegistry | None = None):
         self.params = registry or ParamRegistry()
         self.dt = CONTROL_PERIOD
-        self._config_version = -1
-        self._rebuild()
-        self.estimator = StateEstimator(estimator_config(self.params), estimator_initial_std(self.params))
+        self.estimator = StateEstimator(estimator_config(self.params), *imu_mounting(self.params),
+                                        estimator_initial_std(self.params))
         self.prefilter = Prefilter(self.params["REF_TF_POS"], self.params["REF_TF_YAW"], self.dt)
         self.memory = ControlMemory()
         self.navigator: Navigator | None = None
         self.armed = False
-        self.output = ControlOutput(volts=np.zeros(4))
+        self._out = np.zeros(11)
+        self._target = np.zeros(4)
+        self._config_version = -1
+        self._rebuild()
 
     def _rebuild(self) -> None:
+        """Refresh the compiled configs after a parameter change."""
         if self._config_version == self.params.version:
             return
         self.control = control_config(self.params)
-        if hasattr(self, "estimator"):
-            self.estimator.config = estimator_config(self.params)
-            self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
+        self.estimator.configure(estimator_config(self.params), *imu_mounting(self.params))
+        self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
+        self._packed_control = np.concatenate([backstepping.pack(self.control), self.prefilter.a.ravel(),
+                                               self.prefilter.b.ravel()])
         self._config_version = self.params.version
 
     @property
     def estimate(self) -> Estimate | None:
         return self.estimator.estimate
+
+    @property
+    def output(self) -> ControlOutput:
+        """What the controller decided in the last step (copies)."""
+        o = self._out
+        if not self.armed:
+            return ControlOutput(volts=np.zeros(4))
+        return ControlOutput(o[0:4].copy(), float(o[4]), o[5:8].copy(), o[8:11].copy(), self.memory.speed_ref.copy(),
+                             self.prefilter.state.copy())
 
     @property
     def phase(self) -> Phase | None:
@@ -81,23 +114,20 @@ class FlightStack:
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None) -> np.ndarray:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V)."""
         self._rebuild()
-        est = self.estimator.step(gyro, accel, pose_position, pose_attitude)
-        if not self.armed or est is None:
-            self.output = ControlOutput(volts=np.zeros(4))
-            return self.output.volts
-        if self.navigator is None or self.navigator.phase is Phase.LANDED:
+        ready = self.estimator.step(gyro, accel, pose_position, pose_attitude)
+        if self.armed and (self.navigator is None or self.navigator.phase is Phase.LANDED):
             self.disarm()
-            self.output = ControlOutput(volts=np.zeros(4))
-            return self.output.volts
-        p = self.params
-        self.navigator.update(est.position, float(est.attitude[2]), est.velocity, self.dt, p["WPT_RADIUS"],
-                              p["WPT_LAMBDA"], p["WPT_YAW_TOL"], p["LND_SPEED"], p["LND_DETECT_T"])
-        ref = self.prefilter.step(self.navigator.target, self.navigator.target_yaw)
-        m = self.memory
-        volts, lift, torque, att_ref, speed_ref, speed_ref_rate = control_step(
-            est.position, est.velocity, est.attitude, est.attitude_rate, np.asarray(rotor_speeds, float),
-            ref[0, :3].copy(), ref[1, :3].copy(), ref[2, :3].copy(), ref[:, 3].copy(),
-            m.speed_ref, m.speed_ref_rate, m.volts, self.dt, self.control)
-        m.speed_ref, m.speed_ref_rate, m.volts = speed_ref, speed_ref_rate, volts
-        self.output = ControlOutput(volts, lift, torque, att_ref, speed_ref, ref.copy())
-        return volts
+        if not self.armed or not ready:
+            return _MOTORS_OFF
+        p, nav, est = self.params, self.navigator, self.estimator.out
+        nav.update(est[4], float(est[0, 2]), est[5], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
+                   p["LND_SPEED"], p["LND_DETECT_T"])
+        self._target[:3] = nav.target
+        self._target[3] = nav.target_yaw
+        _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self._target,
+                               self.memory.buffer, self._packed_control, self._out, self.dt)
+        return self._out[0:4].copy()
+
+
+_MOTORS_OFF = np.zeros(4)
+_MOTORS_OFF.flags.writeable = False

@@ -41,9 +41,12 @@ PARAMETERS: tuple[Param, ...] = (
     _p("BS_POS_A2", float, 0.525, 0.01, 20.0, "1/s", "Position loop gain A_xi2 (2.31), Table 2.8."),
     _p("BS_ATT_A1", float, 10.5, 0.1, 100.0, "1/s", "Attitude loop gain A_eta1 (2.42), Table 2.8."),
     _p("BS_ATT_A2", float, 7.0, 0.1, 100.0, "1/s", "Attitude loop gain A_eta2 (2.42), Table 2.8."),
-    _p("BS_MOT_A1", float, 0.4, 0.0, 100.0, "1/s", "Motor loop gain A_m1 (2.46), Table 2.8."),
-    _p("BS_MOT_A2", float, 0.016, 0.0, 100.0, "1/s", "Motor loop gain A_m2 (2.46), Table 2.8."),
-    _p("BS_MOT_RATE_TAU", float, 0.05, 0.0, 1.0, "s", "Low-pass time constant of dOmega_d/dt fed forward in (2.46); 0: raw difference (amplifies gyro noise into +-5 V swings)."),
+    # Table 2.8's motor gains (0.4, 0.016) make the rotor error decay at (1 + a1 a2) / (1 + a1 + a2) =
+    # 0.71 1/s: a 4.4 s spin-up before lift-off and 5.3 cm RMS cross-track on the pentagon (12.5 cm max).
+    # a1 = a2 = 10 (4.8 1/s) lifts off in 0.9 s and tracks to 1.7 cm RMS (4.6 cm max), seed 1.
+    _p("BS_MOT_A1", float, 10.0, 0.0, 100.0, "1/s", "Motor loop gain A_m1 (2.46). Table 2.8: 0.4 (too slow, see source)."),
+    _p("BS_MOT_A2", float, 10.0, 0.0, 100.0, "1/s", "Motor loop gain A_m2 (2.46). Table 2.8: 0.016."),
+    _p("BS_MOT_RATE_TAU", float, 0.1, 0.03, 1.0, "s", "Low-pass time constant of dOmega_d/dt fed forward in (2.46). A raw difference turns gyro noise into +-5 V swings and, through the rotors' reaction torque, destabilises yaw."),
     _p("BS_FULL_MODEL", int, 1, 0, 1, "", "1: model terms (2.19)-(2.21); 0: simplified terms (2.43)."),
     _p("BS_REF_ACC_FF", int, 1, 0, 1, "", "1: feed forward the reference's second derivatives; 0: assume them zero."),
     _p("BS_TILT_MAX", float, 0.5, 0.05, 1.2, "rad", "Largest roll or pitch reference the position loop may ask for."),

@@ -33,8 +33,8 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`."""
     vehicle = LockstepVehicle(seed, registry)
     rec = FlightRecord()
-    rec.true_gyro_bias = vehicle.world.imu.gyro_bias.copy()
-    rec.true_accel_bias = vehicle.world.imu.accel_bias.copy()
+    rec.true_gyro_bias = vehicle.world.gyro_bias.copy()
+    rec.true_accel_bias = vehicle.world.accel_bias.copy()
     takeoff_height = vehicle.stack.params["TKO_ALT"]
     start_xy = tuple(vehicle.world.state[0:2])
     items = pentagon.items(start_xy, takeoff_height)

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from frames.rotations import cross, rot_from_quat
 from sim.vehicle_model import GRAVITY, QuadrotorParams
@@ -31,19 +32,6 @@ VEL = slice(3, 6)
 QUAT = slice(6, 10)
 OMEGA = slice(10, 13)
 ROTORS = slice(13, 17)
-
-
-@njit(cache=True)
-def rotor_acceleration(omega_rotor, volts, p):
-    """dOmega_k/dt of (2.15) for each rotor; static friction holds a stopped rotor."""
-    out = np.empty(4)
-    for k in range(4):
-        w = omega_rotor[k]
-        d = -p.k_omega0 - p.k_omega1 * w - p.k_omega2 * w * w + p.k_u * volts[k]
-        if w <= 0.0 and d < 0.0:
-            d = 0.0
-        out[k] = d
-    return out
 
 
 @njit(cache=True)
@@ -62,50 +50,73 @@ def body_wrench(omega_rotor, p):
 
 
 @njit(cache=True)
-def derivative(x, volts, p, resting):
-    """dx/dt for state x under motor voltages volts (V). resting: held by the floor (no body motion)."""
-    dx = np.zeros(STATE_SIZE)
-    rotors = x[13:17]
-    rotor_acc = rotor_acceleration(rotors, volts, p)
-    dx[13:17] = rotor_acc
+def derivative_into(x, volts, p, resting, dx):
+    """dx <- dx/dt for state x under motor voltages volts (V). resting: held by the floor (no body motion).
+
+    Scalar code with no temporaries: this runs four times per RK4 substep.
+    """
+    for k in range(4):
+        w = x[13 + k]
+        d = -p.k_omega0 - p.k_omega1 * w - p.k_omega2 * w * w + p.k_u * volts[k]
+        if w <= 0.0 and d < 0.0:
+            d = 0.0
+        dx[13 + k] = d
     if resting:
-        return dx
-    r = rot_from_quat(x[6:10])
-    vel = x[3:6]
-    omega = x[10:13]
-    lift, tau = body_wrench(rotors, p)
+        for i in range(13):
+            dx[i] = 0.0
+        return
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    # body-to-world rotation of the quaternion
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    vx, vy, vz = x[3], x[4], x[5]
+    o1, o2, o3, o4 = x[13] * x[13], x[14] * x[14], x[15] * x[15], x[16] * x[16]
+    lift = p.lift * (o1 + o2 + o3 + o4)
+    lb = p.arm * p.lift
 
-    # translation, (2.11) first line solved for xi_ddot: m xi_dd = R_t F - R_t K_t R_t^T xi_d - m G
-    v_body = r.T @ vel
-    force_body = np.empty(3)
-    force_body[0] = -p.kt_x * v_body[0]
-    force_body[1] = -p.kt_y * v_body[1]
-    force_body[2] = lift - p.kt_z * v_body[2]
-    acc = (r @ force_body) / p.mass
-    acc[2] -= GRAVITY
-    dx[0:3] = vel
-    dx[3:6] = acc
+    # translation, (2.11) first line solved for xi_ddot: m xi_dd = R_t (F - K_t R_t^T xi_d) - m G
+    bx = r00 * vx + r10 * vy + r20 * vz
+    by = r01 * vx + r11 * vy + r21 * vz
+    bz = r02 * vx + r12 * vy + r22 * vz
+    fx = -p.kt_x * bx
+    fy = -p.kt_y * by
+    fz = lift - p.kt_z * bz
+    dx[0], dx[1], dx[2] = vx, vy, vz
+    dx[3] = (r00 * fx + r01 * fy + r02 * fz) / p.mass
+    dx[4] = (r10 * fx + r11 * fy + r12 * fz) / p.mass
+    dx[5] = (r20 * fx + r21 * fy + r22 * fz) / p.mass - GRAVITY
 
-    # rotation: I_h omega_dot = T - K_r omega - omega x (I_h omega + h_r) - dh_r/dt
-    h_rotor = p.rotor_inertia * (rotors[0] - rotors[1] + rotors[2] - rotors[3])
-    h_rotor_dot = p.rotor_inertia * (rotor_acc[0] - rotor_acc[1] + rotor_acc[2] - rotor_acc[3])
-    ang_mom = np.empty(3)
-    ang_mom[0] = p.ixx * omega[0]
-    ang_mom[1] = p.iyy * omega[1]
-    ang_mom[2] = p.izz * omega[2] + h_rotor
-    gyro = cross(omega, ang_mom)
-    dx[10] = (tau[0] - p.kr_x * omega[0] - gyro[0]) / p.ixx
-    dx[11] = (tau[1] - p.kr_y * omega[1] - gyro[1]) / p.iyy
-    dx[12] = (tau[2] - p.kr_z * omega[2] - gyro[2] - p.rotor_reaction * h_rotor_dot) / p.izz
+    # rotation: I_h omega_dot = T - K_r omega - omega x (I_h omega + h_r e_z) - dh_r/dt e_z
+    wx, wy, wz = x[10], x[11], x[12]
+    h_rotor = p.rotor_inertia * (x[13] - x[14] + x[15] - x[16])
+    h_rotor_dot = p.rotor_inertia * (dx[13] - dx[14] + dx[15] - dx[16])
+    hx, hy, hz = p.ixx * wx, p.iyy * wy, p.izz * wz + h_rotor
+    tau_x = lb * (o4 - o2)
+    tau_y = lb * (o3 - o1)
+    tau_z = p.drag_torque * (o2 + o4 - o1 - o3)
+    dx[10] = (tau_x - p.kr_x * wx - (wy * hz - wz * hy)) / p.ixx
+    dx[11] = (tau_y - p.kr_y * wy - (wz * hx - wx * hz)) / p.iyy
+    dx[12] = (tau_z - p.kr_z * wz - (wx * hy - wy * hx) - p.rotor_reaction * h_rotor_dot) / p.izz
 
-    # attitude kinematics
-    q = x[6:10]
-    w, qx, qy, qz = q[0], q[1], q[2], q[3]
-    a, b, c = omega[0], omega[1], omega[2]
-    dx[6] = 0.5 * (-qx * a - qy * b - qz * c)
-    dx[7] = 0.5 * (w * a + qy * c - qz * b)
-    dx[8] = 0.5 * (w * b - qx * c + qz * a)
-    dx[9] = 0.5 * (w * c + qx * b - qy * a)
+    # attitude kinematics dq/dt = q (x) (0, omega) / 2
+    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+
+
+@njit(cache=True)
+def derivative(x, volts, p, resting):
+    """dx/dt for state x under motor voltages volts (V); see derivative_into."""
+    dx = np.empty(STATE_SIZE)
+    derivative_into(x, volts, p, resting, dx)
     return dx
 
 
@@ -114,9 +125,9 @@ def is_resting(x, p):
     """True when the vehicle stands on the floor and its lift does not exceed its weight."""
     if x[2] > p.rest_height + 1e-9:
         return False
-    r = rot_from_quat(x[6:10])
-    lift, _ = body_wrench(x[13:17], p)
-    return r[2, 2] * lift <= p.mass * GRAVITY
+    r22 = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
+    lift = p.lift * (x[13] * x[13] + x[14] * x[14] + x[15] * x[15] + x[16] * x[16])
+    return r22 * lift <= p.mass * GRAVITY
 
 
 @njit(cache=True)
@@ -144,15 +155,28 @@ def step(x, volts, p, dt, substeps):
         u[k] = min(max(volts[k], 0.0), p.battery_volts)
     h = dt / substeps
     x = x.copy()
+    k1 = np.empty(STATE_SIZE)
+    k2 = np.empty(STATE_SIZE)
+    k3 = np.empty(STATE_SIZE)
+    k4 = np.empty(STATE_SIZE)
+    xt = np.empty(STATE_SIZE)
     for _ in range(substeps):
         resting = is_resting(x, p)
-        k1 = derivative(x, u, p, resting)
-        k2 = derivative(x + 0.5 * h * k1, u, p, resting)
-        k3 = derivative(x + 0.5 * h * k2, u, p, resting)
-        k4 = derivative(x + h * k3, u, p, resting)
-        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        derivative_into(x, u, p, resting, k1)
+        for i in range(STATE_SIZE):
+            xt[i] = x[i] + 0.5 * h * k1[i]
+        derivative_into(xt, u, p, resting, k2)
+        for i in range(STATE_SIZE):
+            xt[i] = x[i] + 0.5 * h * k2[i]
+        derivative_into(xt, u, p, resting, k3)
+        for i in range(STATE_SIZE):
+            xt[i] = x[i] + h * k3[i]
+        derivative_into(xt, u, p, resting, k4)
+        for i in range(STATE_SIZE):
+            x[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
         norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        x[6:10] /= norm
+        for i in range(6, 10):
+            x[i] /= norm
         for k in range(4):
             if x[13 + k] < 0.0:
                 x[13 + k] = 0.0
@@ -174,3 +198,17 @@ def initial_state(p: QuadrotorParams, position=(0.0, 0.0, None), yaw: float = 0.
 def as_params(p: QuadrotorParams) -> QuadrotorParams:
     """Coerce every field to float so numba compiles one specialisation."""
     return QuadrotorParams(*(float(v) for v in p))
+
+
+N_PARAMS = len(QuadrotorParams._fields)
+
+
+def pack(p: QuadrotorParams) -> np.ndarray:
+    """Parameters as a float array: numba unboxes an array ~8x faster than a NamedTuple."""
+    return np.array(p, dtype=float)
+
+
+@njit(cache=True)
+def unpack(packed):
+    """The QuadrotorParams of `pack`, inside compiled code."""
+    return QuadrotorParams(*to_fixed_tuple(packed, N_PARAMS))

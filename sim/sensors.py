@@ -5,6 +5,9 @@ Noise: Table 2.7 gives noise "ranges", not standard deviations. We read a range 
 99.7 % of the samples: Gaussian noise with sigma = r / 3. Biases: Table 2.7's magnitudes, each axis with a
 sign drawn from the seed, constant over a run (the thesis: "an offset that changes slowly").
 Every sensor draws from its own numpy Generator, so adding a sensor does not change another's noise.
+
+The readings are compiled functions of the true state and a standard-normal noise vector; `SensorSuite`
+holds the constants and the noise sources.
 """
 
 import math
@@ -13,14 +16,14 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from frames.rotations import cross, euler_from_quat, rot_body_to_world, rot_from_quat, wrap_pi
+from frames.rotations import cross, euler_from_quat, rot_body_to_world, rot_from_quat
 from sim.vehicle_model import GRAVITY
 
 DEG = math.pi / 180.0
 
 
 class ImuSpec(NamedTuple):
-    """Inertial sensor: rates, mounting (A_s, p_s) and Table 2.7 errors, per sensor axis."""
+    """Inertial sensor: rate, mounting (A_s, p_s) and Table 2.7 errors, per sensor axis."""
 
     rate_hz: float = 100.0
     mount_rpy: tuple = (0.03, -0.02, math.pi / 4)  # A_s as roll, pitch, yaw (rad): a 45 deg turned, tilted board
@@ -29,10 +32,6 @@ class ImuSpec(NamedTuple):
     gyro_noise_range: float = 2.0 * DEG  # rad/s
     accel_bias: float = 0.03  # m/s^2 per axis
     accel_noise_range: tuple = (1.0, 1.0, 0.1)  # m/s^2, sensor x, y, z
-
-    def mount_rotation(self) -> np.ndarray:
-        """A_s: sensor-to-body rotation."""
-        return rot_body_to_world(*self.mount_rpy)
 
 
 class PositioningSpec(NamedTuple):
@@ -86,6 +85,10 @@ class NoiseSource:
         return row
 
 
+# Layout of the noise standard deviations passed to the compiled readings.
+STD_GYRO, STD_ACCEL, STD_POS, STD_ATT, STD_TACH = 0, 1, 4, 5, 6
+
+
 @njit(cache=True)
 def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
     """Noise-free accelerometer reading in K_s: A_s^T (a + beta x p_s + omega x (omega x p_s) + R_t^T G).
@@ -102,56 +105,51 @@ def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
 
 
 @njit(cache=True)
-def true_attitude(x):
-    """Roll, pitch, yaw (rad) of the state's quaternion."""
-    return euler_from_quat(x[6:10])
+def imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise):
+    """(gyro, accel) in K_s. dx: state derivative now; biases: gyro (3) then accel (3); noise: 6 N(0,1)."""
+    gyro = mount_rot.T @ x[10:13] + biases[0:3] + std[STD_GYRO] * noise[0:3]
+    accel = specific_force_at(x, dx[3:6], dx[10:13], mount_rot, mount_pos) + biases[3:6]
+    for i in range(3):
+        accel[i] += std[STD_ACCEL + i] * noise[3 + i]
+    return gyro, accel
 
 
-class Imu:
-    """Samples gyro and accelerometer in K_s with biases and noise."""
-
-    def __init__(self, spec: ImuSpec, rng: np.random.Generator):
-        self.spec = spec
-        self.mount_rot = spec.mount_rotation()
-        self.mount_pos = np.asarray(spec.mount_pos, dtype=float)
-        signs = rng.choice([-1.0, 1.0], size=6)
-        self.gyro_bias = signs[:3] * spec.gyro_bias
-        self.accel_bias = signs[3:] * spec.accel_bias
-        self._gyro_std = spec.gyro_noise_range / 3.0
-        self._accel_std = np.asarray(spec.accel_noise_range, dtype=float) / 3.0
-        self._noise = NoiseSource(rng, 6)
-
-    def sample(self, time_ns: int, x: np.ndarray, dx: np.ndarray) -> ImuSample:
-        """dx: the state derivative at this instant (gives xi_ddot and omega_dot)."""
-        n = self._noise.draw()
-        gyro = self.mount_rot.T @ x[10:13] + self.gyro_bias + self._gyro_std * n[:3]
-        force = specific_force_at(x, dx[3:6], dx[10:13], self.mount_rot, self.mount_pos)
-        accel = force + self.accel_bias + self._accel_std * n[3:]
-        return ImuSample(time_ns, gyro, accel)
+@njit(cache=True)
+def pose_reading(x, std, noise):
+    """(position, roll-pitch-yaw) of the CoG in K_E with white noise, yaw wrapped to [-pi, pi) (2.54)."""
+    pos = x[0:3] + std[STD_POS] * noise[0:3]
+    att = euler_from_quat(x[6:10]) + std[STD_ATT] * noise[3:6]
+    att[2] = (att[2] + math.pi) % (2.0 * math.pi) - math.pi
+    return pos, att
 
 
-class Positioning:
-    """Position and attitude of the CoG in K_E with white Gaussian noise, no bias (2.54)."""
-
-    def __init__(self, spec: PositioningSpec, rng: np.random.Generator):
-        self.spec = spec
-        self._pos_std = spec.position_noise_range / 3.0
-        self._att_std = spec.attitude_noise_range / 3.0
-        self._noise = NoiseSource(rng, 6)
-
-    def sample(self, time_ns: int, x: np.ndarray) -> PoseSample:
-        n = self._noise.draw()
-        att = true_attitude(x) + self._att_std * n[3:]
-        att[2] = wrap_pi(att[2])
-        return PoseSample(time_ns, x[0:3] + self._pos_std * n[:3], att)
+@njit(cache=True)
+def tachometer_reading(x, std, noise):
+    """Rotor speeds (rad/s) with white noise."""
+    return x[13:17] + std[STD_TACH] * noise
 
 
-class Tachometer:
-    """Rotor speeds with white Gaussian noise."""
+class SensorSuite:
+    """Constants and noise sources of one vehicle's sensors."""
 
-    def __init__(self, spec: TachometerSpec, rng: np.random.Generator):
-        self.spec = spec
-        self._noise = NoiseSource(rng, 4)
-
-    def sample(self, time_ns: int, x: np.ndarray) -> RotorSample:
-        return RotorSample(time_ns, x[13:17] + self.spec.noise_std * self._noise.draw())
+    def __init__(self, imu: ImuSpec, positioning: PositioningSpec, tachometer: TachometerSpec,
+                 seed: np.random.SeedSequence):
+        imu_seq, pos_seq, tach_seq = seed.spawn(3)
+        imu_rng = np.random.default_rng(imu_seq)
+        self.imu, self.positioning, self.tachometer = imu, positioning, tachometer
+        self.mount_rot = rot_body_to_world(*imu.mount_rpy)
+        self.mount_pos = np.asarray(imu.mount_pos, dtype=float)
+        signs = imu_rng.choice([-1.0, 1.0], size=6)
+        self.gyro_bias = signs[:3] * imu.gyro_bias
+        self.accel_bias = signs[3:] * imu.accel_bias
+        self.biases = np.concatenate([self.gyro_bias, self.accel_bias])
+        self.std = np.array([
+            imu.gyro_noise_range / 3.0,
+            *(np.asarray(imu.accel_noise_range, dtype=float) / 3.0),
+            positioning.position_noise_range / 3.0,
+            positioning.attitude_noise_range / 3.0,
+            tachometer.noise_std,
+        ])
+        self.imu_noise = NoiseSource(imu_rng, 6)
+        self.pose_noise = NoiseSource(np.random.default_rng(pos_seq), 6)
+        self.tach_noise = NoiseSource(np.random.default_rng(tach_seq), 4)

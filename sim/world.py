@@ -1,30 +1,36 @@
 """One simulated vehicle in its room: integrates the dynamics and samples every sensor at its own rate.
 
 Time is integer nanoseconds of simulation time. `advance` holds the motor voltages for an interval
-(zero-order hold, as the flight stack's DAC/ESC would) and returns the sensor samples taken inside it.
+(zero-order hold, as the ESCs would) and returns the sensor samples taken inside it.
 """
 
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from sim import dynamics
 from sim.sensors import (
-    Imu,
     ImuSample,
     ImuSpec,
     PoseSample,
-    Positioning,
     PositioningSpec,
     RotorSample,
-    Tachometer,
+    SensorSuite,
     TachometerSpec,
+    imu_reading,
+    pose_reading,
+    tachometer_reading,
 )
 from sim.vehicle_model import QuadrotorParams
 
-#: Physics step. RK4 at 2 ms: halving it moves the pentagon flight's path by < 1e-6 m
-#: (tests/sim/test_integrator.py); the fastest eigenvalue of the vehicle is about 10 1/s.
+#: Physics step. RK4 at 2 ms: the vehicle's fastest eigenvalues are about 10 1/s (rotors, rotational
+#: drag), so h * lambda = 0.02. Halving the step moves the closed-loop take-off and pentagon path by
+#: 2.3e-5 m, all of it from the lift-off instant being resolved to one step; airborne, the RK4 error is
+#: below 1e-9 m (tests/sim/test_integrator.py).
 PHYSICS_STEP_NS = 2_000_000
+
+_NO_NOISE = np.zeros(6)
 
 
 @dataclass
@@ -36,10 +42,45 @@ class SensorBatch:
     rotors: list = field(default_factory=list)
 
 
-class _Schedule:
-    def __init__(self, rate_hz: float):
-        self.period_ns = int(round(1e9 / rate_hz))
-        self.next_ns = self.period_ns
+# Layout of the readings written by integrate_and_sense.
+OUT_GYRO, OUT_ACCEL, OUT_POS, OUT_ATT, OUT_ROTORS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
+# Layout of the noise vector: IMU (6), positioning (6), tachometer (4) standard normals.
+NOISE_IMU, NOISE_POSE, NOISE_TACH = slice(0, 6), slice(6, 12), slice(12, 16)
+
+
+@njit(cache=True)
+def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
+    """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (16).
+
+    consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite.
+    The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
+    is drawn for them). One call with few arguments: numba's per-argument cost dominates at this size.
+    """
+    n = dynamics.N_PARAMS
+    p = dynamics.unpack(consts[0:n])
+    mount_rot = consts[n:n + 9].reshape((3, 3))
+    mount_pos = consts[n + 9:n + 12]
+    biases = consts[n + 12:n + 18]
+    std = consts[n + 18:n + 25]
+    u = np.empty(4)
+    for k in range(4):
+        u[k] = min(max(volts[k], 0.0), p.battery_volts)
+    x_new = dynamics.step(x, u, p, dt, substeps)
+    v_old = x[3:6].copy()
+    w_old = x[10:13].copy()
+    x[:] = x_new
+    dx = dynamics.derivative(x, u, p, dynamics.is_resting(x, p))
+    # The accelerometer and the lever arm see the mean accelerations over the interval (what an
+    # anti-aliased MEMS sensor delivers), so impulses such as a touchdown reach the estimator.
+    dx[3:6] = (x[3:6] - v_old) / dt
+    dx[10:13] = (x[10:13] - w_old) / dt
+    gyro, accel = imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise[0:6])
+    pos, att = pose_reading(x, std, noise[6:12])
+    out[0:3] = gyro
+    out[3:6] = accel
+    out[6:9] = pos
+    out[9:12] = att
+    out[12:16] = tachometer_reading(x, std, noise[12:16])
 
 
 class World:
@@ -56,16 +97,14 @@ class World:
         physics_step_ns: int = PHYSICS_STEP_NS,
     ):
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-        imu_seq, pos_seq, tach_seq = seq.spawn(3)
         self.params = dynamics.as_params(params)
-        self.imu = Imu(imu, np.random.default_rng(imu_seq))
-        self.positioning = Positioning(positioning, np.random.default_rng(pos_seq))
-        self.tachometer = Tachometer(tachometer, np.random.default_rng(tach_seq))
-        self._schedules = (
-            (_Schedule(imu.rate_hz), self._sample_imu),
-            (_Schedule(positioning.rate_hz), self._sample_pose),
-            (_Schedule(tachometer.rate_hz), self._sample_rotors),
-        )
+        self.sensors = SensorSuite(imu, positioning, tachometer, seq)
+        sn = self.sensors
+        self._consts = np.concatenate([dynamics.pack(self.params), sn.mount_rot.ravel(), sn.mount_pos, sn.biases, sn.std])
+        self._noise = np.zeros(16)
+        self._out = np.zeros(16)
+        self._periods = [int(round(1e9 / s.rate_hz)) for s in (imu, positioning, tachometer)]
+        self._next = list(self._periods)
         self.state = dynamics.initial_state(self.params) if initial_state is None else initial_state.copy()
         self.time_ns = 0
         self.volts = np.zeros(4)
@@ -76,37 +115,35 @@ class World:
         self.volts = np.asarray(volts, dtype=float)
         end = self.time_ns + dt_ns
         batch = SensorBatch()
+        s, noise, out = self.sensors, self._noise, self._out
         while self.time_ns < end:
-            event = min(s.next_ns for s, _ in self._schedules)
-            target = min(event, end)
-            self._integrate(target - self.time_ns)
-            for schedule, sample in self._schedules:
-                if schedule.next_ns == self.time_ns:
-                    sample(batch)
-                    schedule.next_ns += schedule.period_ns
+            target = min(min(self._next), end)
+            step_ns = target - self.time_ns
+            imu_due, pose_due, tach_due = (n == target for n in self._next)
+            noise[NOISE_IMU] = s.imu_noise.draw() if imu_due else 0.0
+            noise[NOISE_POSE] = s.pose_noise.draw() if pose_due else 0.0
+            noise[NOISE_TACH] = s.tach_noise.draw() if tach_due else 0.0
+            integrate_and_sense(self.state, self.volts, self._consts, noise, step_ns * 1e-9,
+                                -(-step_ns // self.physics_step_ns), out)
+            self.time_ns = target
+            if imu_due:
+                batch.imu.append(ImuSample(target, out[OUT_GYRO].copy(), out[OUT_ACCEL].copy()))
+                self._next[0] += self._periods[0]
+            if pose_due:
+                batch.pose.append(PoseSample(target, out[OUT_POS].copy(), out[OUT_ATT].copy()))
+                self._next[1] += self._periods[1]
+            if tach_due:
+                batch.rotors.append(RotorSample(target, out[OUT_ROTORS].copy()))
+                self._next[2] += self._periods[2]
         return batch
 
-    def _integrate(self, dt_ns: int) -> None:
-        if dt_ns <= 0:
-            return
-        substeps = -(-dt_ns // self.physics_step_ns)
-        self.state = dynamics.step(self.state, self.volts, self.params, dt_ns * 1e-9, substeps)
-        self.time_ns += dt_ns
+    @property
+    def gyro_bias(self) -> np.ndarray:
+        return self.sensors.gyro_bias
 
-    def state_derivative(self) -> np.ndarray:
-        """dx/dt now (true accelerations), with the floor's reaction where the vehicle rests."""
-        resting = dynamics.is_resting(self.state, self.params)
-        u = np.clip(self.volts, 0.0, self.params.battery_volts)
-        return dynamics.derivative(self.state, u, self.params, resting)
-
-    def _sample_imu(self, batch: SensorBatch) -> None:
-        batch.imu.append(self.imu.sample(self.time_ns, self.state, self.state_derivative()))
-
-    def _sample_pose(self, batch: SensorBatch) -> None:
-        batch.pose.append(self.positioning.sample(self.time_ns, self.state))
-
-    def _sample_rotors(self, batch: SensorBatch) -> None:
-        batch.rotors.append(self.tachometer.sample(self.time_ns, self.state))
+    @property
+    def accel_bias(self) -> np.ndarray:
+        return self.sensors.accel_bias
 
 
 __all__ = ["World", "SensorBatch", "ImuSample", "PoseSample", "RotorSample"]

@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from frames.rotations import body_to_rates, cross, rates_to_body, rates_to_body_dot, rot_body_to_world
 
@@ -21,7 +22,10 @@ GRAVITY = 9.81
 
 
 class ControlConfig(NamedTuple):
-    """Gains (Table 2.8 by default), on-board model and limits; built from the parameter registry."""
+    """Gains (Table 2.8 by default), on-board model and limits; built from the parameter registry.
+
+    All fields are floats (flags are 0.0 / 1.0) so that the tuple packs into one float array.
+    """
 
     pos_a1: float
     pos_a2: float
@@ -30,8 +34,8 @@ class ControlConfig(NamedTuple):
     mot_a1: float
     mot_a2: float
     mot_rate_tau: float
-    full_model: bool
-    ref_acc_ff: bool
+    full_model: float
+    ref_acc_ff: float
     tilt_max: float
     lift_min: float
     mass: float
@@ -53,6 +57,18 @@ class ControlConfig(NamedTuple):
     volts_max: float
 
 
+N_CONFIG = len(ControlConfig._fields)
+
+
+def pack(c: ControlConfig) -> np.ndarray:
+    return np.array(c, dtype=float)
+
+
+@njit(cache=True)
+def unpack(packed):
+    return ControlConfig(*to_fixed_tuple(packed, N_CONFIG))
+
+
 @njit(cache=True)
 def position_control(pos, vel, att, ref_pos, ref_vel, ref_acc, c):
     """(2.31) with (2.37)-(2.39). pos, vel: estimated xi, xi_dot (K_E); att: estimated (phi, theta, psi).
@@ -65,10 +81,10 @@ def position_control(pos, vel, att, ref_pos, ref_vel, ref_acc, c):
     k1 = 1.0 + c.pos_a2 * c.pos_a1
     k2 = c.pos_a2 + c.pos_a1
     v = k1 * q1 + k2 * q1_dot
-    if c.ref_acc_ff:
+    if c.ref_acc_ff > 0.5:
         v = v + ref_acc
     v[2] += GRAVITY  # -f_xi contains +G in both models
-    if c.full_model:  # -f_xi = G + R_t K_t R_t^T xi_dot / m  (2.19)
+    if c.full_model > 0.5:  # -f_xi = G + R_t K_t R_t^T xi_dot / m  (2.19)
         r = rot_body_to_world(att[0], att[1], att[2])
         vb = r.T @ vel
         vb[0] *= c.kt_xy
@@ -102,11 +118,11 @@ def attitude_control(att, att_rate, ref_att, ref_rate, ref_acc, rotor_speeds, c)
     k1 = 1.0 + c.att_a2 * c.att_a1
     k2 = c.att_a2 + c.att_a1
     v = k1 * q1 + k2 * q1_dot
-    if c.ref_acc_ff:
+    if c.ref_acc_ff > 0.5:
         v = v + ref_acc
     h_r = c.rotor_inertia * (rotor_speeds[0] - rotor_speeds[1] + rotor_speeds[2] - rotor_speeds[3])
     inertia = np.array([c.ixx, c.iyy, c.izz])
-    if c.full_model:  # T = I_h R_r v + I_h dR_r eta_dot + K_r omega + omega x (I_h omega + h_r)   (2.20)
+    if c.full_model > 0.5:  # T = I_h R_r v + I_h dR_r eta_dot + K_r omega + omega x (I_h omega + h_r)   (2.20)
         rr = rates_to_body(att[0], att[1])
         omega = rr @ att_rate
         rr_dot = rates_to_body_dot(att[0], att[1], att_rate[0], att_rate[1])
@@ -176,62 +192,66 @@ def rotor_speed_reference(torque, lift, c):
 
 
 @njit(cache=True)
-def rotor_model_rate(speeds, volts, c):
-    """dOmega/dt = f_m + g_m u_m of (2.18), (2.21)."""
-    return -c.k_omega0 - c.k_omega1 * speeds - c.k_omega2 * speeds * speeds + c.k_u * volts
+def motor_control(ref_speed, ref_speed_rate, speeds, c):
+    """(2.46): motor voltages (V) in [0, volts_max] from Omega_d, dOmega_d/dt and measured Omega.
 
-
-@njit(cache=True)
-def motor_control(ref_speed, ref_speed_rate, speeds, speeds_rate, c):
-    """(2.46): motor voltages (V) in [0, volts_max] from Omega_d, dOmega_d/dt, measured Omega and dOmega/dt."""
+    (2.46) holds q_m1_dot = dOmega_d/dt - dOmega/dt, and dOmega/dt itself depends on u_m through (2.18).
+    Solved for u_m at the same instant this is
+        u_m = g_m^-1 [dOmega_d/dt - f_m + (I + A_m2 + A_m1)^-1 (I + A_m2 A_m1) q_m1],
+    the factor of (2.49), so the rotor error decays at (1 + a1 a2) / (1 + a1 + a2). (Taking dOmega/dt from
+    the previous step's voltage instead makes a recursion with pole -(a1 + a2): unstable above 1.)
+    """
     q1 = ref_speed - speeds
-    q1_dot = ref_speed_rate - speeds_rate
     f_m = -c.k_omega0 - c.k_omega1 * speeds - c.k_omega2 * speeds * speeds
-    k1 = 1.0 + c.mot_a2 * c.mot_a1
-    k2 = c.mot_a2 + c.mot_a1
-    u = (ref_speed_rate - f_m + k1 * q1 + k2 * q1_dot) / c.k_u
+    rate = (1.0 + c.mot_a2 * c.mot_a1) / (1.0 + c.mot_a2 + c.mot_a1)
+    u = (ref_speed_rate - f_m + rate * q1) / c.k_u
     for k in range(4):
         u[k] = min(max(u[k], 0.0), c.volts_max)
     return u
 
 
 class ControlMemory:
-    """What the cascades remember between steps: the last rotor-speed reference, its filtered rate and
-    the last voltages."""
+    """What the cascades remember between steps (updated in place by `control_step`): named views into
+    one buffer."""
 
     def __init__(self):
+        self.buffer = np.zeros(8)
+        self.speed_ref = self.buffer[0:4]  # last Omega_d, rad/s; NaN: none yet
+        self.speed_ref_rate = self.buffer[4:8]  # filtered dOmega_d/dt, rad/s^2
         self.reset()
 
     def reset(self):
-        self.speed_ref = np.full(4, np.nan)
-        self.speed_ref_rate = np.zeros(4)
-        self.volts = np.zeros(4)
+        self.speed_ref[:] = np.nan
+        self.speed_ref_rate[:] = 0.0
 
 
 @njit(cache=True)
-def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, ref_pos, ref_vel, ref_acc,
-                 ref_yaw, mem_speed_ref, mem_speed_ref_rate, mem_volts, dt, c):
-    """One 10 ms step through all three cascades. The yaw reference row is (psi_d, dpsi_d, ddpsi_d).
+def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, reference, mem_speed_ref,
+                 mem_speed_ref_rate, dt, c):
+    """One 10 ms step through all three cascades; the memory arrays are updated in place.
 
-    Returns (volts, lift, torque, att_ref, speed_ref, speed_ref_rate). Roll and pitch references come from
-    the position loop with no rate or acceleration of their own (differencing them amplifies the estimate
-    noise by 1/Ts^2: 50 rad/s^2 of reference acceleration from 5 mrad of noise); the yaw reference brings
-    its exact rates from the prefilter. dOmega_d/dt, fed forward by (2.46), is the backward difference of
-    Omega_d through a first-order low-pass of time constant c.mot_rate_tau; the motor loop's dOmega/dt is
-    the rotor model's prediction with the last applied voltage.
+    reference: (3, 4) prefilter state, rows value / rate / acceleration, columns x, y, z, yaw.
+    Returns (volts, lift, torque, att_ref).
+
+    Roll and pitch references come from the position loop with no rate or acceleration of their own
+    (differencing them amplifies the estimate noise by 1/Ts^2: 50 rad/s^2 of reference acceleration from
+    5 mrad of noise); the yaw reference brings its exact rates from the prefilter. dOmega_d/dt, fed
+    forward by (2.46), is the backward difference of Omega_d through a first-order low-pass of time
+    constant c.mot_rate_tau.
     """
-    lift, phi_d, theta_d = position_control(est_pos, est_vel, est_att, ref_pos, ref_vel, ref_acc, c)
-    att_ref = np.array([phi_d, theta_d, ref_yaw[0]])
+    lift, phi_d, theta_d = position_control(est_pos, est_vel, est_att, reference[0, 0:3], reference[1, 0:3],
+                                            reference[2, 0:3], c)
+    att_ref = np.array([phi_d, theta_d, reference[0, 3]])
     att_ref_rate = np.zeros(3)
     att_ref_acc = np.zeros(3)
-    att_ref_rate[2] = ref_yaw[1]
-    att_ref_acc[2] = ref_yaw[2]
+    att_ref_rate[2] = reference[1, 3]
+    att_ref_acc[2] = reference[2, 3]
     torque = attitude_control(est_att, est_att_rate, att_ref, att_ref_rate, att_ref_acc, rotor_speeds, c)
     speed_ref = rotor_speed_reference(torque, lift, c)
-    speed_ref_rate = mem_speed_ref_rate.copy()
     if not math.isnan(mem_speed_ref[0]):
         alpha = dt / (c.mot_rate_tau + dt)
-        speed_ref_rate += alpha * ((speed_ref - mem_speed_ref) / dt - speed_ref_rate)
-    speeds_rate = rotor_model_rate(rotor_speeds, mem_volts, c)
-    volts = motor_control(speed_ref, speed_ref_rate, rotor_speeds, speeds_rate, c)
-    return volts, lift, torque, att_ref, speed_ref, speed_ref_rate
+        for k in range(4):
+            mem_speed_ref_rate[k] += alpha * ((speed_ref[k] - mem_speed_ref[k]) / dt - mem_speed_ref_rate[k])
+    volts = motor_control(speed_ref, mem_speed_ref_rate, rotor_speeds, c)
+    mem_speed_ref[:] = speed_ref
+    return volts, lift, torque, att_ref

@@ -3,12 +3,16 @@
 Each 10 ms step: predict both filters with the previous step's inputs (2.58), update with a positioning
 sample when one arrived (the positioning system runs at its own rate), then form the outputs that the
 controller needs (Table 2.3): eta, eta_dot, xi, xi_dot, plus the biases.
+
+The compiled step works in place on the filter arrays held by `StateEstimator` (one call per step, no
+allocations crossing into Python); the filter algebra it calls (flightstack.estimation.ekf) is pure.
 """
 
 from typing import NamedTuple
 
 import numpy as np
 from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from flightstack.estimation.accel_transform import transformed_acceleration
 from flightstack.estimation.differentiator import differentiator_step
@@ -17,30 +21,26 @@ from frames.rotations import body_to_rates, rot_body_to_world
 
 
 class EstimatorConfig(NamedTuple):
+    """Noise standard deviations (physical units, see flightstack/params.py) and the step."""
+
     dt: float  # s
-    mount_rot: np.ndarray  # A_s
-    mount_pos: np.ndarray  # p_s, m
     gyro_nsd: float
     gyro_bias_nsd: float
     att_msd: float
-    acc_nsd: np.ndarray  # per sensor axis
+    acc_nsd_xy: float
+    acc_nsd_z: float
     acc_bias_nsd: float
     vel_nsd: float
     pos_msd: float
     lipschitz: float
 
 
-class EstimatorState(NamedTuple):
-    """Both filters, the differentiator and the inputs held for the next prediction."""
+_N_CONFIG = len(EstimatorConfig._fields)
 
-    x1: np.ndarray  # eta (rad), gyro bias in K_s (rad/s)
-    p1: np.ndarray
-    x2: np.ndarray  # v in K_h (m/s), accel bias in K_s (m/s^2), xi in K_E (m)
-    p2: np.ndarray
-    red: np.ndarray  # differentiator state (3, 2)
-    gyro: np.ndarray  # last gyro sample (K_s)
-    accel_t: np.ndarray  # last a_t (K_h)
-    omega: np.ndarray  # last omega_e (K_h)
+
+@njit(cache=True)
+def _unpack(packed):
+    return EstimatorConfig(*to_fixed_tuple(packed, _N_CONFIG))
 
 
 class Estimate(NamedTuple):
@@ -56,69 +56,138 @@ class Estimate(NamedTuple):
     accel_t: np.ndarray  # a_t, m/s^2
 
 
-def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias, p0_pos) -> EstimatorState:
-    """Filters started at a first positioning sample, at rest, with zero biases."""
-    x1 = np.concatenate([np.asarray(attitude, float), np.zeros(3)])
-    p1 = np.diag([p0_att**2] * 3 + [p0_gyro_bias**2] * 3)
-    x2 = np.concatenate([np.zeros(6), np.asarray(position, float)])
-    p2 = np.diag([p0_vel**2] * 3 + [p0_acc_bias**2] * 3 + [p0_pos**2] * 3)
-    return EstimatorState(x1, p1, x2, p2, np.full((3, 2), np.nan), np.full(3, np.nan), np.zeros(3), np.zeros(3))
+class EstimatorState(NamedTuple):
+    """Both filters, the differentiator and the inputs held for the next prediction: named views into one
+    flat buffer (`buffer`), which is what the compiled step receives."""
+
+    buffer: np.ndarray
+    x1: np.ndarray  # eta (rad), gyro bias in K_s (rad/s)
+    p1: np.ndarray  # 6 x 6
+    x2: np.ndarray  # v in K_h (m/s), accel bias in K_s (m/s^2), xi in K_E (m)
+    p2: np.ndarray  # 9 x 9
+    red: np.ndarray  # differentiator state (3, 2)
+    gyro: np.ndarray  # last gyro sample (K_s); NaN before the first step
+    accel_t: np.ndarray  # last a_t (K_h)
+    omega: np.ndarray  # last omega_e (K_h)
+
+
+STATE_SIZE = 6 + 36 + 9 + 81 + 6 + 3 + 3 + 3
 
 
 @njit(cache=True)
-def estimator_step(s, gyro, accel, has_pose, pose_pos, pose_att, c):
-    """One step of Fig. 2.2. Returns (new EstimatorState, Estimate)."""
-    x1, p1, x2, p2 = s.x1, s.p1, s.x2, s.p2
-    primed = not np.isnan(s.gyro[0])
-    if primed:
-        x1b, a1, q1 = ekf1_matrices(x1, s.gyro, c.mount_rot, c.dt, c.gyro_nsd, c.gyro_bias_nsd)
+def _views(b):
+    """(x1, p1, x2, p2, red, gyro, accel_t, omega) views of a state buffer."""
+    return (b[0:6], b[6:42].reshape((6, 6)), b[42:51], b[51:132].reshape((9, 9)), b[132:138].reshape((3, 2)),
+            b[138:141], b[141:144], b[144:147])
+
+
+def state_views(buffer: np.ndarray) -> EstimatorState:
+    return EstimatorState(buffer, *_views(buffer))
+
+
+def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias, p0_pos) -> EstimatorState:
+    """Filters started at a first positioning sample, at rest, with zero biases."""
+    s = state_views(np.zeros(STATE_SIZE))
+    s.x1[0:3] = attitude
+    s.p1[:, :] = np.diag([p0_att**2] * 3 + [p0_gyro_bias**2] * 3)
+    s.x2[6:9] = position
+    s.p2[:, :] = np.diag([p0_vel**2] * 3 + [p0_acc_bias**2] * 3 + [p0_pos**2] * 3)
+    s.red[:, :] = np.nan
+    s.gyro[:] = np.nan
+    return s
+
+
+# Layout of the sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude.
+INPUT_SIZE = 12
+
+
+@njit(cache=True)
+def estimator_step(buffer, inputs, has_pose, config, out):
+    """One step of Fig. 2.2 on the state buffer (updated in place); the estimate goes to out (10, 3),
+    rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3)."""
+    n = _N_CONFIG
+    c = _unpack(config[0:n])
+    mount_rot = config[n:n + 9].reshape((3, 3))
+    mount_pos = config[n + 9:n + 12]
+    gyro, accel, pose_pos, pose_att = inputs[0:3], inputs[3:6], inputs[6:9], inputs[9:12]
+    s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega = _views(buffer)
+    x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
+    if not np.isnan(s_gyro[0]):
+        rot_prev = rot_body_to_world(x1[0], x1[1], x1[2])
+        x1b, a1, q1 = ekf1_matrices(x1, s_gyro, mount_rot, c.dt, c.gyro_nsd, c.gyro_bias_nsd)
         x1, p1 = predict(x1b, p1, a1, q1)
-        rot_prev = rot_body_to_world(s.x1[0], s.x1[1], s.x1[2])
-        x2b, a2, q2 = ekf2_matrices(x2, s.accel_t, s.omega, rot_prev, c.mount_rot, c.dt,
-                                    c.acc_nsd, c.acc_bias_nsd, c.vel_nsd)
+        acc_nsd = np.array([c.acc_nsd_xy, c.acc_nsd_xy, c.acc_nsd_z])
+        x2b, a2, q2 = ekf2_matrices(x2, s_accel_t, s_omega, rot_prev, mount_rot, c.dt, acc_nsd, c.acc_bias_nsd,
+                                    c.vel_nsd)
         x2, p2 = predict(x2b, p2, a2, q2)
     if has_pose:
         x1, p1, _ = update_position_block(x1, p1, pose_att, 0, c.att_msd**2, True)
         x2, p2, _ = update_position_block(x2, p2, pose_pos, 6, c.pos_msd**2, False)
 
-    omega = c.mount_rot @ (gyro - x1[3:6])
-    red = differentiator_step(s.red, omega, c.lipschitz, c.dt)
+    omega = mount_rot @ (gyro - x1[3:6])
+    red = differentiator_step(s_red, omega, c.lipschitz, c.dt)
     beta = red[:, 1].copy()
     rot = rot_body_to_world(x1[0], x1[1], x1[2])
-    accel_t = transformed_acceleration(accel, omega, beta, rot, c.mount_rot, c.mount_pos)
+    accel_t = transformed_acceleration(accel, omega, beta, rot, mount_rot, mount_pos)
 
-    att_rate = body_to_rates(x1[0], x1[1]) @ omega
-    est = (x1[0:3].copy(), att_rate, omega, beta, x2[6:9].copy(), rot @ x2[0:3], x2[0:3].copy(),
-           x1[3:6].copy(), x2[3:6].copy(), accel_t)
-    new_state = (x1, p1, x2, p2, red, gyro.copy(), accel_t, omega)
-    return new_state, est
+    s_x1[:] = x1
+    s_p1[:, :] = p1
+    s_x2[:] = x2
+    s_p2[:, :] = p2
+    s_red[:, :] = red
+    s_gyro[:] = gyro
+    s_accel_t[:] = accel_t
+    s_omega[:] = omega
+    out[0] = x1[0:3]
+    out[1] = body_to_rates(x1[0], x1[1]) @ omega
+    out[2] = omega
+    out[3] = beta
+    out[4] = x2[6:9]
+    out[5] = rot @ x2[0:3]
+    out[6] = x2[0:3]
+    out[7] = x1[3:6]
+    out[8] = x2[3:6]
+    out[9] = accel_t
 
 
 class StateEstimator:
-    """Thin stateful wrapper around `estimator_step`; starts at the first positioning sample."""
+    """Holds the filter state; starts at the first positioning sample."""
 
-    def __init__(self, config: EstimatorConfig, p0: tuple[float, float, float, float, float]):
-        self.config = config
+    def __init__(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray,
+                 p0: tuple[float, float, float, float, float]):
+        self.configure(config, mount_rot, mount_pos)
         self._p0 = p0
         self.state: EstimatorState | None = None
-        self.estimate: Estimate | None = None
+        self.out = np.zeros((len(Estimate._fields), 3))
+        self._inputs = np.zeros(INPUT_SIZE)
+
+    def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray) -> None:
+        self.config = config
+        self._packed = np.concatenate([np.array(config, dtype=float), np.ravel(mount_rot), np.ravel(mount_pos)])
 
     @property
     def ready(self) -> bool:
-        return self.estimate is not None
+        return self.state is not None
 
-    def step(self, gyro, accel, pose_position=None, pose_attitude=None) -> Estimate | None:
+    @property
+    def estimate(self) -> Estimate | None:
+        """A snapshot of the latest estimate (copies: safe to keep)."""
+        return Estimate(*self.out.copy()) if self.state is not None else None
+
+    def step(self, gyro, accel, pose_position=None, pose_attitude=None) -> bool:
+        """Run one step; returns whether an estimate exists (after the first positioning sample)."""
         has_pose = pose_position is not None
         if self.state is None:
             if not has_pose:
-                return None
+                return False
             self.state = initial_state(pose_position, pose_attitude, *self._p0)
-        pos = pose_position if has_pose else _NO_VECTOR
-        att = pose_attitude if has_pose else _NO_VECTOR
-        new_state, est = estimator_step(self.state, gyro, accel, has_pose, pos, att, self.config)
-        self.state = EstimatorState(*new_state)
-        self.estimate = Estimate(*est)
-        return self.estimate
+        u = self._inputs
+        u[0:3] = gyro
+        u[3:6] = accel
+        if has_pose:
+            u[6:9] = pose_position
+            u[9:12] = pose_attitude
+        estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
+        return True
 
 
-_NO_VECTOR = np.zeros(3)

@@ -6,6 +6,7 @@ derivatives that the controllers feed forward. The discretisation holds the inpu
 """
 
 import numpy as np
+from numba import njit
 from scipy.linalg import expm
 
 
@@ -26,6 +27,19 @@ def third_order_lag(tf: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     return e[:3, :3], e[:3, 3]
 
 
+@njit(cache=True)
+def prefilter_step(state, a, b, target):
+    """state (3, 4) <- one step toward target (4,), in place. a: (4, 3, 3), b: (3, 4) per channel."""
+    new = np.empty((3, 4))
+    for ch in range(4):
+        for i in range(3):
+            acc = b[i, ch] * target[ch]
+            for j in range(3):
+                acc += a[ch, i, j] * state[j, ch]
+            new[i, ch] = acc
+    state[:, :] = new
+
+
 class Prefilter:
     """Channels x, y, z (time constant tf_pos) and yaw (tf_yaw)."""
 
@@ -37,8 +51,8 @@ class Prefilter:
     def set_time_constants(self, tf_pos: float, tf_yaw: float) -> None:
         ap, bp = third_order_lag(tf_pos, self.dt)
         ay, by = third_order_lag(tf_yaw, self.dt)
-        self._a = np.stack([ap, ap, ap, ay])  # (4, 3, 3)
-        self._b = np.stack([bp, bp, bp, by], axis=1)  # (3, 4)
+        self.a = np.ascontiguousarray(np.stack([ap, ap, ap, ay]))  # (4, 3, 3)
+        self.b = np.ascontiguousarray(np.stack([bp, bp, bp, by], axis=1))  # (3, 4)
         self.tf_pos, self.tf_yaw = tf_pos, tf_yaw
 
     def reset(self, position, yaw: float) -> None:
@@ -49,8 +63,5 @@ class Prefilter:
 
     def step(self, target_position, target_yaw: float) -> np.ndarray:
         """Advance one step toward the (step) target; returns the (3, 4) state."""
-        u = np.empty(4)
-        u[:3] = target_position
-        u[3] = target_yaw
-        self.state = np.einsum("cij,jc->ic", self._a, self.state) + self._b * u
+        prefilter_step(self.state, self.a, self.b, np.append(np.asarray(target_position, float), target_yaw))
         return self.state

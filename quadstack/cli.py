@@ -1,0 +1,91 @@
+"""The `quadstack` command line."""
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from flightstack.params import ParamError, ParamRegistry
+
+
+def _registry(assignments: list[str]) -> ParamRegistry:
+    registry = ParamRegistry()
+    for text in assignments:
+        name, sep, value = text.partition("=")
+        if not sep:
+            raise SystemExit(f"--param wants NAME=VALUE, got {text!r}")
+        try:
+            registry.set(name.strip().upper(), float(value))
+        except (ParamError, ValueError) as err:
+            raise SystemExit(f"--param {text}: {err}")
+    return registry
+
+
+def _fly(args) -> int:
+    from quadstack.pentagon import fly_pentagon, metrics
+
+    flight = fly_pentagon(args.seed, _registry(args.param))
+    result = metrics(flight)
+    line = json.dumps(result)
+    print(line)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(line + "\n")
+    if args.plot:
+        from quadstack.plots import write_plots
+
+        paths = write_plots(flight, Path(args.plot))
+        print(f"plots: {len(paths)} PNG files in {Path(args.plot).resolve()}", file=sys.stderr)
+    return 0 if result["waypoints_reached"] == result["waypoints_total"] and result["landed"] else 1
+
+
+def _bench(args) -> int:
+    from quadstack.bench import bench_sim
+
+    print(json.dumps(bench_sim(args.vehicles, args.seconds, args.seed)))
+    return 0
+
+
+def _params(args) -> int:
+    registry = ParamRegistry()
+    rows = []
+    for name in registry.names():
+        p = registry.declaration(name)
+        rows.append({"name": p.name, "type": p.kind.__name__, "default": p.default, "min": p.min, "max": p.max,
+                     "unit": p.unit, "in_flight": p.in_flight, "description": p.description})
+    print(json.dumps(rows, indent=1))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadstack", description="Indoor quadrotor SITL flight stack.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    fly = sub.add_parser("fly", help="fly a mission headless and print its metrics as one JSON line")
+    fly.add_argument("mission", choices=["pentagon"])
+    fly.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
+    fly.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
+    fly.add_argument("--plot", metavar="DIR", help="write PNG figures (Figs. 2.10-2.13 and estimates) to DIR")
+    fly.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
+    fly.set_defaults(run=_fly)
+
+    bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
+    bench.add_argument("target", choices=["sim"])
+    bench.add_argument("--vehicles", type=int, default=1)
+    bench.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
+    bench.add_argument("--seed", type=int, default=1)
+    bench.set_defaults(run=_bench)
+
+    params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")
+    params.set_defaults(run=_params)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.run(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,44 @@
+"""The command line as a user calls it: `quadstack fly pentagon` meets the flight-core targets, and
+`quadstack bench sim` prints a JSON line."""
+
+import json
+
+from quadstack.cli import main
+
+TARGET_FIELDS = ("waypoints_reached", "waypoints_total", "rms_cross_track_m", "max_cross_track_m", "est_pos_rms_m",
+                 "meas_pos_rms_m", "est_att_rms_deg", "gyro_bias_err_dps", "accel_bias_err_mps2", "sim_seconds",
+                 "wall_seconds", "realtime_factor")
+
+
+def test_fly_pentagon_meets_the_targets(tmp_path, capsys):
+    """Every waypoint reached, cross-track RMS <= 0.15 m and max <= 0.5 m, estimate better than 0.7x the
+    raw positioning, attitude <= 1 deg, biases within 0.1 deg/s and 0.02 m/s^2 per axis (Table 2.7 noise)."""
+    out_json = tmp_path / "m.json"
+    assert main(["fly", "pentagon", "--seed", "1", "--json", str(out_json)]) == 0
+    line = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert json.loads(out_json.read_text()) == line
+    assert all(k in line for k in TARGET_FIELDS)
+    assert line["waypoints_reached"] == line["waypoints_total"] > 40 and line["landed"]
+    assert line["rms_cross_track_m"] <= 0.15 and line["max_cross_track_m"] <= 0.5
+    assert line["est_pos_rms_m"] <= 0.7 * line["meas_pos_rms_m"]
+    assert line["est_att_rms_deg"] <= 1.0
+    assert max(abs(v) for v in line["gyro_bias_err_dps"]) <= 0.1
+    assert max(abs(v) for v in line["accel_bias_err_mps2"]) <= 0.02
+
+
+def test_fly_accepts_parameter_overrides_and_refuses_bad_ones(capsys):
+    assert main(["fly", "pentagon", "--param", "BS_MOT_A1=0.4", "--param", "BS_MOT_A2=0.016"]) == 0
+    slow = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert slow["rms_cross_track_m"] > 0.03  # Table 2.8's slow motor loop tracks visibly worse
+    try:
+        main(["fly", "pentagon", "--param", "BS_POS_A1=1000"])
+    except SystemExit as err:
+        assert "outside" in str(err)
+    else:
+        raise AssertionError("an out-of-range --param was accepted")
+
+
+def test_bench_prints_a_json_line(capsys):
+    assert main(["bench", "sim", "--vehicles", "2", "--seconds", "8"]) == 0
+    line = json.loads(capsys.readouterr().out.strip())
+    assert line["vehicles"] == 2 and line["realtime_factor"] > 0 and line["airborne_at_end"] == 2
