@@ -18,6 +18,7 @@ demo: install
 	$(BIN)/quadstack fly pentagon --seed 1 --json var/pentagon.json --plot var/plots
 
 test: install
+	$(BIN)/ruff check sim flightstack frames quadstack groundstation logs positioning tests
 	$(BIN)/python -m pytest -n 2 -q
 
 bench: install

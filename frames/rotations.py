@@ -146,19 +146,6 @@ def euler_from_quat(q):
 
 
 @njit(cache=True)
-def quat_rate(q, omega):
-    """dq/dt = 0.5 q (x) (0, omega) for body angular velocity omega (rad/s)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
-    p, r_, s = omega[0], omega[1], omega[2]
-    d = np.empty(4)
-    d[0] = 0.5 * (-x * p - y * r_ - z * s)
-    d[1] = 0.5 * (w * p + y * s - z * r_)
-    d[2] = 0.5 * (w * r_ - x * s + z * p)
-    d[3] = 0.5 * (w * s + x * r_ - y * p)
-    return d
-
-
-@njit(cache=True)
 def wrap_pi(angle):
     """angle wrapped into [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -23,7 +23,6 @@ import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from frames.rotations import cross, rot_from_quat
 from sim.vehicle_model import GRAVITY, QuadrotorParams
 
 STATE_SIZE = 17
@@ -32,21 +31,6 @@ VEL = slice(3, 6)
 QUAT = slice(6, 10)
 OMEGA = slice(10, 13)
 ROTORS = slice(13, 17)
-
-
-@njit(cache=True)
-def body_wrench(omega_rotor, p):
-    """Lift f (N, along body z) and torque T = (tau_x, tau_y, tau_z) (N m) of (2.8)."""
-    o1 = omega_rotor[0] * omega_rotor[0]
-    o2 = omega_rotor[1] * omega_rotor[1]
-    o3 = omega_rotor[2] * omega_rotor[2]
-    o4 = omega_rotor[3] * omega_rotor[3]
-    lb = p.arm * p.lift
-    tau = np.empty(3)
-    tau[0] = lb * (o4 - o2)
-    tau[1] = lb * (o3 - o1)
-    tau[2] = p.drag_torque * (o2 + o4 - o1 - o3)
-    return p.lift * (o1 + o2 + o3 + o4), tau
 
 
 @njit(cache=True)

@@ -6,7 +6,6 @@ The sign of the gravity term differs from (2.64) as printed (+R_t^T G) because o
 real one, measures specific force (+g up at rest) where (2.61) models it as reading -g.
 """
 
-import numpy as np
 from numba import njit
 
 from frames.rotations import cross

@@ -67,7 +67,6 @@ def update_position_block(x, p, y, start, meas_var, wrap_last):
 
     wrap_last: wrap the third innovation component into [-pi, pi) (yaw).
     """
-    n = x.shape[0]
     innovation = y - x[start:start + 3]
     if wrap_last:
         innovation[2] = (innovation[2] + math.pi) % (2.0 * math.pi) - math.pi

@@ -1,9 +1,9 @@
 """The whole on-board stack, closed around the simulated vehicle: hover and the position loop's response."""
 
 import numpy as np
-from conftest import fly_to_hover, ideal_world
 from scipy import signal
 
+from conftest import fly_to_hover, ideal_world
 from flightstack.params import ParamRegistry
 from quadstack.lockstep import LockstepVehicle
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from frames.rotations import quat_from_euler, rates_to_body, rates_to_body_dot, rot_body_to_world
+from frames.rotations import quat_from_euler, rates_to_body, rates_to_body_dot, rot_body_to_world, rot_from_quat
 from sim import dynamics
 from sim.vehicle_model import GRAVITY, QuadrotorParams, hover_rotor_speed, steady_rotor_voltage
 
@@ -68,7 +68,7 @@ def test_angular_momentum_is_conserved_with_spinning_rotors():
     ih = np.diag([p.ixx, p.iyy, p.izz])
 
     def momentum(s):
-        r = dynamics.rot_from_quat(s[6:10])
+        r = rot_from_quat(s[6:10])
         h_r = p.rotor_inertia * (s[13] - s[14] + s[15] - s[16])
         return r @ (ih @ s[10:13] + np.array([0.0, 0.0, h_r]))
 

@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from frames.rotations import rot_from_quat
 from sim import dynamics
 from sim.vehicle_model import QuadrotorParams, hover_rotor_speed, steady_rotor_voltage
 from sim.world import World
@@ -32,7 +33,7 @@ def test_dropped_vehicle_lands_and_never_goes_below_the_floor():
     assert lowest >= p.rest_height
     assert w.state[2] == p.rest_height
     np.testing.assert_array_equal(w.state[3:6], 0.0)
-    np.testing.assert_allclose(dynamics.rot_from_quat(w.state[6:10])[2, 2], 1.0, atol=1e-12)
+    np.testing.assert_allclose(rot_from_quat(w.state[6:10])[2, 2], 1.0, atol=1e-12)
     from frames.rotations import euler_from_quat
 
     assert abs(euler_from_quat(w.state[6:10])[2] - 0.7) < 1e-9
