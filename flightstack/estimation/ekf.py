@@ -93,7 +93,7 @@ def ekf2_matrices(x, accel_t, omega, rot, mount_rot, dt, acc_nsd, bias_nsd, vel_
     a[0:3, 3:6] = -dt * mount_rot
     a[6:9, 0:3] = dt * rot
     x_bar = np.empty(9)
-    x_bar[0:3] = a[0:3, 0:3] @ x[0:3] + a[0:3, 3:6] @ x[3:6] + dt * accel_t
+    x_bar[0:3] = x[0:3] - dt * (w @ x[0:3]) - dt * (mount_rot @ x[3:6]) + dt * accel_t
     x_bar[3:6] = x[3:6]
     x_bar[6:9] = x[6:9] + dt * (rot @ x[0:3])
     q = np.zeros((9, 9))

@@ -11,7 +11,7 @@ accelerometer (0.03, -0.03, 0.03) m/s^2, both in K_s. The estimator runs with th
 (flightstack.config) and starts with zero bias estimates.
 
 Bounds, at t = 60 s after the first pose sample, per axis of K_s (measured at 60 s over 30 seeds each,
-seeds 200-229, maximum | rms of the error; the filter's own 1-sigma in brackets):
+seeds 200-229, maximum | largest per-axis rms of the error; the filter's own 1-sigma in brackets):
     vehicle at rest          gyro 0.039 | 0.012 deg/s [0.017]   accel x, y 0.011 | 0.005 m/s^2 [0.0045],
                              accel z 0.0017 | 0.0007 m/s^2 [0.0010]
     yaw rate 0.2 rad/s       gyro 0.039 | 0.013 deg/s [0.017]   accel x, y 0.011 | 0.005, z 0.0017 | 0.0007
@@ -19,7 +19,8 @@ seeds 200-229, maximum | rms of the error; the filter's own 1-sigma in brackets)
 The tests assert gyro < 0.08 deg/s (0.1 deg/s at 2 rad/s), accel x, y < 0.02 m/s^2, accel z < 0.004 m/s^2:
 about 2x the worst of the 30 seeds, a fifth (gyro) to two thirds (accel x, y) of the biases themselves, so
 an estimator that leaves a bias at zero, gets its sign wrong, or keeps it in the wrong frame (A_s^T for A_s
-swaps and negates the x, y components of a 45 deg turned board) fails.
+turns the x, y components of the 45 deg turned board by 90 deg) fails; so does one that drops the
+lever-arm terms (the 2 rad/s case).
 """
 
 import math

@@ -7,12 +7,15 @@ the same A and Q; it then does its own gain and its Joseph-form covariance updat
 our code on both sides, the last tests check them separately: A against a numerical Jacobian of the state
 prediction, Q against B_w R_w B_w^T written out from (2.55) and (2.66).
 
-Tolerances of the comparison: rtol 1e-9, atol 1e-12. Both sides do the same arithmetic up to rounding,
-and the Kalman filter is contractive, so rounding does not grow over the run: measured on these sequences,
-max |x_ours - x_filterpy| is about 1e-16 and max |P_ours - P_filterpy| about 2e-18 (covariance entries are
-1e-9 ... 1e-4, i.e. relative 1e-14). 1e-9 leaves four or more orders of magnitude for platform differences
-and still flags any algebraic slip (a wrong gain or a missing term changes x and P at the 1e-3 level or
-more in relative terms).
+Tolerances of the comparison: rtol 1e-9, atol 1e-12. Both sides do the same arithmetic up to rounding
+(the Joseph form and M - G S G^T are algebraically equal for the optimal gain), and the filter is
+contractive, so rounding does not grow over the run. Measured over all steps of these sequences:
+max |x_ours - x_filterpy| = 1.3e-16 (EKF1), 5.3e-16 (EKF2); max |P_ours - P_filterpy| = 2.0e-18 (EKF1),
+1.7e-17 (EKF2), with covariance entries up to 1e-2 and variances not below 9e-7. Elementwise, x and the
+large entries of P agree to 1e-12 relative; small off-diagonal entries that are differences of large
+products agree only to ~1e-8 relative, which is what atol carries: 1e-12 is 1e5 times the largest
+absolute difference and still 1e-6 of the smallest variance, so a wrong gain or covariance term (which
+changes x and P at the 1e-3 level or more) fails. A deliberate 0.1 % error in G S G^T fails all three.
 """
 
 import math
@@ -169,7 +172,7 @@ def ekf2_data(seed):
 def test_ekf2_equals_filterpy_step_for_step():
     """EKF2 (x and P, 9 states) equals filterpy's EKF after each of 400 steps, with omega, R_t and a_t from a
     moving, rotating vehicle and A_s = R_t(0.03, -0.02, pi/4); positions at 50 Hz. rtol 1e-9, atol 1e-12
-    (module docstring; measured max differences 1e-16 in x, 1e-18 in P)."""
+    (module docstring; measured max differences 5e-16 in x, 2e-17 in P)."""
     xi, v, accel_t, omega, rot, meas = ekf2_data(seed=3)
     x = np.concatenate([np.zeros(6), meas[0]])
     p = np.diag([0.1 ** 2] * 3 + [0.1 ** 2] * 3 + [0.05 ** 2] * 3)
