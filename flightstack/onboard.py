@@ -62,6 +62,8 @@ class FlightStack:
         self.armed = False
         self._out = np.zeros(11)
         self._target = np.zeros(4)
+        self.battery_voltage: float | None = None  # V, last power-module reading
+        self.battery_current: float | None = None  # A
         self._config_version = -1
         self._rebuild()
 
@@ -74,7 +76,19 @@ class FlightStack:
         self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
         self._packed_control = np.concatenate([backstepping.pack(self.control), self.prefilter.a.ravel(),
                                                self.prefilter.b.ravel()])
+        self._apply_voltage_limit()
         self._config_version = self.params.version
+
+    def power_sample(self, voltage: float, current: float) -> None:
+        """A power-module reading: the battery voltage is the motors' limit (never above MOT_V_MAX)."""
+        self.battery_voltage, self.battery_current = voltage, current
+        self._apply_voltage_limit()
+
+    def _apply_voltage_limit(self) -> None:
+        limit = self.params["MOT_V_MAX"]
+        if self.battery_voltage is not None:
+            limit = min(limit, self.battery_voltage)
+        self._packed_control[_VOLTS_MAX] = limit
 
     @property
     def estimate(self) -> Estimate | None:
@@ -129,5 +143,6 @@ class FlightStack:
         return self._out[0:4].copy()
 
 
+_VOLTS_MAX = backstepping.ControlConfig._fields.index("volts_max")
 _MOTORS_OFF = np.zeros(4)
 _MOTORS_OFF.flags.writeable = False

@@ -68,7 +68,7 @@ PARAMETERS: tuple[Param, ...] = (
     _p("MDL_KOMEGA1", float, 3.02, 0.0, 100.0, "1/s", "Rotor back-EMF term k_Omega,1 (2.15).", in_flight=False),
     _p("MDL_KOMEGA2", float, 0.005, 0.0, 1.0, "1/rad", "Rotor drag term k_Omega,2 (2.15).", in_flight=False),
     _p("MDL_KU", float, 139.44, 1.0, 1000.0, "rad/(V s^2)", "Rotor voltage gain k_u (2.15).", in_flight=False),
-    _p("MOT_V_MAX", float, 16.8, 1.0, 60.0, "V", "Largest motor voltage: the battery's (a full 4S LiPo)."),
+    _p("MOT_V_MAX", float, 16.8, 1.0, 60.0, "V", "Largest motor voltage (a full 4S LiPo); the measured battery voltage lowers it."),
     # --- EKF1 (2.55): attitude and gyro bias ---
     # Noise parameters are standard deviations in physical units. Table 2.9's R^(eta) corresponds to
     # EKF1_GYR_NSD = 0.2 deg/s, EKF1_GB_NSD = 0.04 deg/s^2, EKF1_ATT_MSD = 0.006 deg. Its measurement value

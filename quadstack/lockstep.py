@@ -32,6 +32,8 @@ class LockstepVehicle:
         gyro = b.imu[-1].gyro if len(b.imu) == 1 else np.mean([s.gyro for s in b.imu], axis=0)
         accel = b.imu[-1].accel if len(b.imu) == 1 else np.mean([s.accel for s in b.imu], axis=0)
         pose = b.pose[-1] if b.pose else None
+        if b.power:
+            self.stack.power_sample(b.power[-1].voltage, b.power[-1].current)
         self.volts = self.stack.step(
             gyro, accel, b.rotors[-1].speeds,
             pose.position if pose else None, pose.attitude if pose else None,

@@ -1,16 +1,23 @@
 """One simulated vehicle in its room: integrates the dynamics and samples every sensor at its own rate.
 
+The battery (sim/battery.py) is drained by the motors between samples; its terminal voltage replaces
+QuadrotorParams.battery_volts as the motors' voltage limit, and a power module reports it at 10 Hz.
+
 Time is integer nanoseconds of simulation time. `advance` holds the motor voltages for an interval
 (zero-order hold, as the ESCs would) and returns the sensor samples taken inside it.
 """
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
+from sim import battery as batteries
 from sim import dynamics
+from sim.battery import BatterySpec
 from sim.sensors import (
+    NoiseSource,
     ImuSample,
     ImuSpec,
     PoseSample,
@@ -40,17 +47,31 @@ class SensorBatch:
     imu: list = field(default_factory=list)
     pose: list = field(default_factory=list)
     rotors: list = field(default_factory=list)
+    power: list = field(default_factory=list)
 
 
-# Layout of the readings written by integrate_and_sense.
+class PowerSample(NamedTuple):
+    """Battery voltage (V) and current (A) from the power module."""
+
+    time_ns: int
+    voltage: float
+    current: float
+
+
+POWER_RATE_HZ = 10.0
+POWER_NOISE = (0.02, 0.05)  # V, A standard deviations
+
+
+# Layout of the readings written by integrate_and_sense (then the motors' electrical power, W, at 16).
 OUT_GYRO, OUT_ACCEL, OUT_POS, OUT_ATT, OUT_ROTORS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
+OUT_POWER = 16
 # Layout of the noise vector: IMU (6), positioning (6), tachometer (4) standard normals.
 NOISE_IMU, NOISE_POSE, NOISE_TACH = slice(0, 6), slice(6, 12), slice(12, 16)
 
 
 @njit(cache=True)
 def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
-    """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (16).
+    """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (17).
 
     consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite.
     The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
@@ -81,6 +102,7 @@ def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
     out[6:9] = pos
     out[9:12] = att
     out[12:16] = tachometer_reading(x, std, noise[12:16])
+    out[16] = batteries.motor_power(u, x[13:17], p.k_omega1, p.k_u, p.rotor_inertia)
 
 
 class World:
@@ -93,6 +115,7 @@ class World:
         imu: ImuSpec = ImuSpec(),
         positioning: PositioningSpec = PositioningSpec(),
         tachometer: TachometerSpec = TachometerSpec(),
+        battery: BatterySpec = BatterySpec(),
         initial_state: np.ndarray | None = None,
         physics_step_ns: int = PHYSICS_STEP_NS,
     ):
@@ -102,7 +125,14 @@ class World:
         sn = self.sensors
         self._consts = np.concatenate([dynamics.pack(self.params), sn.mount_rot.ravel(), sn.mount_pos, sn.biases, sn.std])
         self._noise = np.zeros(16)
-        self._out = np.zeros(16)
+        self._out = np.zeros(17)
+        self.battery_spec = battery
+        self.battery = batteries.full(battery)
+        self._volts_index = QuadrotorParams._fields.index("battery_volts")
+        self._consts[self._volts_index] = self.battery.voltage
+        self._power_noise = NoiseSource(np.random.default_rng(seq.spawn(1)[0]), 2)
+        self._power_period = int(round(1e9 / POWER_RATE_HZ))
+        self._power_next = self._power_period
         self._periods = [int(round(1e9 / s.rate_hz)) for s in (imu, positioning, tachometer)]
         self._next = list(self._periods)
         self.state = dynamics.initial_state(self.params) if initial_state is None else initial_state.copy()
@@ -125,6 +155,8 @@ class World:
             noise[NOISE_TACH] = s.tach_noise.draw() if tach_due else 0.0
             integrate_and_sense(self.state, self.volts, self._consts, noise, step_ns * 1e-9,
                                 -(-step_ns // self.physics_step_ns), out)
+            self.battery = batteries.discharge(self.battery_spec, self.battery, float(out[OUT_POWER]), step_ns * 1e-9)
+            self._consts[self._volts_index] = self.battery.voltage
             self.time_ns = target
             if imu_due:
                 batch.imu.append(ImuSample(target, out[OUT_GYRO].copy(), out[OUT_ACCEL].copy()))
@@ -135,6 +167,11 @@ class World:
             if tach_due:
                 batch.rotors.append(RotorSample(target, out[OUT_ROTORS].copy()))
                 self._next[2] += self._periods[2]
+        if self.time_ns >= self._power_next:
+            n = self._power_noise.draw()
+            b = self.battery
+            batch.power.append(PowerSample(self.time_ns, b.voltage + POWER_NOISE[0] * n[0], b.current + POWER_NOISE[1] * n[1]))
+            self._power_next += self._power_period
         return batch
 
     @property
