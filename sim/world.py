@@ -17,9 +17,9 @@ from sim import battery as batteries
 from sim import dynamics
 from sim.battery import BatterySpec
 from sim.sensors import (
-    NoiseSource,
     ImuSample,
     ImuSpec,
+    NoiseSource,
     PoseSample,
     PositioningSpec,
     RotorSample,
