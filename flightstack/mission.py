@@ -16,10 +16,11 @@ class MissionItem:
     kind: ItemKind
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, K_E; TAKEOFF uses only z as a height
     yaw: float = 0.0  # rad, continuous
+    tag: int = -1  # caller's label (e.g. the MAVLink mission sequence number) reported when the item is done
 
     @staticmethod
-    def waypoint(x, y, z, yaw) -> "MissionItem":
-        return MissionItem(ItemKind.WAYPOINT, (float(x), float(y), float(z)), float(yaw))
+    def waypoint(x, y, z, yaw, tag: int = -1) -> "MissionItem":
+        return MissionItem(ItemKind.WAYPOINT, (float(x), float(y), float(z)), float(yaw), tag)
 
 
 def unwrap_toward(angle: float, reference: float) -> float:

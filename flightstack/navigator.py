@@ -1,6 +1,6 @@
 """Mission progress: turns mission items into the step reference (position, yaw) that feeds the prefilter.
 
-Take-off climbs straight up by TKO_ALT; waypoints advance by (2.92)-(2.93); landing lowers the reference
+Take-off climbs straight up by MIS_TAKEOFF_ALT; waypoints advance by (2.92)-(2.93); landing lowers the reference
 at LND_SPEED until it is below the floor, and reports `landed` once the estimate has stayed near the
 take-off height, still, for LND_DETECT_T. A mission that ends without a landing holds its last waypoint.
 """
@@ -27,13 +27,15 @@ class Navigator:
     LANDED_HEIGHT = 0.05  # m above the take-off height counts as on the floor
     LANDED_SPEED = 0.1  # m/s
 
-    def __init__(self, items: list[MissionItem], home: np.ndarray, home_yaw: float):
+    def __init__(self, items: list[MissionItem], home: np.ndarray, home_yaw: float, start: np.ndarray | None = None):
+        """home: estimated take-off position (on the floor); start: where the reference is now (default home)."""
         self.items = items
-        self.home = np.asarray(home, dtype=float).copy()  # estimated take-off position (on the floor)
+        self.home = np.asarray(home, dtype=float).copy()
         self.index = 0
         self.reached = 0  # waypoints whose switching condition has held
+        self.passed: list[int] = []  # tags of items completed since the owner last emptied this list
         self.phase = Phase.TAKEOFF
-        self.target = self.home.copy()
+        self.target = (self.home if start is None else np.asarray(start, dtype=float)).copy()
         self.target_yaw = home_yaw
         self._previous: np.ndarray | None = None
         self._still_for = 0.0
@@ -57,7 +59,7 @@ class Navigator:
         item = self.items[index]
         if item.kind is ItemKind.TAKEOFF:
             self.phase = Phase.TAKEOFF
-            self.target = self.home + np.array([0.0, 0.0, item.position[2]])
+            self.target = np.array([self.target[0], self.target[1], self.home[2] + item.position[2]])
             self.target_yaw = yaw
         elif item.kind is ItemKind.WAYPOINT:
             self.phase = Phase.WAYPOINTS
@@ -79,11 +81,13 @@ class Navigator:
             self._still_for = self._still_for + dt if near and self.target[2] <= floor else 0.0
             if self._still_for >= landed_time:
                 self.phase = Phase.LANDED
+                self._complete()
             return
         item = self.items[self.index]
         if item.kind is ItemKind.TAKEOFF:
             if may_advance(position, yaw, self.target, self.target_yaw, None, radius, lam, yaw_tol):
                 self._previous = self.target.copy()
+                self._complete()
                 self._enter(self.index + 1, self.target_yaw)
             return
         if may_advance(position, yaw, self.target, self.target_yaw, self._previous, radius, lam, yaw_tol):
@@ -92,4 +96,10 @@ class Navigator:
                 return  # the last waypoint is reached by (2.92a) only: there is nothing to move on to
             self.reached += 1
             self._previous = self.target.copy()
+            self._complete()
             self._enter(self.index + 1, self.target_yaw)
+
+    def _complete(self) -> None:
+        tag = self.items[self.index].tag if self.index < len(self.items) else -1
+        if tag >= 0:
+            self.passed.append(tag)

@@ -100,6 +100,8 @@ class FlightStack:
         o = self._out
         if not self.armed:
             return ControlOutput(volts=np.zeros(4))
+        if self.navigator is None:
+            return ControlOutput(volts=np.full(4, self.params["MOT_V_IDLE"]))
         return ControlOutput(o[0:4].copy(), float(o[4]), o[5:8].copy(), o[8:11].copy(), self.memory.speed_ref.copy(),
                              self.prefilter.state.copy())
 
@@ -108,31 +110,47 @@ class FlightStack:
         return self.navigator.phase if self.navigator else None
 
     def arm(self) -> None:
+        """Motors to idle (MOT_V_IDLE) until a mission starts."""
         self.armed = True
+        self.navigator = None
         self.memory.reset()
 
     def disarm(self) -> None:
         self.armed = False
+        self.navigator = None
         self.memory.reset()
 
-    def start_mission(self, items: list[MissionItem]) -> None:
-        """Arm (if needed) and fly `items` from where the vehicle is. Needs a running estimator."""
+    def start_mission(self, items: list[MissionItem], home: np.ndarray | None = None) -> None:
+        """Arm (if needed) and fly `items` from where the vehicle is. Needs a running estimator.
+
+        home: the take-off position (for TAKEOFF heights and landing detection); default: here, when
+        starting from the ground, or the current mission's home when already flying. In the air the
+        reference continues smoothly from where it is.
+        """
         est = self.estimator.estimate
         if est is None:
             raise RuntimeError("no estimate yet: the positioning system has not been heard")
+        flying = self.armed and self.navigator is not None
+        if home is None:
+            home = self.navigator.home if flying else est.position
+        yaw = float(self.prefilter.state[0, 3]) if flying else float(est.attitude[2])
+        start = self.prefilter.state[0, :3].copy() if flying else est.position
         if not self.armed:
             self.arm()
-        self.navigator = Navigator(items, est.position, float(est.attitude[2]))
-        self.prefilter.reset(est.position, float(est.attitude[2]))
+        if not flying:
+            self.prefilter.reset(est.position, yaw)
+        self.navigator = Navigator(items, home, yaw, start)
 
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None) -> np.ndarray:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V)."""
         self._rebuild()
         ready = self.estimator.step(gyro, accel, pose_position, pose_attitude)
-        if self.armed and (self.navigator is None or self.navigator.phase is Phase.LANDED):
+        if self.armed and self.navigator is not None and self.navigator.phase is Phase.LANDED:
             self.disarm()
         if not self.armed or not ready:
             return _MOTORS_OFF
+        if self.navigator is None:
+            return np.full(4, self.params["MOT_V_IDLE"])
         p, nav, est = self.params, self.navigator, self.estimator.out
         nav.update(est[4], float(est[0, 2]), est[5], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
                    p["LND_SPEED"], p["LND_DETECT_T"])

@@ -68,6 +68,7 @@ PARAMETERS: tuple[Param, ...] = (
     _p("MDL_KOMEGA1", float, 3.02, 0.0, 100.0, "1/s", "Rotor back-EMF term k_Omega,1 (2.15).", in_flight=False),
     _p("MDL_KOMEGA2", float, 0.005, 0.0, 1.0, "1/rad", "Rotor drag term k_Omega,2 (2.15).", in_flight=False),
     _p("MDL_KU", float, 139.44, 1.0, 1000.0, "rad/(V s^2)", "Rotor voltage gain k_u (2.15).", in_flight=False),
+    _p("MOT_V_IDLE", float, 3.0, 0.0, 8.0, "V", "Motor voltage while armed on the floor before take-off (about 80 rad/s)."),
     _p("MOT_V_MAX", float, 16.8, 1.0, 60.0, "V", "Largest motor voltage (a full 4S LiPo); the measured battery voltage lowers it."),
     # --- EKF1 (2.55): attitude and gyro bias ---
     # Noise parameters are standard deviations in physical units. Table 2.9's R^(eta) corresponds to
@@ -107,9 +108,24 @@ PARAMETERS: tuple[Param, ...] = (
     _p("WPT_YAW_TOL", float, 5.0 * DEG, 0.1 * DEG, 3.2, "rad", "Delta Psi_0 of (2.93)."),
     _p("REF_TF_POS", float, 0.5, 0.01, 10.0, "s", "Prefilter time constant T_f for position (2.94)."),
     _p("REF_TF_YAW", float, 5.0, 0.01, 30.0, "s", "Prefilter time constant T_f for yaw (2.94)."),
-    _p("TKO_ALT", float, 1.0, 0.2, 3.5, "m", "Take-off climbs to this height above the floor."),
+    _p("MIS_TAKEOFF_ALT", float, 1.0, 0.2, 3.5, "m", "Take-off climbs to this height above the floor."),
     _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
     _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
+    # --- navigation and commander ---
+    _p("NAV_WP_SPACING", float, 0.4, 0.05, 3.0, "m", "Mission legs are split into waypoints this far apart: sets the cruise speed."),
+    _p("NAV_MAX_ALT", float, 3.5, 0.5, 20.0, "m", "Highest take-off or mission height above home accepted."),
+    _p("RTL_RETURN_ALT", float, 1.0, 0.2, 10.0, "m", "Return to launch flies home at least this high above it."),
+    _p("OFB_TIMEOUT", float, 0.5, 0.05, 10.0, "s", "Offboard setpoints older than this: back to hold."),
+    _p("ARM_POS_STD", float, 0.05, 0.001, 1.0, "m", "Pre-arm: largest position standard deviation of EKF2."),
+    _p("ARM_ATT_STD", float, 0.035, 1e-4, 1.0, "rad", "Pre-arm: largest attitude standard deviation of EKF1."),
+    _p("FS_GCS_ACTION", int, 1, 0, 1, "", "Ground-station link lost: 1 hold, then land; 0 ignore."),
+    _p("FS_GCS_TIMEOUT", float, 10.0, 1.0, 600.0, "s", "No ground-station HEARTBEAT for this long (simulated time) is a lost link."),
+    _p("FS_GCS_HOLD_T", float, 20.0, 0.0, 600.0, "s", "After a lost link, hold this long before landing."),
+    _p("FS_POS_ACTION", int, 1, 0, 1, "", "Positioning lost: 1 land on the estimator's dead reckoning; 0 ignore."),
+    _p("FS_POS_TIMEOUT", float, 0.5, 0.05, 10.0, "s", "No positioning sample for this long is a loss."),
+    _p("FS_BAT_ACTION", int, 1, 0, 1, "", "Battery critical: 1 land; 0 ignore."),
+    _p("BAT_LOW_V", float, 14.0, 0.0, 60.0, "V", "Pre-arm refuses below this battery voltage (3.5 V per cell)."),
+    _p("BAT_CRIT_V", float, 13.6, 0.0, 60.0, "V", "Failsafe lands below this battery voltage (3.4 V per cell)."),
 )
 
 

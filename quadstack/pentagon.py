@@ -35,7 +35,7 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     rec = FlightRecord()
     rec.true_gyro_bias = vehicle.world.gyro_bias.copy()
     rec.true_accel_bias = vehicle.world.accel_bias.copy()
-    takeoff_height = vehicle.stack.params["TKO_ALT"]
+    takeoff_height = vehicle.stack.params["MIS_TAKEOFF_ALT"]
     start_xy = tuple(vehicle.world.state[0:2])
     items = pentagon.items(start_xy, takeoff_height)
     legs = pentagon.waypoint_legs(start_xy, takeoff_height)
@@ -43,19 +43,19 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     max_steps = int(TIMEOUT_S * 1e9 / CONTROL_PERIOD_NS)
     after_steps = int(AFTER_LANDING_S * 1e9 / CONTROL_PERIOD_NS)
     wall = time.perf_counter()
-    landed_at = None
+    landed_at, nav = None, None
     for k in range(max_steps):
         if k == settle_steps:
             vehicle.stack.start_mission(items)
+            nav = vehicle.stack.navigator
         vehicle.step()
         if record:
             rec.sample(vehicle)
-        if landed_at is None and vehicle.stack.phase is Phase.LANDED:
+        if landed_at is None and nav is not None and nav.phase is Phase.LANDED:
             landed_at = k
         if landed_at is not None and k - landed_at >= after_steps:
             break
     wall = time.perf_counter() - wall
-    nav = vehicle.stack.navigator
     return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall)
 
 

@@ -1,0 +1,353 @@
+"""The commander: flight modes, arming and its pre-arm checks, and the failsafes. Pure logic on
+simulation time (integer ns), so that a sped-up or paused simulation does not trip a timeout.
+
+Every request returns a `Verdict` (accepted, reason) that the MAVLink layer turns into a COMMAND_ACK and,
+for refusals, a STATUSTEXT. Events (mode changes, failsafes) are queued as `Notice`s for STATUSTEXT.
+
+Modes: HOLD (stay where the reference is), TAKEOFF (climb, then HOLD), MISSION, LAND (then disarm),
+RTL (back over home at the present height, then LAND), OFFBOARD (external position/velocity setpoints;
+back to HOLD when they stop).
+"""
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from flightstack.mission import ItemKind, MissionItem, unwrap_toward
+from flightstack.navigator import Phase
+from flightstack.onboard import FlightStack
+
+
+class Mode(Enum):
+    HOLD = "HOLD"
+    TAKEOFF = "TAKEOFF"
+    MISSION = "MISSION"
+    LAND = "LAND"
+    RTL = "RTL"
+    OFFBOARD = "OFFBOARD"
+
+
+class LandedState(Enum):
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True)
+class Verdict:
+    accepted: bool
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Notice:
+    severity: int  # MAV_SEVERITY: 2 critical, 4 warning, 6 info
+    text: str
+
+
+ACCEPTED = Verdict(True)
+NS = 1_000_000_000
+
+
+class Commander:
+    """Owns the mode and arming state of one vehicle's FlightStack."""
+
+    def __init__(self, stack: FlightStack):
+        self.stack = stack
+        self.mode = Mode.HOLD
+        self.mission: list[MissionItem] = []  # current mission, in K_E, tags = MAVLink sequence numbers
+        self.mission_start = 0  # first mission item to fly
+        self.notices: list[Notice] = []
+        self.reached: list[int] = []  # mission sequence numbers completed since last emptied
+        self.home: np.ndarray | None = None
+        self.home_yaw = 0.0
+        self.failsafe: str | None = None
+        self._last_gcs_ns: int | None = None
+        self._last_pose_ns: int | None = None
+        self._offboard_ns: int | None = None
+        self._offboard_velocity = np.zeros(3)
+        self._hold_since_link_loss_ns: int | None = None
+        self.now_ns = 0
+
+    # ----- state the MAVLink layer reports -----
+    @property
+    def armed(self) -> bool:
+        return self.stack.armed
+
+    @property
+    def landed_state(self) -> LandedState:
+        nav = self.stack.navigator
+        if not self.armed or nav is None or nav.phase is Phase.LANDED:
+            return LandedState.ON_GROUND
+        if nav.phase is Phase.TAKEOFF:
+            return LandedState.TAKEOFF
+        if nav.phase is Phase.LANDING:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def _param(self, name: str) -> float:
+        return self.stack.params[name]
+
+    def _notify(self, severity: int, text: str) -> None:
+        self.notices.append(Notice(severity, text))
+
+    def _set_mode(self, mode: Mode) -> None:
+        if mode is not self.mode:
+            self.mode = mode
+            self._notify(6, f"mode {mode.value}")
+
+    # ----- inputs -----
+    def gcs_heartbeat(self, now_ns: int) -> None:
+        self._last_gcs_ns = now_ns
+
+    def pose_received(self, now_ns: int) -> None:
+        self._last_pose_ns = now_ns
+
+    # ----- pre-arm checks -----
+    def prearm_failure(self) -> str | None:
+        """Why arming is refused now, or None."""
+        est, st = self.stack.estimate, self.stack.estimator.state
+        if est is None or st is None:
+            return "estimator not running: no positioning received"
+        if self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
+            return "positioning lost"
+        pos_std = float(np.sqrt(np.max(np.diag(st.p2)[6:9])))
+        att_std = float(np.sqrt(np.max(np.diag(st.p1)[0:3])))
+        if pos_std > self._param("ARM_POS_STD") or att_std > self._param("ARM_ATT_STD"):
+            return f"estimator not converged (position std {pos_std:.3f} m, attitude std {math.degrees(att_std):.2f} deg)"
+        b = self.stack.battery_voltage
+        if b is not None and b < self._param("BAT_LOW_V"):
+            return f"battery low ({b:.2f} V)"
+        return None
+
+    def _pose_age_s(self) -> float:
+        return math.inf if self._last_pose_ns is None else (self.now_ns - self._last_pose_ns) / NS
+
+    # ----- requests -----
+    def arm(self) -> Verdict:
+        if self.armed:
+            return ACCEPTED
+        why = self.prearm_failure()
+        if why:
+            self._notify(4, f"arming refused: {why}")
+            return Verdict(False, why)
+        est = self.stack.estimate
+        self.home, self.home_yaw = est.position.copy(), float(est.attitude[2])
+        self.stack.arm()  # idling on the floor until a take-off or a mission
+        self.failsafe = None
+        self._set_mode(Mode.HOLD)
+        self._notify(6, "armed")
+        return ACCEPTED
+
+    def disarm(self, force: bool = False) -> Verdict:
+        if not self.armed:
+            return ACCEPTED
+        if self.landed_state is not LandedState.ON_GROUND and not force:
+            self._notify(4, "disarm refused: in the air")
+            return Verdict(False, "in the air")
+        self.stack.disarm()
+        self._notify(6, "disarmed")
+        return ACCEPTED
+
+    def takeoff(self, height: float | None = None) -> Verdict:
+        """Climb by `height` (m above home; default MIS_TAKEOFF_ALT), then HOLD."""
+        if not self.armed:
+            v = self.arm()
+            if not v.accepted:
+                return v
+        h = self._param("MIS_TAKEOFF_ALT") if height is None or not math.isfinite(height) else height
+        if not 0.2 <= h <= self._param("NAV_MAX_ALT"):
+            return Verdict(False, f"take-off height {h:.2f} m outside [0.2, {self._param('NAV_MAX_ALT')}]")
+        self.stack.start_mission([MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), 0.0)], home=self.home)
+        self._set_mode(Mode.TAKEOFF)
+        return ACCEPTED
+
+    def land(self) -> Verdict:
+        if not self.armed or self.landed_state is LandedState.ON_GROUND:
+            return Verdict(False, "not flying")
+        here = self.stack.prefilter.state[0, :3]
+        self.stack.start_mission([MissionItem(ItemKind.LAND, tuple(here), 0.0)])
+        self._set_mode(Mode.LAND)
+        return ACCEPTED
+
+    def hold(self) -> Verdict:
+        if self.armed and self.landed_state is not LandedState.ON_GROUND:
+            self.stack.start_mission([])
+        self._set_mode(Mode.HOLD)
+        return ACCEPTED
+
+    def return_to_launch(self) -> Verdict:
+        if not self.armed or self.home is None:
+            return Verdict(False, "not armed")
+        ref = self.stack.prefilter.state[0, :3]
+        yaw = float(self.stack.prefilter.state[0, 3])
+        over_home = (self.home[0], self.home[1], max(ref[2], self.home[2] + self._param("RTL_RETURN_ALT")))
+        items = [MissionItem.waypoint(ref[0], ref[1], over_home[2], yaw), MissionItem.waypoint(*over_home, yaw),
+                 MissionItem(ItemKind.LAND, over_home, yaw)]
+        self.stack.start_mission(items)
+        self._set_mode(Mode.RTL)
+        return ACCEPTED
+
+    def reposition(self, position, yaw: float | None) -> Verdict:
+        """Fly to a point (K_E) and hold there (DO_REPOSITION)."""
+        if not self.armed or self.landed_state is LandedState.ON_GROUND:
+            return Verdict(False, "not flying")
+        ref_yaw = float(self.stack.prefilter.state[0, 3])
+        target_yaw = ref_yaw if yaw is None else unwrap_toward(yaw, ref_yaw)
+        self.stack.start_mission(self._leg(self.stack.prefilter.state[0, :3], np.asarray(position, float), target_yaw))
+        self._set_mode(Mode.HOLD)
+        return ACCEPTED
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """A new mission (already in K_E). Flying it restarts at the first item."""
+        self.mission = list(items)
+        self.mission_start = 0
+
+    def start_mission(self, first: int | None = None) -> Verdict:
+        if not self.mission:
+            return Verdict(False, "no mission")
+        if first is not None:
+            if not 0 <= first < len(self.mission):
+                return Verdict(False, f"no mission item {first}")
+            self.mission_start = first
+        if not self.armed:
+            v = self.arm()
+            if not v.accepted:
+                return v
+        items = self._flight_plan(self.mission[self.mission_start:])
+        self.stack.start_mission(items, home=self.home)
+        self._set_mode(Mode.MISSION)
+        return ACCEPTED
+
+    def offboard_setpoint(self, position=None, velocity=None, yaw: float | None = None) -> Verdict:
+        """A SET_POSITION_TARGET_LOCAL_NED setpoint (already in K_E). Enters OFFBOARD on the first one while
+        flying; while the setpoints keep coming (within OFB_TIMEOUT) the reference follows them."""
+        if not self.armed or self.landed_state is LandedState.ON_GROUND:
+            return Verdict(False, "not flying")
+        nav = self.stack.navigator
+        if self.mode is not Mode.OFFBOARD:
+            self.stack.start_mission([])
+            nav = self.stack.navigator
+            self._set_mode(Mode.OFFBOARD)
+        if position is not None:
+            nav.target = np.asarray(position, dtype=float).copy()
+        self._offboard_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
+        if yaw is not None:
+            nav.target_yaw = unwrap_toward(yaw, nav.target_yaw)
+        self._offboard_ns = self.now_ns
+        return ACCEPTED
+
+    def set_mode(self, mode: Mode) -> Verdict:
+        return {
+            Mode.HOLD: self.hold,
+            Mode.TAKEOFF: self.takeoff,
+            Mode.MISSION: self.start_mission,
+            Mode.LAND: self.land,
+            Mode.RTL: self.return_to_launch,
+            Mode.OFFBOARD: lambda: Verdict(False, "OFFBOARD starts with a setpoint stream"),
+        }[mode]()
+
+    # ----- the mission as the navigator flies it -----
+    def _leg(self, start, end, yaw: float, tag: int = -1) -> list[MissionItem]:
+        """Waypoints at most NAV_WP_SPACING apart from start to end (the last one tagged): the thesis's
+        stepping with lambda = 3/4 then keeps the motion continuous, at a speed set by the spacing."""
+        spacing = self._param("NAV_WP_SPACING")
+        n = max(1, math.ceil(float(np.linalg.norm(end - start)) / spacing))
+        items = [MissionItem.waypoint(*(start + (end - start) * k / n), yaw) for k in range(1, n)]
+        items.append(MissionItem.waypoint(*end, yaw, tag))
+        return items
+
+    def _flight_plan(self, mission: list[MissionItem]) -> list[MissionItem]:
+        """Mission items to navigator items: a take-off first when on the floor, each leg split into
+        waypoints, a turn on the spot before each leg when the waypoint leaves the yaw free (NaN)."""
+        out: list[MissionItem] = []
+        ref = self.stack.prefilter.state[0, :3].copy()
+        yaw = float(self.stack.prefilter.state[0, 3])
+        if self.landed_state is LandedState.ON_GROUND:
+            h = self._param("MIS_TAKEOFF_ALT")
+            if mission and mission[0].kind is ItemKind.TAKEOFF:
+                h = mission[0].position[2]
+            out.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), yaw, mission[0].tag if mission and mission[0].kind is ItemKind.TAKEOFF else -1))
+            ref = np.array([ref[0], ref[1], self.home[2] + h])
+        for item in mission:
+            if item.kind is ItemKind.TAKEOFF:
+                continue
+            if item.kind is ItemKind.LAND:
+                target = np.array(item.position, dtype=float)
+                target[2] = ref[2]
+                out += self._leg(ref, target, yaw)
+                out.append(MissionItem(ItemKind.LAND, tuple(target), yaw, item.tag))
+                break
+            end = np.array(item.position, dtype=float)
+            heading = yaw
+            if float(np.linalg.norm((end - ref)[:2])) > 0.05:
+                heading = unwrap_toward(math.atan2(end[1] - ref[1], end[0] - ref[0]), yaw)
+            if math.isnan(item.yaw):
+                out.append(MissionItem.waypoint(*ref, heading))  # face the leg, then fly it
+                out += self._leg(ref, end, heading, item.tag)
+                yaw = heading
+            else:
+                yaw = unwrap_toward(item.yaw, yaw)
+                out += self._leg(ref, end, yaw, item.tag)
+            ref = end
+        return out
+
+    # ----- per step -----
+    def update(self, now_ns: int) -> None:
+        """Called every control period after the flight stack's step."""
+        self.now_ns = now_ns
+        nav = self.stack.navigator
+        if nav is not None and nav.passed:
+            self.reached += nav.passed
+            nav.passed.clear()
+        if not self.armed:
+            if self.mode is not Mode.HOLD:
+                self._set_mode(Mode.HOLD)
+            return
+        if nav is not None and nav.phase is Phase.HOLD and self.mode in (Mode.TAKEOFF, Mode.MISSION):
+            self._set_mode(Mode.HOLD)
+        if self.mode is Mode.OFFBOARD:
+            self._offboard_step()
+        self._check_failsafes()
+
+    def _offboard_step(self) -> None:
+        age = (self.now_ns - (self._offboard_ns or 0)) / NS
+        if age > self._param("OFB_TIMEOUT"):
+            self._notify(4, f"offboard setpoints stopped for {age:.1f} s: hold")
+            self.hold()
+            return
+        nav = self.stack.navigator
+        nav.target = nav.target + self._offboard_velocity * self.stack.dt
+
+    def _check_failsafes(self) -> None:
+        if self.landed_state is LandedState.ON_GROUND:
+            return
+        if self.mode is Mode.LAND:
+            return
+        if self._param("FS_POS_ACTION") > 0 and self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
+            self._trigger("positioning lost: landing on dead reckoning", Mode.LAND)
+            return
+        b = self.stack.battery_voltage
+        if self._param("FS_BAT_ACTION") > 0 and b is not None and b < self._param("BAT_CRIT_V"):
+            self._trigger(f"battery critical ({b:.2f} V): landing", Mode.LAND)
+            return
+        timeout = self._param("FS_GCS_TIMEOUT")
+        if self._param("FS_GCS_ACTION") > 0 and self._last_gcs_ns is not None and timeout > 0:
+            silent = (self.now_ns - self._last_gcs_ns) / NS
+            if silent > timeout + self._param("FS_GCS_HOLD_T"):
+                self._trigger(f"ground station lost for {silent:.0f} s: landing", Mode.LAND)
+            elif silent > timeout and self.failsafe is None:
+                self.failsafe = "gcs"
+                self._notify(2, f"ground station lost for {silent:.0f} s: hold")
+                self.hold()
+            elif silent <= timeout and self.failsafe == "gcs":
+                self.failsafe = None
+                self._notify(6, "ground station back")
+
+    def _trigger(self, text: str, mode: Mode) -> None:
+        self.failsafe = text
+        self._notify(2, text)
+        self.land() if mode is Mode.LAND else self.hold()
