@@ -50,6 +50,10 @@ class Notice:
 
 ACCEPTED = Verdict(True)
 NS = 1_000_000_000
+#: Cruise speed per waypoint spacing of the (2.92) stepping with lambda = 3/4 and T_f = 0.5 s, measured on a
+#: 4 m leg: 0.86 1/s for spacings of 0.2-0.8 m; above 0.7 m/s the position loop saturates (0.76 m/s at 1.2 m).
+SPEED_PER_SPACING = 0.86
+MAX_CRUISE_SPEED = 0.7  # m/s
 
 
 class Commander:
@@ -60,6 +64,7 @@ class Commander:
         self.mode = Mode.HOLD
         self.mission: list[MissionItem] = []  # current mission, in K_E, tags = MAVLink sequence numbers
         self.mission_start = 0  # first mission item to fly
+        self.mission_finished = False  # the mission's last item has been flown
         self.notices: list[Notice] = []
         self.reached: list[int] = []  # mission sequence numbers completed since last emptied
         self.home: np.ndarray | None = None
@@ -205,6 +210,7 @@ class Commander:
         """A new mission (already in K_E). Flying it restarts at the first item."""
         self.mission = list(items)
         self.mission_start = 0
+        self.mission_finished = False
 
     def start_mission(self, first: int | None = None) -> Verdict:
         if not self.mission:
@@ -219,6 +225,7 @@ class Commander:
                 return v
         items = self._flight_plan(self.mission[self.mission_start:])
         self.stack.start_mission(items, home=self.home)
+        self.mission_finished = False
         self._set_mode(Mode.MISSION)
         return ACCEPTED
 
@@ -251,13 +258,17 @@ class Commander:
         }[mode]()
 
     # ----- the mission as the navigator flies it -----
-    def _leg(self, start, end, yaw: float, tag: int = -1) -> list[MissionItem]:
-        """Waypoints at most NAV_WP_SPACING apart from start to end (the last one tagged): the thesis's
-        stepping with lambda = 3/4 then keeps the motion continuous, at a speed set by the spacing."""
+    def _leg(self, start, end, yaw: float, tag: int = -1, speed: float = math.nan,
+             radius: float = math.nan) -> list[MissionItem]:
+        """Waypoints from start to end (the last one tagged), NAV_WP_SPACING apart or speed / 0.86 1/s apart
+        for a leg with a speed: the thesis's stepping with lambda = 3/4 then keeps the motion continuous, at
+        a speed set by the spacing (SPEED_PER_SPACING)."""
         spacing = self._param("NAV_WP_SPACING")
+        if math.isfinite(speed) and speed > 0:
+            spacing = min(speed, MAX_CRUISE_SPEED) / SPEED_PER_SPACING
         n = max(1, math.ceil(float(np.linalg.norm(end - start)) / spacing))
         items = [MissionItem.waypoint(*(start + (end - start) * k / n), yaw) for k in range(1, n)]
-        items.append(MissionItem.waypoint(*end, yaw, tag))
+        items.append(MissionItem.waypoint(*end, yaw, tag, radius=radius))
         return items
 
     def _flight_plan(self, mission: list[MissionItem]) -> list[MissionItem]:
@@ -287,11 +298,11 @@ class Commander:
                 heading = unwrap_toward(math.atan2(end[1] - ref[1], end[0] - ref[0]), yaw)
             if math.isnan(item.yaw):
                 out.append(MissionItem.waypoint(*ref, heading))  # face the leg, then fly it
-                out += self._leg(ref, end, heading, item.tag)
+                out += self._leg(ref, end, heading, item.tag, item.speed, item.radius)
                 yaw = heading
             else:
                 yaw = unwrap_toward(item.yaw, yaw)
-                out += self._leg(ref, end, yaw, item.tag)
+                out += self._leg(ref, end, yaw, item.tag, item.speed, item.radius)
             ref = end
         return out
 
@@ -307,7 +318,10 @@ class Commander:
             if self.mode is not Mode.HOLD:
                 self._set_mode(Mode.HOLD)
             return
-        if nav is not None and nav.phase is Phase.HOLD and self.mode in (Mode.TAKEOFF, Mode.MISSION):
+        if nav is not None and nav.phase in (Phase.HOLD, Phase.LANDED) and self.mode in (Mode.TAKEOFF, Mode.MISSION):
+            if self.mode is Mode.MISSION:
+                self.mission_finished = True
+                self._notify(6, "mission complete")
             self._set_mode(Mode.HOLD)
         if self.mode is Mode.OFFBOARD:
             self._offboard_step()

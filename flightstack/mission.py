@@ -17,10 +17,13 @@ class MissionItem:
     position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # m, K_E; TAKEOFF uses only z as a height
     yaw: float = 0.0  # rad, continuous
     tag: int = -1  # caller's label (e.g. the MAVLink mission sequence number) reported when the item is done
+    speed: float = math.nan  # m/s to fly the leg to this item; NaN: the default (NAV_WP_SPACING)
+    radius: float = math.nan  # m: reached only within this distance, by (2.92a) alone; NaN: (2.92a) or (2.92b)
 
     @staticmethod
-    def waypoint(x, y, z, yaw, tag: int = -1) -> "MissionItem":
-        return MissionItem(ItemKind.WAYPOINT, (float(x), float(y), float(z)), float(yaw), tag)
+    def waypoint(x, y, z, yaw, tag: int = -1, speed: float = math.nan, radius: float = math.nan) -> "MissionItem":
+        return MissionItem(ItemKind.WAYPOINT, (float(x), float(y), float(z)), float(yaw), tag, float(speed),
+                           float(radius))
 
 
 def unwrap_toward(angle: float, reference: float) -> float:

@@ -5,6 +5,7 @@ at LND_SPEED until it is below the floor, and reports `landed` once the estimate
 take-off height, still, for LND_DETECT_T. A mission that ends without a landing holds its last waypoint.
 """
 
+import math
 from enum import Enum
 
 import numpy as np
@@ -90,6 +91,8 @@ class Navigator:
                 self._complete()
                 self._enter(self.index + 1, self.target_yaw)
             return
+        if math.isfinite(item.radius):  # a waypoint that must be visited: (2.92a) with its own radius only
+            radius, lam = item.radius, 0.0
         if may_advance(position, yaw, self.target, self.target_yaw, self._previous, radius, lam, yaw_tol):
             is_last = self.index + 1 >= len(self.items) or self.items[self.index + 1].kind is not ItemKind.WAYPOINT
             if is_last and not may_advance(position, yaw, self.target, self.target_yaw, None, radius, 0.0, yaw_tol):

@@ -62,6 +62,8 @@ class FlightStack:
         self.armed = False
         self._out = np.zeros(11)
         self._target = np.zeros(4)
+        self.last_gyro: np.ndarray | None = None  # last IMU sample, K_s
+        self.last_accel: np.ndarray | None = None
         self.battery_voltage: float | None = None  # V, last power-module reading
         self.battery_current: float | None = None  # A
         self._config_version = -1
@@ -144,6 +146,7 @@ class FlightStack:
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None) -> np.ndarray:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V)."""
         self._rebuild()
+        self.last_gyro, self.last_accel = gyro, accel
         ready = self.estimator.step(gyro, accel, pose_position, pose_attitude)
         if self.armed and self.navigator is not None and self.navigator.phase is Phase.LANDED:
             self.disarm()

@@ -111,6 +111,7 @@ PARAMETERS: tuple[Param, ...] = (
     _p("MIS_TAKEOFF_ALT", float, 1.0, 0.2, 3.5, "m", "Take-off climbs to this height above the floor."),
     _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
     _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
+    _p("POS_SOURCE", int, 0, 0, 1, "", "Pose source of the EKFs: 0 the built-in positioning system, 1 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP over MAVLink."),
     # --- navigation and commander ---
     _p("NAV_WP_SPACING", float, 0.4, 0.05, 3.0, "m", "Mission legs are split into waypoints this far apart: sets the cruise speed."),
     _p("NAV_MAX_ALT", float, 3.5, 0.5, 20.0, "m", "Highest take-off or mission height above home accepted."),

@@ -46,6 +46,12 @@ def _bench(args) -> int:
     return 0
 
 
+def _sitl(args) -> int:
+    from quadstack.sitl import main as sitl_main
+
+    return sitl_main(args)
+
+
 def _params(args) -> int:
     registry = ParamRegistry()
     rows = []
@@ -76,6 +82,17 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
     bench.add_argument("--seed", type=int, default=1)
     bench.set_defaults(run=_bench)
+
+    sitl = sub.add_parser("sitl", help="run simulated vehicles that speak MAVLink 2 over UDP")
+    sitl.add_argument("--vehicles", type=int, default=1, help="vehicles, system ids 1..N (default 1)")
+    sitl.add_argument("--speed", type=float, default=1.0, help="times real time; 0 = as fast as possible")
+    sitl.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+                      help="where to send (repeatable; default udp:127.0.0.1:14550)")
+    sitl.add_argument("--seed", type=int, default=1)
+    sitl.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
+    sitl.add_argument("--data-dir", default="var", help="parameter files go to DATA_DIR/params (default ./var)")
+    sitl.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
+    sitl.set_defaults(run=_sitl)
 
     params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")
     params.set_defaults(run=_params)

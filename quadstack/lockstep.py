@@ -22,16 +22,27 @@ class LockstepVehicle:
         self.stack = FlightStack(registry)
         self.batch: SensorBatch = self.world.advance(np.zeros(4), CONTROL_PERIOD_NS)
         self.volts = np.zeros(4)
+        self.last_pose_ns: int | None = None  # time of the last pose the flight stack was given
 
     @property
     def time_ns(self) -> int:
         return self.world.time_ns
 
-    def step(self) -> None:
+    def step(self, use_external: bool = False, external_pose=None) -> None:
+        """One control period. With use_external, the simulated positioning system is replaced by
+        external_pose (time_ns, position, attitude in K_E: the latest pose that arrived over MAVLink, or
+        None before the first); each external pose is fed once."""
         b = self.batch
         gyro = b.imu[-1].gyro if len(b.imu) == 1 else np.mean([s.gyro for s in b.imu], axis=0)
         accel = b.imu[-1].accel if len(b.imu) == 1 else np.mean([s.accel for s in b.imu], axis=0)
-        pose = b.pose[-1] if b.pose else None
+        if not use_external:
+            pose = b.pose[-1] if b.pose else None
+        elif external_pose is not None and (self.last_pose_ns is None or external_pose.time_ns > self.last_pose_ns):
+            pose = external_pose
+        else:
+            pose = None
+        if pose is not None:
+            self.last_pose_ns = pose.time_ns
         if b.power:
             self.stack.power_sample(b.power[-1].voltage, b.power[-1].current)
         self.volts = self.stack.step(

@@ -163,6 +163,8 @@ class StateEstimator:
 
     def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray) -> None:
         self.config = config
+        self.mount_rot = np.asarray(mount_rot, dtype=float)  # A_s
+        self.mount_pos = np.asarray(mount_pos, dtype=float)  # p_s, m
         self._packed = np.concatenate([np.array(config, dtype=float), np.ravel(mount_rot), np.ravel(mount_pos)])
 
     @property

@@ -187,7 +187,8 @@ class MissionProtocol:
     def mission_current_msg(self):
         """MISSION_CURRENT for the telemetry stream."""
         if not self.items:
-            return self.mav.mission_current_encode(0, NO_MISSION_TOTAL, mavlink.MISSION_STATE_NO_MISSION, self.mission_mode)
+            state = mavlink.MISSION_STATE_NO_MISSION
+            return self.mav.mission_current_encode(0, NO_MISSION_TOTAL, state, self.mission_mode)
         return self.mav.mission_current_encode(self.current, len(self.items), self.execution_state, self.mission_mode)
 
     # --- message handlers ---

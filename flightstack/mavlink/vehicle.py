@@ -1,0 +1,635 @@
+"""The vehicle's MAVLink 2 endpoint: one system id, component 1 (the autopilot), common dialect.
+
+It is pure of sockets: `receive(bytes, address)` takes datagrams, `tick(now_ns)` runs once per control
+period on simulation time, and `outbox` collects the datagrams to send (to every known peer). The UDP
+socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see flightstack/mavlink/modes.py
+and the README's MAVLink section for why), bytewise parameter encoding, MISSION_INT, COMMAND_INT.
+
+All frame conversions between K_E (ENU, FLU bodies) and MAVLink's NED / FRD happen through frames.ned.
+"""
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from flightstack.commander import MAX_CRUISE_SPEED, SPEED_PER_SPACING, Commander, LandedState, Mode, Verdict
+from flightstack.mavlink import modes
+from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
+from flightstack.mavlink.params_protocol import ParamProtocol
+from flightstack.mission import ItemKind, MissionItem
+from frames.ned import (
+    GeoOrigin,
+    enu_to_ned,
+    euler_enu_to_ned,
+    euler_ned_to_enu,
+    flu_to_frd,
+    ned_to_enu,
+    quat_enu_to_ned,
+)
+from frames.rotations import euler_from_quat, quat_from_euler
+
+NS = 1_000_000_000
+M = mavlink
+
+CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+                | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+SOFTWARE_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 255  # 0.1.0, release (PX4's encoding)
+
+#: Default telemetry, message id -> rate (Hz); SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM change them.
+DEFAULT_RATES_HZ = {
+    M.MAVLINK_MSG_ID_HEARTBEAT: 1.0,
+    M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 20.0,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 10.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 10.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: 2.0,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0,
+    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
+    M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 0.2,
+    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 4.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 10.0,
+    M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: 1.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
+    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+}
+
+#: REQUEST_DATA_STREAM's legacy groups (as ArduPilot maps them).
+STREAM_GROUPS = {
+    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_HIGHRES_IMU,),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                        M.MAVLINK_MSG_ID_MISSION_CURRENT, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE),
+    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS),
+}
+
+FORCE_MAGIC = 21196  # ARM_DISARM param2 that forces (PX4, MAVSDK's kill)
+SENSOR_BITS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_GPS
+               | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
+               | M.MAV_SYS_STATUS_PREARM_CHECK)
+FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 9
+
+
+@dataclass
+class ExternalPose:
+    """A pose from VISION_POSITION_ESTIMATE or ATT_POS_MOCAP, converted to K_E."""
+
+    time_ns: int
+    position: np.ndarray  # m, ENU
+    attitude: np.ndarray  # roll, pitch, yaw (rad), FLU in ENU
+
+
+class VehicleEndpoint:
+    def __init__(self, system_id: int, commander: Commander, origin: GeoOrigin = GeoOrigin(),
+                 on_param_change: Callable[[str, float], None] = lambda name, value: None):
+        self.system_id = system_id
+        self.commander = commander
+        self.stack = commander.stack
+        self.origin = origin
+        self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
+        self.mav.robust_parsing = True
+        self.outbox: list[bytes] = []
+        self.peers: set = set()
+        self.external_pose: ExternalPose | None = None
+        self.now_ns = 0
+        self.received = 0
+        self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
+                                    lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
+        self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
+        self.missions.accepts = self._mission_item_result
+        self._intervals_ns = {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
+        self._next_ns = {mid: 0 for mid in self._intervals_ns}
+        self._builders = {
+            M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            M.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
+            M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position,
+            M.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw,
+            M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            M.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: self._gps_global_origin,
+            M.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
+            M.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            M.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
+            M.MAVLINK_MSG_ID_ESTIMATOR_STATUS: self._estimator_status,
+            M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
+            M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+        }
+
+    # ----- wire -----
+    def _send(self, msg, target_system: int = 0, target_component: int = 0) -> None:
+        self.outbox.append(msg.pack(self.mav))
+
+    def receive(self, data: bytes, address=None) -> None:
+        """One datagram from `address`; every message in it is handled."""
+        if address is not None:
+            self.peers.add(address)
+        for msg in self.mav.parse_buffer(data) or []:
+            self.received += 1
+            self._handle(msg)
+
+    def statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT, split into 50-character chunks with a shared id when longer (MAVLink 2)."""
+        raw = text.encode("ascii", errors="replace")
+        chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
+        ident = (self.now_ns // 1000) % 65535 + 1 if len(chunks) > 1 else 0
+        for k, chunk in enumerate(chunks):
+            self._send(self.mav.statustext_encode(severity, chunk, ident, k))
+
+    # ----- per control period -----
+    def tick(self, now_ns: int) -> None:
+        self.now_ns = now_ns
+        c = self.commander
+        for notice in c.notices:
+            self.statustext(notice.severity, notice.text)
+        c.notices.clear()
+        for seq in c.reached:
+            self.missions.item_reached(seq)
+            self.missions.set_current(min(seq + 1, max(len(self.missions.items) - 1, 0)))
+            self._send(self._mission_current())
+        c.reached.clear()
+        self.missions.tick(now_ns)
+        for mid, interval in self._intervals_ns.items():
+            if interval > 0 and now_ns >= self._next_ns[mid]:
+                self._next_ns[mid] = max(self._next_ns[mid] + interval, now_ns)
+                msg = self._builders[mid]()
+                if msg is not None:
+                    self._send(msg)
+
+    # ----- incoming -----
+    def _handle(self, msg) -> None:
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            return
+        if self.params.handle(msg) or self.missions.handle(msg, self.now_ns):
+            return
+        handler = getattr(self, "_on_" + kind.lower(), None)
+        if handler is not None:
+            handler(msg)
+
+    def _for_us(self, msg) -> bool:
+        return msg.target_system in (0, self.system_id) and msg.target_component in (0, M.MAV_COMP_ID_AUTOPILOT1)
+
+    def _on_heartbeat(self, msg) -> None:
+        if msg.type == M.MAV_TYPE_GCS:
+            self.commander.gcs_heartbeat(self.now_ns)
+
+    def _on_ping(self, msg) -> None:
+        if msg.target_system == 0 and msg.target_component == 0:
+            self._send(self.mav.ping_encode(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_timesync(self, msg) -> None:
+        if msg.tc1 == 0:
+            self._send(self.mav.timesync_encode(self.now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()))
+
+    def _on_file_transfer_protocol(self, msg) -> None:
+        """No MAVLink FTP here: NAK every request, so MAVProxy falls back to PARAM_REQUEST_LIST at once."""
+        if msg.target_system not in (0, self.system_id):
+            return
+        request = bytes(msg.payload)
+        reply = bytearray(251)
+        reply[0:3] = request[0:3]  # seq, session
+        reply[3] = FTP_NAK
+        reply[4] = 1  # size of data
+        reply[5] = request[3]  # the refused opcode
+        reply[12] = FTP_ERR_UNKNOWN_COMMAND
+        self._send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
+
+    def _on_request_data_stream(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        groups = STREAM_GROUPS.values() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL else [
+            STREAM_GROUPS.get(msg.req_stream_id, ())]
+        for group in groups:
+            for mid in group:
+                rate = msg.req_message_rate if msg.start_stop else 0
+                self._intervals_ns[mid] = int(NS / rate) if rate > 0 else 0
+
+    def _on_set_position_target_local_ned(self, msg) -> None:
+        if not self._for_us(msg):
+            return
+        mask = msg.type_mask
+        ignore_pos = mask & 0b111 == 0b111
+        ignore_vel = mask & 0b111000 == 0b111000
+        ignore_yaw = bool(mask & M.POSITION_TARGET_TYPEMASK_YAW_IGNORE)
+        position = velocity = None
+        if msg.coordinate_frame not in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED):
+            self.statustext(4, f"offboard: frame {msg.coordinate_frame} unsupported (LOCAL_NED only)")
+            return
+        if not ignore_pos:
+            position = ned_to_enu([msg.x, msg.y, msg.z]) + self._home_enu()
+            if msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
+                position = ned_to_enu([msg.x, msg.y, msg.z]) + self.stack.prefilter.state[0, :3]
+        if not ignore_vel:
+            velocity = ned_to_enu([msg.vx, msg.vy, msg.vz])
+        yaw = None if ignore_yaw else euler_ned_to_enu(0.0, 0.0, msg.yaw)[2]
+        verdict = self.commander.offboard_setpoint(position, velocity, yaw)
+        if not verdict.accepted:
+            self.statustext(4, f"offboard setpoint refused: {verdict.reason}")
+
+    def _on_vision_position_estimate(self, msg) -> None:
+        roll, pitch, yaw = euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw)
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]) + self._origin_offset(), (roll, pitch, yaw))
+
+    def _on_att_pos_mocap(self, msg) -> None:
+        roll, pitch, yaw = euler_ned_to_enu(*euler_from_quat(np.array(msg.q, dtype=float)))
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]) + self._origin_offset(), (roll, pitch, yaw))
+
+    def _external(self, position, attitude) -> None:
+        self.external_pose = ExternalPose(self.now_ns, np.asarray(position, float), np.asarray(attitude, float))
+
+    @staticmethod
+    def _origin_offset() -> np.ndarray:
+        """External poses and LOCAL_POSITION_NED share K_E's origin (the room's floor centre)."""
+        return np.zeros(3)
+
+    # ----- commands -----
+    def _on_command_long(self, msg) -> None:
+        if self._for_us(msg):
+            self._command(msg, (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7),
+                          M.MAV_FRAME_GLOBAL)
+
+    def _on_command_int(self, msg) -> None:
+        if self._for_us(msg):
+            x, y = msg.x, msg.y
+            if msg.frame in (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                             M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+                x, y = x / 1e7, y / 1e7
+            self._command(msg, (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z), msg.frame)
+
+    def _ack(self, msg, result: int, text: str = "") -> None:
+        self._send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        if text:
+            self.statustext(4 if result != M.MAV_RESULT_ACCEPTED else 6, text)
+
+    def _verdict(self, msg, verdict: Verdict, what: str) -> None:
+        if verdict.accepted:
+            self._ack(msg, M.MAV_RESULT_ACCEPTED)
+        else:
+            self._ack(msg, M.MAV_RESULT_DENIED, f"{what} denied: {verdict.reason}")
+
+    def _command(self, msg, p, frame: int) -> None:
+        cmd, c = msg.command, self.commander
+        if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if p[0] >= 0.5:
+                self._verdict(msg, c.arm(), "arming")
+            else:
+                self._verdict(msg, c.disarm(force=int(p[1]) == FORCE_MAGIC), "disarming")
+        elif cmd == M.MAV_CMD_NAV_TAKEOFF:
+            self._verdict(msg, c.takeoff(self._takeoff_height(p[6], frame)), "take-off")
+        elif cmd == M.MAV_CMD_NAV_LAND:
+            self._verdict(msg, c.land(), "landing")
+        elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            self._verdict(msg, c.return_to_launch(), "return to launch")
+        elif cmd == M.MAV_CMD_DO_SET_MODE:
+            mode = modes.mode_from_px4(int(p[1]), int(p[2]))
+            if mode is None:
+                self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"mode {int(p[1])}.{int(p[2])} unsupported: no manual input")
+            elif mode is Mode.OFFBOARD and c.mode is not Mode.OFFBOARD:
+                self._ack(msg, M.MAV_RESULT_DENIED, "offboard denied: stream setpoints first")
+            else:
+                self._verdict(msg, c.set_mode(mode), f"mode {mode.value}")
+        elif cmd == M.MAV_CMD_MISSION_START:
+            first = int(p[0]) if p[0] == p[0] and p[0] > 0 else None
+            self._verdict(msg, c.start_mission(first), "mission start")
+        elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
+            ok = self.missions.command_set_current(int(p[0]))
+            self._ack(msg, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED, "" if ok else "no such mission item")
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            self._reposition(msg, p, frame)
+        elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
+            self._change_speed(msg, p[1])
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            self._set_interval(msg, int(p[0]), p[1])
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            self._request_message(msg, int(p[0]))
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(msg, M.MAV_RESULT_ACCEPTED)
+            self._send(self._autopilot_version())
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            home = self._home_position()
+            self._ack(msg, M.MAV_RESULT_ACCEPTED if home else M.MAV_RESULT_TEMPORARILY_REJECTED)
+            if home:
+                self._send(home)
+        else:
+            self._ack(msg, M.MAV_RESULT_UNSUPPORTED)
+
+    def _takeoff_height(self, altitude: float, frame: int) -> float | None:
+        """NAV_TAKEOFF's param7 as a height above home: NaN takes MIS_TAKEOFF_ALT (MAVSDK sends NaN); a value
+        below home's altitude is read as relative (MAVProxy sends `takeoff 1.5` as 1.5), else AMSL."""
+        if not math.isfinite(altitude):
+            return None
+        home_alt = self.origin.alt_m + (self.commander.home[2] if self.commander.home is not None else 0.0)
+        if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) or altitude < home_alt:
+            return altitude
+        return altitude - home_alt
+
+    def _reposition(self, msg, p, frame: int) -> None:
+        here = self.stack.prefilter.state[0, :3]
+        lat, lon, alt = p[4], p[5], p[6]
+        target = here.copy()
+        if math.isfinite(lat) and math.isfinite(lon) and (lat, lon) != (0, 0):
+            target[:2] = self.origin.to_local(lat, lon, self.origin.alt_m)[:2]
+        if math.isfinite(alt):
+            rel = frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+            home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+            target[2] = home_z + alt if rel else alt - self.origin.alt_m
+        yaw = None if not math.isfinite(p[3]) else euler_ned_to_enu(0.0, 0.0, math.radians(p[3]))[2]
+        self._verdict(msg, self.commander.reposition(target, yaw), "reposition")
+
+    def _change_speed(self, msg, speed: float) -> None:
+        """DO_CHANGE_SPEED: the cruise speed comes from the waypoint spacing (flightstack.commander's
+        SPEED_PER_SPACING), so NAV_WP_SPACING becomes speed / 0.86 1/s; above 0.7 m/s it is refused."""
+        if not (math.isfinite(speed) and speed > 0):
+            self._ack(msg, M.MAV_RESULT_ACCEPTED)  # -1: no change
+            return
+        if speed > MAX_CRUISE_SPEED:
+            self._ack(msg, M.MAV_RESULT_DENIED, f"speed {speed:.2f} m/s denied: at most {MAX_CRUISE_SPEED} m/s")
+            return
+        self.stack.params.set("NAV_WP_SPACING", speed / SPEED_PER_SPACING)
+        self._ack(msg, M.MAV_RESULT_ACCEPTED)
+
+    def _set_interval(self, msg, message_id: int, interval_us: float) -> None:
+        if message_id not in self._builders or message_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"no stream of message {message_id}")
+            return
+        if interval_us == 0:
+            rate = DEFAULT_RATES_HZ.get(message_id, 0.0)
+            self._intervals_ns[message_id] = int(NS / rate) if rate else 0
+        else:
+            self._intervals_ns[message_id] = 0 if interval_us < 0 else max(int(interval_us * 1000), 1_000_000)
+        self._next_ns.setdefault(message_id, self.now_ns)
+        self._ack(msg, M.MAV_RESULT_ACCEPTED)
+
+    def _request_message(self, msg, message_id: int) -> None:
+        builder = self._builders.get(message_id)
+        reply = builder() if builder else None
+        if reply is None:
+            self._ack(msg, M.MAV_RESULT_UNSUPPORTED if builder is None else M.MAV_RESULT_TEMPORARILY_REJECTED)
+            return
+        self._ack(msg, M.MAV_RESULT_ACCEPTED)
+        self._send(reply)
+
+    # ----- missions between MAVLink items and K_E -----
+    def _mission_item_result(self, item: StoredItem) -> int:
+        supported = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_DO_CHANGE_SPEED,
+                     M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_DELAY, M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
+                     M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE}
+        if item.command not in supported:
+            return M.MAV_MISSION_UNSUPPORTED
+        if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND) and item.frame not in (
+                M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_MISSION):
+            return M.MAV_MISSION_UNSUPPORTED_FRAME
+        return M.MAV_MISSION_ACCEPTED
+
+    def _item_position(self, item: StoredItem, previous: np.ndarray) -> np.ndarray:
+        """The item's point in K_E. Global frames take lat/lon in 1e-7 deg; RELATIVE_ALT heights are above
+        home; LOCAL_NED takes x, y in 1e-4 m (MISSION_ITEM_INT's scaling) from K_E's origin."""
+        home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+        f = item.frame
+        if f == M.MAV_FRAME_LOCAL_NED:
+            return ned_to_enu([item.x / 1e4, item.y / 1e4, item.z])
+        if item.x == 0 and item.y == 0:
+            east_north = previous[:2]
+        else:
+            east_north = self.origin.to_local(item.x / 1e7, item.y / 1e7, self.origin.alt_m)[:2]
+        z = home_z + item.z if f in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
+            else item.z - self.origin.alt_m
+        return np.array([east_north[0], east_north[1], z])
+
+    def _on_mission_changed(self, items: list[StoredItem]) -> None:
+        plan: list[MissionItem] = []
+        here = self.stack.prefilter.state[0, :3].copy() if self.stack.navigator else (
+            self.stack.estimate.position if self.stack.estimate is not None else np.zeros(3))
+        previous, speed = here, math.nan
+        for item in items:
+            if item.command == M.MAV_CMD_DO_CHANGE_SPEED and math.isfinite(item.param2) and item.param2 > 0:
+                speed = item.param2
+            elif item.command == M.MAV_CMD_NAV_WAYPOINT:
+                pos = self._item_position(item, previous)
+                yaw = math.nan if not math.isfinite(item.param4) else euler_ned_to_enu(0, 0, math.radians(item.param4))[2]
+                radius = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.stack.params["WPT_RADIUS"]
+                plan.append(MissionItem.waypoint(*pos, yaw, item.seq, speed, radius))
+                previous = pos
+            elif item.command == M.MAV_CMD_NAV_TAKEOFF:
+                h = item.z if item.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
+                    else self._item_position(item, previous)[2] - (self.commander.home[2] if self.commander.home is not None else 0.0)
+                plan.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), math.nan, item.seq))
+            elif item.command == M.MAV_CMD_NAV_LAND:
+                pos = self._item_position(item, previous)
+                plan.append(MissionItem(ItemKind.LAND, tuple(pos), math.nan, item.seq))
+            elif item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.commander.home is not None:
+                h = self.commander.home
+                plan.append(MissionItem.waypoint(h[0], h[1], previous[2], math.nan, -1))
+                plan.append(MissionItem(ItemKind.LAND, tuple(h), math.nan, item.seq))
+        self.commander.set_mission(plan)
+        self.statustext(6, f"mission of {len(items)} items stored")
+
+    def _on_set_current(self, seq: int) -> None:
+        plan_index = next((k for k, it in enumerate(self.commander.mission) if it.tag >= seq), 0)
+        self.commander.mission_start = plan_index
+        self.commander.mission_finished = False
+
+    # ----- telemetry builders (K_E -> NED / FRD here only) -----
+    def _time_ms(self) -> int:
+        return (self.now_ns // 1_000_000) & 0xFFFFFFFF
+
+    def _time_us(self) -> int:
+        return self.now_ns // 1000
+
+    def _home_enu(self) -> np.ndarray:
+        return np.zeros(3)  # LOCAL_POSITION_NED's origin is K_E's origin, the room's floor centre
+
+    def _heartbeat(self):
+        c = self.commander
+        status = M.MAV_STATE_ACTIVE if c.armed else M.MAV_STATE_STANDBY
+        if c.failsafe:
+            status = M.MAV_STATE_CRITICAL
+        return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, modes.base_mode(c.armed),
+                                         modes.custom_mode(c.mode), status)
+
+    def _health_bits(self) -> int:
+        c, st = self.commander, self.stack
+        healthy = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+        if c._pose_age_s() <= st.params["FS_POS_TIMEOUT"]:
+            healthy |= M.MAV_SYS_STATUS_SENSOR_GPS
+        if st.estimate is not None:
+            healthy |= M.MAV_SYS_STATUS_AHRS
+        healthy |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+        if st.battery_voltage is None or st.battery_voltage >= st.params["BAT_LOW_V"]:
+            healthy |= M.MAV_SYS_STATUS_SENSOR_BATTERY
+        if c.armed or c.prearm_failure() is None:
+            healthy |= M.MAV_SYS_STATUS_PREARM_CHECK
+        return healthy
+
+    def _battery_remaining(self) -> int:
+        v = self.stack.battery_voltage
+        if v is None:
+            return -1
+        cell = v / 4.0
+        return int(max(0.0, min(100.0, (cell - 3.3) / (4.2 - 3.3) * 100.0)))
+
+    def _sys_status(self):
+        st = self.stack
+        mv = int(st.battery_voltage * 1000) if st.battery_voltage is not None else 65535
+        ca = int(st.battery_current * 100) if st.battery_current is not None else -1
+        return self.mav.sys_status_encode(SENSOR_BITS, SENSOR_BITS, self._health_bits(), 0, mv, ca,
+                                          self._battery_remaining(), 0, 0, 0, 0, 0, 0)
+
+    def _attitude(self):
+        est = self.stack.estimate
+        if est is None:
+            return None
+        roll, pitch, yaw = euler_enu_to_ned(*est.attitude)
+        rates = flu_to_frd(est.omega)
+        return self.mav.attitude_encode(self._time_ms(), roll, pitch, yaw, *rates)
+
+    def _attitude_quaternion(self):
+        est = self.stack.estimate
+        if est is None:
+            return None
+        q = quat_enu_to_ned(quat_from_euler(*est.attitude))
+        rates = flu_to_frd(est.omega)
+        return self.mav.attitude_quaternion_encode(self._time_ms(), *q, *rates, [0.0, 0.0, 0.0, 0.0])
+
+    def _local_position(self):
+        est = self.stack.estimate
+        if est is None:
+            return None
+        p, v = enu_to_ned(est.position - self._home_enu()), enu_to_ned(est.velocity)
+        return self.mav.local_position_ned_encode(self._time_ms(), *p, *v)
+
+    def _global_position(self):
+        est = self.stack.estimate
+        if est is None:
+            return None
+        lat, lon, alt = self.origin.to_global(est.position)
+        home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+        v = enu_to_ned(est.velocity)
+        hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2]) * 100) % 36000
+        return self.mav.global_position_int_encode(self._time_ms(), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
+                                                   int((est.position[2] - home_z) * 1000), *(int(x * 100) for x in v), hdg)
+
+    def _gps_raw(self):
+        """The positioning system presented as a 3D fix (its position measurement, not the estimate)."""
+        est = self.stack.estimate
+        if est is None:
+            return None
+        fresh = self.commander._pose_age_s() <= self.stack.params["FS_POS_TIMEOUT"]
+        lat, lon, alt = self.origin.to_global(est.position)
+        v = est.velocity
+        speed = float(np.hypot(v[0], v[1]))
+        cog = int(math.degrees(math.atan2(v[0], v[1])) * 100) % 36000 if speed > 0.05 else 65535
+        return self.mav.gps_raw_int_encode(self._time_us(), M.GPS_FIX_TYPE_3D_FIX if fresh else M.GPS_FIX_TYPE_NO_FIX,
+                                           int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 1, 1, int(speed * 100), cog, 255)
+
+    def _extended_sys_state(self):
+        landed = {LandedState.ON_GROUND: M.MAV_LANDED_STATE_ON_GROUND, LandedState.IN_AIR: M.MAV_LANDED_STATE_IN_AIR,
+                  LandedState.TAKEOFF: M.MAV_LANDED_STATE_TAKEOFF, LandedState.LANDING: M.MAV_LANDED_STATE_LANDING}
+        return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed[self.commander.landed_state])
+
+    def _home_point(self) -> np.ndarray | None:
+        if self.commander.home is not None:
+            return self.commander.home
+        est = self.stack.estimate
+        return None if est is None else est.position
+
+    def _home_position(self):
+        home = self._home_point()
+        if home is None:
+            return None
+        lat, lon, alt = self.origin.to_global(home)
+        local = enu_to_ned(home - self._home_enu())
+        q = [1.0, 0.0, 0.0, 0.0]
+        return self.mav.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), *local, q, 0, 0, 0,
+                                             self._time_us())
+
+    def _gps_global_origin(self):
+        o = self.origin
+        return self.mav.gps_global_origin_encode(int(o.lat_deg * 1e7), int(o.lon_deg * 1e7), int(o.alt_m * 1000),
+                                                 self._time_us())
+
+    def _battery_status(self):
+        st = self.stack
+        if st.battery_voltage is None:
+            return None
+        cell_mv = int(st.battery_voltage * 1000 / 4)
+        cells = [cell_mv] * 4 + [65535] * 6
+        return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+                                              int(st.battery_current * 100), -1, -1, self._battery_remaining())
+
+    def _vfr_hud(self):
+        est = self.stack.estimate
+        if est is None:
+            return None
+        v = est.velocity
+        hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2])) % 360
+        vmax = self.stack.params["MOT_V_MAX"]
+        throttle = int(100 * float(np.mean(self.stack.output.volts)) / vmax) if self.stack.armed else 0
+        return self.mav.vfr_hud_encode(0.0, float(np.hypot(v[0], v[1])), hdg, throttle, float(est.position[2]), float(v[2]))
+
+    def _highres_imu(self):
+        """The IMU's last samples rotated into the body frame (FRD); specific force, -g on z at rest."""
+        st = self.stack
+        if st.last_gyro is None:
+            return None
+        mount = st.estimator.mount_rot
+        gyro = flu_to_frd(mount @ st.last_gyro)
+        accel = flu_to_frd(mount @ st.last_accel)
+        return self.mav.highres_imu_encode(self._time_us(), *accel, *gyro, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                           0b111111)
+
+    def _estimator_status(self):
+        st = self.stack.estimator.state
+        if st is None:
+            return None
+        pos_var = np.diag(st.p2)[6:9]
+        flags = (M.ESTIMATOR_ATTITUDE | M.ESTIMATOR_VELOCITY_HORIZ | M.ESTIMATOR_VELOCITY_VERT
+                 | M.ESTIMATOR_POS_HORIZ_REL | M.ESTIMATOR_POS_HORIZ_ABS | M.ESTIMATOR_POS_VERT_ABS)
+        if self.commander._pose_age_s() > self.stack.params["FS_POS_TIMEOUT"]:
+            flags |= M.ESTIMATOR_GPS_GLITCH
+        return self.mav.estimator_status_encode(self._time_us(), flags, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                                                float(np.sqrt(pos_var[0] + pos_var[1])), float(np.sqrt(pos_var[2])))
+
+    def _servo_output_raw(self):
+        volts = self.stack.output.volts
+        vmax = self.stack.params["MOT_V_MAX"]
+        pwm = [int(1000 + 1000 * min(max(u / vmax, 0.0), 1.0)) for u in volts] + [0] * 4
+        return self.mav.servo_output_raw_encode(self._time_us() & 0xFFFFFFFF, 0, *pwm)
+
+    def _actuator_output_status(self):
+        volts = [float(u) for u in self.stack.output.volts] + [0.0] * 28
+        return self.mav.actuator_output_status_encode(self._time_us(), 0b1111, volts)
+
+    def _mission_current(self):
+        """MISSION_CURRENT with the execution state MAVSDK's is_mission_finished reads."""
+        m = self.missions
+        if not m.items:
+            m.execution_state = M.MISSION_STATE_NO_MISSION
+        elif self.commander.mission_finished:
+            m.execution_state = M.MISSION_STATE_COMPLETE
+        elif self.commander.mode is Mode.MISSION:
+            m.execution_state = M.MISSION_STATE_ACTIVE
+        else:
+            m.execution_state = M.MISSION_STATE_NOT_STARTED if m.current == 0 else M.MISSION_STATE_PAUSED
+        m.mission_mode = 1 if self.commander.mode is Mode.MISSION else 0
+        return m.mission_current_msg()
+
+    def _autopilot_version(self):
+        uid = 0x5155_4144_0000_0000 | self.system_id  # "QUAD" + system id
+        return self.mav.autopilot_version_encode(CAPABILITIES, SOFTWARE_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8,
+                                                 0x1209, 0x0001, uid, [0] * 18)
