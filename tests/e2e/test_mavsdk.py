@@ -8,8 +8,8 @@ import mavsdk_grpc as mavsdk
 import pytest
 from mavsdk_grpc.mission import MissionItem, MissionPlan
 from mavsdk_grpc.param import ParamError
+from sitl_helpers import free_tcp_port, free_udp_port
 
-from conftest import free_tcp_port, free_udp_port
 from frames.ned import GeoOrigin
 
 SPEED = 4.0  # times real time: MAVSDK's own timeouts run on the wall clock and stay comfortable

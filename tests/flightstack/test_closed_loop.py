@@ -3,7 +3,7 @@
 import numpy as np
 from scipy import signal
 
-from conftest import fly_to_hover, ideal_world
+from flight_helpers import fly_to_hover, ideal_world
 from flightstack.params import ParamRegistry
 from quadstack.lockstep import LockstepVehicle
 
