@@ -40,9 +40,14 @@ def _fly(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.target == "mavlink":
+        from quadstack.bench_mavlink import bench_mavlink
+
+        print(json.dumps(bench_mavlink(args.vehicles if args.vehicles else 25, args.seconds)))
+        return 0
     from quadstack.bench import bench_sim
 
-    print(json.dumps(bench_sim(args.vehicles, args.seconds, args.seed)))
+    print(json.dumps(bench_sim(args.vehicles or 1, args.seconds, args.seed)))
     return 0
 
 
@@ -77,9 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     fly.set_defaults(run=_fly)
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
-    bench.add_argument("target", choices=["sim"])
-    bench.add_argument("--vehicles", type=int, default=1)
-    bench.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
+    bench.add_argument("target", choices=["sim", "mavlink"])
+    bench.add_argument("--vehicles", type=int, default=0, help="vehicles (default: sim 1, mavlink 25)")
+    bench.add_argument("--seconds", type=float, default=60.0,
+                       help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60)")
     bench.add_argument("--seed", type=int, default=1)
     bench.set_defaults(run=_bench)
 

@@ -325,7 +325,7 @@ class VehicleEndpoint:
             if home:
                 self._send(home)
         else:
-            self._ack(msg, M.MAV_RESULT_UNSUPPORTED)
+            self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"command {cmd} unsupported")
 
     def _takeoff_height(self, altitude: float, frame: int) -> float | None:
         """NAV_TAKEOFF's param7 as a height above home: NaN takes MIS_TAKEOFF_ALT (MAVSDK sends NaN); a value
@@ -389,10 +389,12 @@ class VehicleEndpoint:
                      M.MAV_CMD_NAV_RETURN_TO_LAUNCH, M.MAV_CMD_NAV_DELAY, M.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW,
                      M.MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE}
         if item.command not in supported:
+            self.statustext(4, f"mission refused: item {item.seq} has unsupported command {item.command}")
             return M.MAV_MISSION_UNSUPPORTED
         if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND) and item.frame not in (
                 M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_MISSION):
+            self.statustext(4, f"mission refused: item {item.seq} has unsupported frame {item.frame}")
             return M.MAV_MISSION_UNSUPPORTED_FRAME
         return M.MAV_MISSION_ACCEPTED
 

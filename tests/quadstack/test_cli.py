@@ -42,3 +42,13 @@ def test_bench_prints_a_json_line(capsys):
     assert main(["bench", "sim", "--vehicles", "2", "--seconds", "8"]) == 0
     line = json.loads(capsys.readouterr().out.strip())
     assert line["vehicles"] == 2 and line["realtime_factor"] > 0 and line["airborne_at_end"] == 2
+
+
+def test_bench_mavlink_prints_a_json_line(capsys):
+    """A short run: the parameter download is complete and the 100 Hz ATTITUDE stream has no gap in the
+    vehicle's own time_boot_ms (gaps are a property of the vehicle's scheduler, not of wall time)."""
+    assert main(["bench", "mavlink", "--vehicles", "2", "--seconds", "3"]) == 0
+    line = json.loads(capsys.readouterr().out.strip())
+    assert line["params"] == line["param_count"] > 60
+    assert line["attitude_interval_ack"] == 0 and line["attitude_gaps"] == 0 and line["attitude_messages"] > 100
+    assert line["fleet_vehicles"] == 2 and line["fleet_realtime_factor"] > 0
