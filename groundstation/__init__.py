@@ -1,0 +1,1 @@
+"""The ground station: MAVLink link and vehicle state (here), the viser app (next)."""

@@ -132,6 +132,7 @@ class VehicleEndpoint:
     # ----- wire -----
     def _send(self, msg, target_system: int = 0, target_component: int = 0) -> None:
         self.outbox.append(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
 
     def receive(self, data: bytes, address=None) -> None:
         """One datagram from `address`; every message in it is handled."""

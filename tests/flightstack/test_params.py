@@ -44,3 +44,18 @@ def test_indices_are_stable():
     r = ParamRegistry()
     assert [r.index(n) for n in r.names()] == list(range(len(r)))
     assert r.names() == [p.name for p in PARAMETERS]
+
+
+def test_vehicle_messages_carry_increasing_sequence_numbers(tmp_path):
+    """MAVLink's seq advances by one per message (ground stations compute link loss from it)."""
+    from pymavlink.dialects.v20 import common as M
+
+    from quadstack.sitl import SitlVehicle
+
+    v = SitlVehicle(1, 1, (0.0, 0.0), tmp_path, ("127.0.0.1", 0), [])
+    for _ in range(100):
+        v.step()
+    gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
+    seqs = [m.get_seq() for data in v.endpoint.outbox for m in gcs.parse_buffer(data) or []]
+    assert len(seqs) > 50 and all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
+    v.close()

@@ -1,0 +1,87 @@
+"""The ground station's one MAVLink link: a UDP socket that hears every vehicle and keeps, per system id,
+its state, its parameter client and its command client. `GroundLink` is sockets-and-clock only; the
+protocol logic lives in the classes it holds (and is tested without it)."""
+
+import socket
+import time
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as M
+
+from groundstation.command_client import CommandClient
+from groundstation.param_client import ParamClient
+from groundstation.vehicle_state import StatusLine, VehicleState
+
+GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
+
+
+class Vehicle:
+    """One vehicle as the ground station sees it."""
+
+    def __init__(self, system_id: int, mav: M.MAVLink, send: Callable):
+        self.state = VehicleState(system_id)
+        self.params = ParamClient(mav, send, system_id)
+        self.commands = CommandClient(mav, send, system_id)
+
+
+class GroundLink:
+    def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
+                 on_status: Callable[[int, StatusLine], None] | None = None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        self.sock.bind(bind)
+        self.sock.setblocking(False)
+        self.address = self.sock.getsockname()
+        self.mav = M.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
+        self.mav.robust_parsing = True
+        self.vehicles: dict[int, Vehicle] = {}
+        self.on_status = on_status
+        self._next_heartbeat_s = 0.0
+
+    def vehicle(self, system_id: int) -> Vehicle:
+        if system_id not in self.vehicles:
+            self.vehicles[system_id] = Vehicle(system_id, self.mav, lambda msg, s=system_id: self.send(s, msg))
+        return self.vehicles[system_id]
+
+    def send(self, system_id: int, msg) -> None:
+        address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
+        if address is not None:
+            self.sock.sendto(msg.pack(self.mav), address)
+            self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
+
+    def poll(self, now_s: float | None = None) -> int:
+        """Read and dispatch every waiting datagram, run the clients' timers, send our heartbeat (1 Hz)."""
+        now_s = time.monotonic() if now_s is None else now_s
+        n = 0
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            for msg in self.mav.parse_buffer(data) or []:
+                self._dispatch(msg, addr, now_s)
+                n += 1
+        for v in self.vehicles.values():
+            v.params.tick(now_s)
+            v.commands.tick(now_s)
+        if now_s >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now_s + 1.0
+            hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+            for sid in self.vehicles:
+                self.send(sid, hb)
+        return n
+
+    def _dispatch(self, msg, addr, now_s: float) -> None:
+        if msg.get_type() == "BAD_DATA" or msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+            return
+        v = self.vehicle(msg.get_srcSystem())
+        v.state.address = addr
+        line = v.state.apply(msg, now_s)
+        if line is not None and self.on_status:
+            self.on_status(v.state.system_id, line)
+        v.params.handle(msg, now_s) or v.commands.handle(msg, now_s)
+
+    def close(self) -> None:
+        self.sock.close()
