@@ -57,15 +57,55 @@ def _sitl(args) -> int:
     return sitl_main(args)
 
 
-def _params(args) -> int:
+def param_metadata() -> list[dict]:
+    """The registry's metadata as plain data (what ground stations get)."""
     registry = ParamRegistry()
     rows = []
     for name in registry.names():
         p = registry.declaration(name)
         rows.append({"name": p.name, "type": p.kind.__name__, "default": p.default, "min": p.min, "max": p.max,
                      "unit": p.unit, "in_flight": p.in_flight, "description": p.description})
-    print(json.dumps(rows, indent=1))
+    return rows
+
+
+def _params(args) -> int:
+    print(json.dumps(param_metadata(), indent=1))
     return 0
+
+
+def _gcs(args) -> int:
+    import signal
+
+    from flightstack.mavlink.udp import parse_address
+    from groundstation.app import GroundStationApp
+    from groundstation.link import GroundLink
+
+    host, port = parse_address(args.connect.replace("udpin:", "udp:"))
+    app = GroundStationApp(GroundLink((host, port)), param_metadata(), args.host, args.port)
+    signal.signal(signal.SIGINT, app.stop)
+    signal.signal(signal.SIGTERM, app.stop)
+    print(f"quadstack gcs: open http://{args.host}:{args.port} (listening for MAVLink on udp {host}:{port})",
+          flush=True)
+    try:
+        app.run()
+    finally:
+        app.close()
+    return 0
+
+
+def _up(args) -> int:
+    """SITL with N vehicles in a subprocess and the ground station here; Ctrl-C stops both."""
+    import subprocess
+
+    sitl = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(args.vehicles),
+                             "--speed", str(args.speed), "--gcs", f"udp:127.0.0.1:{args.mavlink_port}",
+                             "--data-dir", args.data_dir])
+    try:
+        args.connect = f"udpin:127.0.0.1:{args.mavlink_port}"
+        return _gcs(args)
+    finally:
+        sitl.terminate()
+        sitl.wait(timeout=20)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -99,6 +139,21 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--data-dir", default="var", help="parameter files go to DATA_DIR/params (default ./var)")
     sitl.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     sitl.set_defaults(run=_sitl)
+
+    gcs = sub.add_parser("gcs", help="serve the browser ground station (viser)")
+    gcs.add_argument("--connect", default="udpin:127.0.0.1:14550", help="where to listen for MAVLink")
+    gcs.add_argument("--host", default="127.0.0.1", help="web server address (default: localhost only)")
+    gcs.add_argument("--port", type=int, default=8080)
+    gcs.set_defaults(run=_gcs)
+
+    up = sub.add_parser("up", help="SITL vehicles and the ground station together")
+    up.add_argument("--vehicles", type=int, default=1)
+    up.add_argument("--speed", type=float, default=1.0)
+    up.add_argument("--host", default="127.0.0.1")
+    up.add_argument("--port", type=int, default=8080)
+    up.add_argument("--mavlink-port", type=int, default=14550)
+    up.add_argument("--data-dir", default="var")
+    up.set_defaults(run=_up)
 
     params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")
     params.set_defaults(run=_params)

@@ -1,0 +1,114 @@
+"""The ground station in a real headless browser (Debian's chromium, driven by Playwright) against a live
+SITL: the page loads, the vehicle appears, the parameter panel lists every parameter, an edit in the page
+changes the parameter on the vehicle (read back over MAVLink by the test), and arm + take-off from the
+page make the vehicle climb. Screenshots are kept in test-artifacts/."""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from sitl_helpers import free_tcp_port, free_udp_port, wait_until
+
+from quadstack.cli import param_metadata
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
+BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+                "--disable-sync", "--no-first-run"]
+
+if not Path(CHROMIUM).exists():
+    if os.environ.get("CI"):
+        raise RuntimeError("chromium is missing: .ci/run installs it")
+    pytest.skip("chromium not installed (apt-get install chromium)", allow_module_level=True)
+
+
+@pytest.fixture
+def system(start_sitl):
+    mavlink_port, web_port = free_udp_port(), free_tcp_port()
+    sitl = start_sitl(speed=2.0, gcs_ports=[mavlink_port])
+    gcs = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "gcs", "--connect", f"udpin:127.0.0.1:{mavlink_port}",
+                            "--port", str(web_port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    wait_until(lambda: "quadstack gcs: open" in (gcs.stdout.readline() or ""), 30)
+    yield sitl, f"http://127.0.0.1:{web_port}"
+    gcs.terminate()
+    gcs.wait(timeout=20)
+
+
+def _vehicle_client(sitl):
+    """A second MAVLink client talking to vehicle 1's own port (it answers every peer)."""
+    m = mavutil.mavlink_connection(f"udpout:127.0.0.1:{sitl.vehicle_port(1)}", source_system=254, source_component=190)
+    m.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    m.wait_heartbeat(timeout=10)
+    return m
+
+
+def _read_param(m, name: str) -> float:
+    for _ in range(5):
+        m.mav.param_request_read_send(1, 1, name.encode(), -1)
+        msg = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+        if msg is not None and msg.param_id == name:
+            return msg.param_value
+    raise TimeoutError(name)
+
+
+def _blue_pixels(png: Path) -> int:
+    """Clearly blue pixels in the 3D view (vehicle 1's colour; the room is grey; the view's labels are drawn in
+    WebGL, so the picture is the proof), away from the axis gizmo in the lower left."""
+    import matplotlib.image
+
+    image = matplotlib.image.imread(png)[:780, 120:1000, :3] * 255
+    r, b = image[..., 0], image[..., 2]
+    return int(((b - r > 60) & (b > 100)).sum())
+
+
+def test_page_tunes_and_flies_the_vehicle(system):
+    from playwright.sync_api import sync_playwright
+
+    sitl, url = system
+    ARTIFACTS.mkdir(exist_ok=True)
+    names = [m["name"] for m in param_metadata()]
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(url)
+        page.get_by_text("on ground").first.wait_for(timeout=30_000)  # the vehicle's row in the status table
+        page.screenshot(path=ARTIFACTS / "gcs-overview.png")
+        page.get_by_label("Camera", exact=True).click()
+        page.get_by_role("option", name="follow").click()
+        time.sleep(1.5)
+        page.screenshot(path=ARTIFACTS / "gcs-vehicle.png")
+        assert _blue_pixels(ARTIFACTS / "gcs-vehicle.png") > 200  # vehicle 1 (blue) drawn large in the 3D view
+
+        page.get_by_role("tab", name="Parameters").click()
+        page.get_by_role("button", name="Download all").click()
+        for group in dict.fromkeys(n.split("_")[0] for n in names):
+            page.get_by_text(group, exact=True).first.click()
+        for name in names:
+            assert page.get_by_label(name, exact=True).count() == 1, name
+        wait_until(lambda: page.get_by_label("BS_POS_A1", exact=True).is_enabled(), 10)
+        field = page.get_by_label("BS_POS_A1", exact=True)
+        field.fill("0.8")
+        field.press("Enter")
+        page.get_by_text("confirmed by the vehicle").wait_for(timeout=10_000)
+        page.screenshot(path=ARTIFACTS / "gcs-parameters.png")
+        m = _vehicle_client(sitl)
+        assert abs(_read_param(m, "BS_POS_A1") - 0.8) < 1e-6
+
+        page.get_by_role("tab", name="Commands").click()
+        time.sleep(2.0)  # the estimator converges before arming (pre-arm check)
+        page.get_by_role("button", name="Arm", exact=True).click()
+        page.get_by_text("arm**: accepted").or_(page.get_by_text("arm: accepted")).first.wait_for(timeout=10_000)
+        page.get_by_role("button", name="Take off", exact=True).click()
+
+        def altitude():
+            msg = m.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=1)
+            return msg is not None and msg.relative_alt > 1000
+
+        wait_until(altitude, 30, interval=0.0)
+        page.screenshot(path=ARTIFACTS / "gcs-flying.png")
+        browser.close()
