@@ -73,7 +73,11 @@ class Commander:
         self._last_gcs_ns: int | None = None
         self._last_pose_ns: int | None = None
         self._offboard_ns: int | None = None
+        self._offboard_position: np.ndarray | None = None
         self._offboard_velocity = np.zeros(3)
+        self._offboard_yaw: float | None = None
+        self._battery_filtered: float | None = None  # V, 1 s low-pass for the failsafe
+        self._was_armed = False
         self._hold_since_link_loss_ns: int | None = None
         self.now_ns = 0
 
@@ -121,8 +125,11 @@ class Commander:
             return "positioning lost"
         pos_std = float(np.sqrt(np.max(np.diag(st.p2)[6:9])))
         att_std = float(np.sqrt(np.max(np.diag(st.p1)[0:3])))
-        if pos_std > self._param("ARM_POS_STD") or att_std > self._param("ARM_ATT_STD"):
-            return f"estimator not converged (position std {pos_std:.3f} m, attitude std {math.degrees(att_std):.2f} deg)"
+        bias_std = float(np.sqrt(np.max(np.diag(st.p1)[3:6])))
+        if (pos_std > self._param("ARM_POS_STD") or att_std > self._param("ARM_ATT_STD")
+                or bias_std > self._param("ARM_GB_STD")):
+            return (f"estimator not converged (position std {pos_std:.3f} m, attitude std "
+                    f"{math.degrees(att_std):.2f} deg, gyro bias std {math.degrees(bias_std):.3f} deg/s)")
         b = self.stack.battery_voltage
         if b is not None and b < self._param("BAT_LOW_V"):
             return f"battery low ({b:.2f} V)"
@@ -137,7 +144,6 @@ class Commander:
             return ACCEPTED
         why = self.prearm_failure()
         if why:
-            self._notify(4, f"arming refused: {why}")
             return Verdict(False, why)
         est = self.stack.estimate
         self.home, self.home_yaw = est.position.copy(), float(est.attitude[2])
@@ -151,7 +157,6 @@ class Commander:
         if not self.armed:
             return ACCEPTED
         if self.landed_state is not LandedState.ON_GROUND and not force:
-            self._notify(4, "disarm refused: in the air")
             return Verdict(False, "in the air")
         self.stack.disarm()
         self._notify(6, "disarmed")
@@ -185,8 +190,8 @@ class Commander:
         return ACCEPTED
 
     def return_to_launch(self) -> Verdict:
-        if not self.armed or self.home is None:
-            return Verdict(False, "not armed")
+        if not self.armed or self.home is None or self.landed_state is LandedState.ON_GROUND:
+            return Verdict(False, "not flying")
         ref = self.stack.prefilter.state[0, :3]
         yaw = float(self.stack.prefilter.state[0, 3])
         over_home = (self.home[0], self.home[1], max(ref[2], self.home[2] + self._param("RTL_RETURN_ALT")))
@@ -207,10 +212,14 @@ class Commander:
         return ACCEPTED
 
     def set_mission(self, items: list[MissionItem]) -> None:
-        """A new mission (already in K_E). Flying it restarts at the first item."""
+        """A new (or cleared) mission, already in K_E. Flying it restarts at the first item; if the old one
+        was being flown, the vehicle holds where it is rather than fly items that no longer exist."""
         self.mission = list(items)
         self.mission_start = 0
         self.mission_finished = False
+        if self.mode is Mode.MISSION and self.armed:
+            self._notify(4, "mission changed in flight: hold")
+            self.hold()
 
     def start_mission(self, first: int | None = None) -> Verdict:
         if not self.mission:
@@ -229,22 +238,37 @@ class Commander:
         self._set_mode(Mode.MISSION)
         return ACCEPTED
 
-    def offboard_setpoint(self, position=None, velocity=None, yaw: float | None = None) -> Verdict:
-        """A SET_POSITION_TARGET_LOCAL_NED setpoint (already in K_E). Enters OFFBOARD on the first one while
-        flying; while the setpoints keep coming (within OFB_TIMEOUT) the reference follows them."""
+    def offboard_setpoint(self, position=None, velocity=None, yaw: float | None = None) -> None:
+        """A SET_POSITION_TARGET_LOCAL_NED setpoint (already in K_E). As on PX4, setpoints alone change no
+        mode: they must stream (within OFB_TIMEOUT) before DO_SET_MODE OFFBOARD is accepted, and in
+        OFFBOARD the reference follows them; when they stop, the vehicle holds."""
+        self._offboard_position = None if position is None else np.asarray(position, dtype=float).copy()
+        self._offboard_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
+        self._offboard_yaw = yaw
+        self._offboard_ns = self.now_ns
+        if self.mode is Mode.OFFBOARD:
+            self._apply_offboard()
+
+    def _offboard_fresh(self) -> bool:
+        return self._offboard_ns is not None and (self.now_ns - self._offboard_ns) / NS <= self._param("OFB_TIMEOUT")
+
+    def _apply_offboard(self) -> None:
+        nav = self.stack.navigator
+        if self._offboard_position is not None:
+            nav.target = self._offboard_position.copy()
+        if self._offboard_yaw is not None:
+            nav.target_yaw = unwrap_toward(self._offboard_yaw, nav.target_yaw)
+
+    def start_offboard(self) -> Verdict:
         if not self.armed or self.landed_state is LandedState.ON_GROUND:
             return Verdict(False, "not flying")
-        nav = self.stack.navigator
-        if self.mode is not Mode.OFFBOARD:
-            self.stack.start_mission([])
-            nav = self.stack.navigator
-            self._set_mode(Mode.OFFBOARD)
-        if position is not None:
-            nav.target = np.asarray(position, dtype=float).copy()
-        self._offboard_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
-        if yaw is not None:
-            nav.target_yaw = unwrap_toward(yaw, nav.target_yaw)
-        self._offboard_ns = self.now_ns
+        if not self._offboard_fresh():
+            return Verdict(False, "stream setpoints first")
+        if self.failsafe and self.mode in (Mode.LAND, Mode.HOLD):
+            return Verdict(False, f"failsafe active: {self.failsafe}")
+        self.stack.start_mission([])
+        self._set_mode(Mode.OFFBOARD)
+        self._apply_offboard()
         return ACCEPTED
 
     def set_mode(self, mode: Mode) -> Verdict:
@@ -254,7 +278,7 @@ class Commander:
             Mode.MISSION: self.start_mission,
             Mode.LAND: self.land,
             Mode.RTL: self.return_to_launch,
-            Mode.OFFBOARD: lambda: Verdict(False, "OFFBOARD starts with a setpoint stream"),
+            Mode.OFFBOARD: self.start_offboard,
         }[mode]()
 
     # ----- the mission as the navigator flies it -----
@@ -275,8 +299,12 @@ class Commander:
         """Mission items to navigator items: a take-off first when on the floor, each leg split into
         waypoints, a turn on the spot before each leg when the waypoint leaves the yaw free (NaN)."""
         out: list[MissionItem] = []
-        ref = self.stack.prefilter.state[0, :3].copy()
-        yaw = float(self.stack.prefilter.state[0, 3])
+        if self.landed_state is LandedState.ON_GROUND:  # the prefilter is stale on the floor: start from here
+            est = self.stack.estimate
+            ref, yaw = est.position.copy(), float(est.attitude[2])
+        else:
+            ref = self.stack.prefilter.state[0, :3].copy()
+            yaw = float(self.stack.prefilter.state[0, 3])
         if self.landed_state is LandedState.ON_GROUND:
             h = self._param("MIS_TAKEOFF_ALT")
             if mission and mission[0].kind is ItemKind.TAKEOFF:
@@ -314,7 +342,16 @@ class Commander:
         if nav is not None and nav.passed:
             self.reached += nav.passed
             nav.passed.clear()
+        b = self.stack.battery_voltage
+        if b is not None:  # failsafe on a 1 s low-pass: one sample of spin-up sag is no empty battery
+            alpha = self.stack.dt / (1.0 + self.stack.dt)
+            self._battery_filtered = b if self._battery_filtered is None else self._battery_filtered + alpha * (
+                b - self._battery_filtered)
+        if self._was_armed and not self.armed:
+            self._notify(6, "disarmed (landed)")
+        self._was_armed = self.armed
         if not self.armed:
+            self.failsafe = None
             if self.mode is not Mode.HOLD:
                 self._set_mode(Mode.HOLD)
             return
@@ -329,7 +366,7 @@ class Commander:
 
     def _offboard_step(self) -> None:
         age = (self.now_ns - (self._offboard_ns or 0)) / NS
-        if age > self._param("OFB_TIMEOUT"):
+        if not self._offboard_fresh():
             self._notify(4, f"offboard setpoints stopped for {age:.1f} s: hold")
             self.hold()
             return
@@ -344,7 +381,7 @@ class Commander:
         if self._param("FS_POS_ACTION") > 0 and self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
             self._trigger("positioning lost: landing on dead reckoning", Mode.LAND)
             return
-        b = self.stack.battery_voltage
+        b = self._battery_filtered
         if self._param("FS_BAT_ACTION") > 0 and b is not None and b < self._param("BAT_CRIT_V"):
             self._trigger(f"battery critical ({b:.2f} V): landing", Mode.LAND)
             return

@@ -8,6 +8,7 @@ and the README's MAVLink section for why), bytewise parameter encoding, MISSION_
 All frame conversions between K_E (ENU, FLU bodies) and MAVLink's NED / FRD happen through frames.ned.
 """
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -33,6 +34,7 @@ from frames.rotations import euler_from_quat, quat_from_euler
 
 NS = 1_000_000_000
 M = mavlink
+log = logging.getLogger(__name__)
 
 CAPABILITIES = (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
                 | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
@@ -102,6 +104,8 @@ class VehicleEndpoint:
         self.external_pose: ExternalPose | None = None
         self.now_ns = 0
         self.received = 0
+        self._statustext_id = 0  # last id of a chunked STATUSTEXT
+        self.handler_errors = 0  # messages whose handling raised (logged)
         self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
                                     lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
@@ -140,13 +144,20 @@ class VehicleEndpoint:
             self.peers.add(address)
         for msg in self.mav.parse_buffer(data) or []:
             self.received += 1
-            self._handle(msg)
+            try:
+                self._handle(msg)
+            except Exception:  # one bad message must not take the autopilot (and every vehicle) down
+                self.handler_errors += 1
+                log.exception("vehicle %d: handling %s failed", self.system_id, msg.get_type())
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT, split into 50-character chunks with a shared id when longer (MAVLink 2)."""
         raw = text.encode("ascii", errors="replace")
         chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
-        ident = (self.now_ns // 1000) % 65535 + 1 if len(chunks) > 1 else 0
+        ident = 0
+        if len(chunks) > 1:
+            self._statustext_id = self._statustext_id % 65535 + 1
+            ident = self._statustext_id
         for k, chunk in enumerate(chunks):
             self._send(self.mav.statustext_encode(severity, chunk, ident, k))
 
@@ -158,13 +169,16 @@ class VehicleEndpoint:
             self.statustext(notice.severity, notice.text)
         c.notices.clear()
         for seq in c.reached:
-            self.missions.item_reached(seq)
-            self.missions.set_current(min(seq + 1, max(len(self.missions.items) - 1, 0)))
-            self._send(self._mission_current())
+            if seq < len(self.missions.items):  # the mission may have been replaced or cleared meanwhile
+                self.missions.item_reached(seq)
+                self.missions.set_current(min(seq + 1, len(self.missions.items) - 1))
+                self._send(self._mission_current())
         c.reached.clear()
         self.missions.tick(now_ns)
         for mid, interval in self._intervals_ns.items():
             if interval > 0 and now_ns >= self._next_ns[mid]:
+                if self._next_ns[mid] < 0:  # (re)started: the interval counts from this first message
+                    self._next_ns[mid] = now_ns
                 self._next_ns[mid] = max(self._next_ns[mid] + interval, now_ns)
                 msg = self._builders[mid]()
                 if msg is not None:
@@ -194,7 +208,7 @@ class VehicleEndpoint:
 
     def _on_timesync(self, msg) -> None:
         if msg.tc1 == 0:
-            self._send(self.mav.timesync_encode(self.now_ns, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()))
+            self._send(self.mav.timesync_encode(self.now_ns, msg.ts1))
 
     def _on_file_transfer_protocol(self, msg) -> None:
         """No MAVLink FTP here: NAK every request, so MAVProxy falls back to PARAM_REQUEST_LIST at once."""
@@ -218,6 +232,7 @@ class VehicleEndpoint:
             for mid in group:
                 rate = msg.req_message_rate if msg.start_stop else 0
                 self._intervals_ns[mid] = int(NS / rate) if rate > 0 else 0
+                self._next_ns[mid] = -1
 
     def _on_set_position_target_local_ned(self, msg) -> None:
         if not self._for_us(msg):
@@ -237,9 +252,7 @@ class VehicleEndpoint:
         if not ignore_vel:
             velocity = ned_to_enu([msg.vx, msg.vy, msg.vz])
         yaw = None if ignore_yaw else euler_ned_to_enu(0.0, 0.0, msg.yaw)[2]
-        verdict = self.commander.offboard_setpoint(position, velocity, yaw)
-        if not verdict.accepted:
-            self.statustext(4, f"offboard setpoint refused: {verdict.reason}")
+        self.commander.offboard_setpoint(position, velocity, yaw)
 
     def _on_vision_position_estimate(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw)
@@ -299,8 +312,6 @@ class VehicleEndpoint:
             mode = modes.mode_from_px4(int(p[1]), int(p[2]))
             if mode is None:
                 self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"mode {int(p[1])}.{int(p[2])} unsupported: no manual input")
-            elif mode is Mode.OFFBOARD and c.mode is not Mode.OFFBOARD:
-                self._ack(msg, M.MAV_RESULT_DENIED, "offboard denied: stream setpoints first")
             else:
                 self._verdict(msg, c.set_mode(mode), f"mode {mode.value}")
         elif cmd == M.MAV_CMD_MISSION_START:
@@ -372,7 +383,7 @@ class VehicleEndpoint:
             self._intervals_ns[message_id] = int(NS / rate) if rate else 0
         else:
             self._intervals_ns[message_id] = 0 if interval_us < 0 else max(int(interval_us * 1000), 1_000_000)
-        self._next_ns.setdefault(message_id, self.now_ns)
+        self._next_ns[message_id] = -1  # a (re)started stream sends at the next tick and counts from there
         self._ack(msg, M.MAV_RESULT_ACCEPTED)
 
     def _request_message(self, msg, message_id: int) -> None:
@@ -524,11 +535,12 @@ class VehicleEndpoint:
         home_z = self.commander.home[2] if self.commander.home is not None else 0.0
         v = enu_to_ned(est.velocity)
         hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2]) * 100) % 36000
-        return self.mav.global_position_int_encode(self._time_ms(), int(lat * 1e7), int(lon * 1e7), int(alt * 1000),
-                                                   int((est.position[2] - home_z) * 1000), *(int(x * 100) for x in v), hdg)
+        return self.mav.global_position_int_encode(self._time_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
+                                                   round((est.position[2] - home_z) * 1000), *(int(x * 100) for x in v), hdg)
 
     def _gps_raw(self):
-        """The positioning system presented as a 3D fix (its position measurement, not the estimate)."""
+        """The positioning system presented as a 3D fix: the estimate's position, with NO_FIX while the
+        positioning system is silent."""
         est = self.stack.estimate
         if est is None:
             return None
@@ -538,7 +550,7 @@ class VehicleEndpoint:
         speed = float(np.hypot(v[0], v[1]))
         cog = int(math.degrees(math.atan2(v[0], v[1])) * 100) % 36000 if speed > 0.05 else 65535
         return self.mav.gps_raw_int_encode(self._time_us(), M.GPS_FIX_TYPE_3D_FIX if fresh else M.GPS_FIX_TYPE_NO_FIX,
-                                           int(lat * 1e7), int(lon * 1e7), int(alt * 1000), 1, 1, int(speed * 100), cog, 255)
+                                           round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 1, 1, int(speed * 100), cog, 255)
 
     def _extended_sys_state(self):
         landed = {LandedState.ON_GROUND: M.MAV_LANDED_STATE_ON_GROUND, LandedState.IN_AIR: M.MAV_LANDED_STATE_IN_AIR,
@@ -558,12 +570,12 @@ class VehicleEndpoint:
         lat, lon, alt = self.origin.to_global(home)
         local = enu_to_ned(home - self._home_enu())
         q = [1.0, 0.0, 0.0, 0.0]
-        return self.mav.home_position_encode(int(lat * 1e7), int(lon * 1e7), int(alt * 1000), *local, q, 0, 0, 0,
+        return self.mav.home_position_encode(round(lat * 1e7), round(lon * 1e7), round(alt * 1000), *local, q, 0, 0, 0,
                                              self._time_us())
 
     def _gps_global_origin(self):
         o = self.origin
-        return self.mav.gps_global_origin_encode(int(o.lat_deg * 1e7), int(o.lon_deg * 1e7), int(o.alt_m * 1000),
+        return self.mav.gps_global_origin_encode(round(o.lat_deg * 1e7), round(o.lon_deg * 1e7), round(o.alt_m * 1000),
                                                  self._time_us())
 
     def _battery_status(self):
@@ -583,7 +595,8 @@ class VehicleEndpoint:
         hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2])) % 360
         vmax = self.stack.params["MOT_V_MAX"]
         throttle = int(100 * float(np.mean(self.stack.output.volts)) / vmax) if self.stack.armed else 0
-        return self.mav.vfr_hud_encode(0.0, float(np.hypot(v[0], v[1])), hdg, throttle, float(est.position[2]), float(v[2]))
+        alt_msl = self.origin.alt_m + float(est.position[2])
+        return self.mav.vfr_hud_encode(0.0, float(np.hypot(v[0], v[1])), hdg, throttle, alt_msl, float(v[2]))
 
     def _highres_imu(self):
         """The IMU's last samples rotated into the body frame (FRD); specific force, -g on z at rest."""
