@@ -125,4 +125,3 @@ def add_room(scene: viser.SceneApi) -> None:
         scene.add_camera_frustum(f"/room/units/{k + 1}", fov=UNIT_VERTICAL_FOV, aspect=11.52 / 8.64, scale=0.25,
                                  color=(90, 90, 90), position=pos, wxyz=tuple(look_at_quaternion(ROOM_CENTRE - pos)))
         scene.add_label(f"/room/units/{k + 1}/label", f"unit {k + 1}", position=(0, 0, 0))
-    scene.add_frame("/room/origin", axes_length=0.4, axes_radius=0.01)

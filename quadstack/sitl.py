@@ -142,6 +142,7 @@ def main(args) -> int:
             print(w, file=sys.stderr)
     signal.signal(signal.SIGINT, sitl.stop)
     signal.signal(signal.SIGTERM, sitl.stop)
+    sitl.step()  # compiles (or loads) the numba kernels before we say we are ready: tens of seconds when cold
     ports = ", ".join(f"{v.system_id}: udp {v.link.address[0]}:{v.link.address[1]}" for v in sitl.vehicles)
     print(f"quadstack sitl: {len(sitl.vehicles)} vehicle(s) ({ports}); sending to "
           f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}", flush=True)

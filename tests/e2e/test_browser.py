@@ -56,14 +56,15 @@ def _read_param(m, name: str) -> float:
     raise TimeoutError(name)
 
 
-def _blue_pixels(png: Path) -> int:
-    """Clearly blue pixels in the 3D view (vehicle 1's colour; the room is grey; the view's labels are drawn in
-    WebGL, so the picture is the proof), away from the axis gizmo in the lower left."""
+def _vehicle_pixels(png: Path) -> int:
+    """Pixels of vehicle 1's colour (matplotlib's blue, 31 119 180, under the scene's lighting) in the 3D view,
+    away from the panel and the axis gizmo. Nothing else in the scene has that hue (the room is grey), and
+    the view's labels are drawn in WebGL, so the picture is the proof that the vehicle is drawn."""
     import matplotlib.image
 
     image = matplotlib.image.imread(png)[:780, 120:1000, :3] * 255
-    r, b = image[..., 0], image[..., 2]
-    return int(((b - r > 60) & (b > 100)).sum())
+    r, g, b = image[..., 0], image[..., 1], image[..., 2]
+    return int(((b - r > 50) & (g - r > 25) & (b - g > 20)).sum())
 
 
 def test_page_tunes_and_flies_the_vehicle(system):
@@ -82,7 +83,7 @@ def test_page_tunes_and_flies_the_vehicle(system):
         page.get_by_role("option", name="follow").click()
         time.sleep(1.5)
         page.screenshot(path=ARTIFACTS / "gcs-vehicle.png")
-        assert _blue_pixels(ARTIFACTS / "gcs-vehicle.png") > 200  # vehicle 1 (blue) drawn large in the 3D view
+        assert _vehicle_pixels(ARTIFACTS / "gcs-vehicle.png") > 100  # followed: vehicle 1 drawn large
 
         page.get_by_role("tab", name="Parameters").click()
         page.get_by_role("button", name="Download all").click()
