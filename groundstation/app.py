@@ -13,12 +13,14 @@ from collections import defaultdict
 import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
+from viser import uplot
 
 from groundstation.link import GroundLink
 from groundstation.scene import VehicleModel, add_room, vehicle_color
 
 FRAME_HZ = 30.0  # scene updates
-PANEL_HZ = 4.0  # status text updates
+PANEL_HZ = 4.0  # status text and plot updates
+PLOT_SPAN_S = 30.0  # seconds of history in the tuning plot
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2)}
 
 
@@ -58,6 +60,16 @@ class GroundStationApp:
                 button = gui.add_button(label)
                 button.on_click(lambda _, a=action: a())
             self.command_md = gui.add_markdown("")
+        with tabs.add_tab("Tuning"):
+            self.tune_axis = gui.add_dropdown("Axis", options=["x", "y", "z"], initial_value="z")
+            empty = np.zeros(2)
+            self.tune_plot = gui.add_uplot(
+                data=(empty, empty, empty),
+                series=(uplot.Series(label="time (s)"),
+                        uplot.Series(label="estimate (m)", stroke="#1f77b4", width=1.5),
+                        uplot.Series(label="setpoint (m)", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
+                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
+                title="setpoint against estimate", aspect=1.4)
         with tabs.add_tab("Parameters"):
             self.param_download = gui.add_button("Download all")
             self.param_download.on_click(lambda _: self._download_params())
@@ -218,6 +230,7 @@ class GroundStationApp:
                     self._select(options[0])
             s = v.state
             self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}")
+            self.models[sid].show_setpoint(s.setpoint)
         if self.camera_mode.value == "follow":
             self._camera_preset()
 
@@ -238,7 +251,22 @@ class GroundStationApp:
                 if v is not None:
                     self.param_progress.value = 100.0 * v.params.progress
                     self._refresh_param_inputs()
+                    self._update_plot(v.state)
             time.sleep(max(0.0, period - (time.monotonic() - start)))
+
+    def _update_plot(self, state) -> None:
+        """The last PLOT_SPAN_S of the chosen axis: estimate (LOCAL_POSITION_NED) and setpoint
+        (POSITION_TARGET_LOCAL_NED), both in K_E."""
+        if len(state.history) < 2:
+            return
+        axis = "xyz".index(self.tune_axis.value)
+        # only samples with a setpoint (a flight is commanded): uPlot cannot scale NaN, and a binary array
+        # has no null for a gap
+        rows = [h for h in state.history if h[0] >= state.history[-1][0] - PLOT_SPAN_S and np.isfinite(h[2][axis])]
+        if len(rows) < 2:
+            return
+        t = np.array([r[0] for r in rows])
+        self.tune_plot.data = (t - t[-1], np.array([r[1][axis] for r in rows]), np.array([r[2][axis] for r in rows]))
 
     def stop(self, *_args) -> None:
         self._running = False

@@ -14,6 +14,7 @@ from frames.ned import euler_ned_to_enu, ned_to_enu, quat_ned_to_enu
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
 PX4_AUTO = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND"}
+HISTORY = 1200  # samples of (time s, position, setpoint) kept for the tuning plots: 2 min at 10 Hz
 LANDED = {M.MAV_LANDED_STATE_UNDEFINED: "unknown", M.MAV_LANDED_STATE_ON_GROUND: "on ground",
           M.MAV_LANDED_STATE_IN_AIR: "in air", M.MAV_LANDED_STATE_TAKEOFF: "taking off",
           M.MAV_LANDED_STATE_LANDING: "landing"}
@@ -49,6 +50,8 @@ class VehicleState:
     attitude: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # roll, pitch, yaw (rad), ENU/FLU
     quaternion: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))  # (w, x, y, z) FLU in ENU
     home: np.ndarray | None = None  # m, K_E (from HOME_POSITION's local x, y, z)
+    setpoint: np.ndarray | None = None  # m, K_E: the reference the vehicle tracks (POSITION_TARGET_LOCAL_NED)
+    history: collections.deque = field(default_factory=lambda: collections.deque(maxlen=HISTORY))
     battery_voltage: float | None = None  # V
     battery_percent: int | None = None
     sensors_health: int = 0
@@ -86,12 +89,18 @@ class VehicleState:
         if kind == "HEARTBEAT":
             self.last_heartbeat_s = now_s
             self.armed = bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+            if not self.armed:
+                self.setpoint = None
             self.mode = px4_mode_name(msg.custom_mode) if msg.autopilot == M.MAV_AUTOPILOT_PX4 else f"custom {msg.custom_mode}"
             self.system_status = msg.system_status
         elif kind == "LOCAL_POSITION_NED":
             self.time_boot_ms = msg.time_boot_ms
             self.position = ned_to_enu([msg.x, msg.y, msg.z])
             self.velocity = ned_to_enu([msg.vx, msg.vy, msg.vz])
+            setpoint = self.setpoint if self.setpoint is not None else np.full(3, np.nan)
+            self.history.append((msg.time_boot_ms / 1000.0, self.position, setpoint))
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            self.setpoint = ned_to_enu([msg.x, msg.y, msg.z])
         elif kind == "ATTITUDE":
             self.attitude = np.array(euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw))
         elif kind == "ATTITUDE_QUATERNION":

@@ -60,6 +60,7 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 2.0,
     M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
 }
 
 #: REQUEST_DATA_STREAM's legacy groups (as ArduPilot maps them).
@@ -130,6 +131,7 @@ class VehicleEndpoint:
             M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
             M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
@@ -644,6 +646,18 @@ class VehicleEndpoint:
             m.execution_state = M.MISSION_STATE_NOT_STARTED if m.current == 0 else M.MISSION_STATE_PAUSED
         m.mission_mode = 1 if self.commander.mode is Mode.MISSION else 0
         return m.mission_current_msg()
+
+    def _position_target(self):
+        """The reference the controller tracks now (the prefilter's output: position, velocity and
+        acceleration, and yaw), as PX4 reports its setpoint; nothing while no flight is commanded."""
+        if not self.stack.armed or self.stack.navigator is None:
+            return None
+        ref = self.stack.prefilter.state
+        p, v, a = enu_to_ned(ref[0, :3] - self._home_enu()), enu_to_ned(ref[1, :3]), enu_to_ned(ref[2, :3])
+        yaw = euler_enu_to_ned(0.0, 0.0, float(ref[0, 3]))[2]
+        mask = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+        return self.mav.position_target_local_ned_encode(self._time_ms(), M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a,
+                                                         yaw, 0.0)
 
     def _autopilot_version(self):
         uid = 0x5155_4144_0000_0000 | self.system_id  # "QUAD" + system id

@@ -112,4 +112,8 @@ def test_page_tunes_and_flies_the_vehicle(system):
 
         wait_until(altitude, 30, interval=0.0)
         page.screenshot(path=ARTIFACTS / "gcs-flying.png")
+        page.get_by_role("tab", name="Tuning").click()
+        page.locator(".uplot").first.wait_for(timeout=10_000)  # the setpoint-against-estimate plot
+        time.sleep(1.0)
+        page.screenshot(path=ARTIFACTS / "gcs-tuning.png")
         browser.close()

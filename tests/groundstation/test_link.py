@@ -97,6 +97,11 @@ def test_commands_report_their_ack_and_fly(setup):
     run(8.0)
     assert results == ["accepted", "accepted"]
     assert v.state.armed and v.state.position[2] > 1.4 and v.state.landed == "in air"
+    # the vehicle's setpoint (POSITION_TARGET_LOCAL_NED) is the prefilter's reference, in K_E
+    reference = sitl.vehicles[1].vehicle.stack.prefilter.state[0, :3]
+    np.testing.assert_allclose(v.state.setpoint, reference, atol=0.01)
+    t, position, setpoint = v.state.history[-1]
+    assert np.all(np.isfinite(setpoint)) and t > 10.0
     assert not link.vehicles[1].state.armed
     assert (2, "armed") in statuses and (2, "mode TAKEOFF") in statuses
     v.commands.command(M.MAV_CMD_DO_FENCE_ENABLE, [1], clock["t"], lambda r, t: results.append(t))
