@@ -9,102 +9,15 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
+from vehicle_rig import STEPS_PER_S, Rig, upload_mission
 
-from flightstack.mavlink.params_protocol import decode_int, encode_int
 from flightstack.mavlink.vehicle import DEFAULT_RATES_HZ, FTP_NAK
 from frames.ned import GeoOrigin, enu_to_ned, quat_enu_to_ned
-from frames.rotations import euler_from_quat, quat_from_euler
-from quadstack.lockstep import CONTROL_PERIOD_NS
-from quadstack.sitl import SitlVehicle
+from frames.rotations import quat_from_euler
 
-STEPS_PER_S = 100
 NAN = math.nan
 ORIGIN = GeoOrigin()
 LOCAL = M.MAV_FRAME_LOCAL_NED
-
-
-class Rig:
-    """One vehicle and a ground station (system 255, component 190) talking through packed bytes.
-
-    Every step: a GCS HEARTBEAT at each whole simulated second, the `hooks`, one control period, then the
-    outbox parsed; `step` returns that period's messages and `log` keeps all as (time s, message)."""
-
-    def __init__(self, data_dir, seed: int = 1, spawn_xy=(0.0, 0.0)):
-        self.vehicle = SitlVehicle(1, seed, spawn_xy, data_dir, ("127.0.0.1", 0), [])
-        self.gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.hooks = []
-        self.log: list = []
-
-    @property
-    def stack(self):
-        return self.vehicle.vehicle.stack
-
-    @property
-    def commander(self):
-        return self.vehicle.commander
-
-    @property
-    def t(self) -> float:
-        return self.vehicle.vehicle.time_ns / 1e9
-
-    @property
-    def true_pos(self) -> np.ndarray:
-        return self.vehicle.vehicle.world.state[0:3].copy()
-
-    @property
-    def true_rpy(self) -> np.ndarray:
-        return np.asarray(euler_from_quat(self.vehicle.vehicle.world.state[6:10]))
-
-    def send(self, msg) -> list:
-        self.vehicle.endpoint.receive(msg.pack(self.gcs), ("127.0.0.1", 9))
-        return self.drain()
-
-    def command(self, cmd: int, *params) -> list:
-        p = list(params) + [0.0] * (7 - len(params))
-        return self.send(self.gcs.command_long_encode(1, 1, cmd, 0, *p))
-
-    def set_param(self, name: str, value: float) -> None:
-        integer = self.stack.params.declaration(name).kind is int
-        wire, kind = (encode_int(value), M.MAV_PARAM_TYPE_INT32) if integer else (value, M.MAV_PARAM_TYPE_REAL32)
-        reply = [m for m in self.send(self.gcs.param_set_encode(1, 1, name.encode(), wire, kind))
-                 if m.get_type() == "PARAM_VALUE"]
-        assert reply, f"no PARAM_VALUE for {name}"
-        got = decode_int(reply[-1].param_value) if integer else reply[-1].param_value
-        assert got == pytest.approx(value, rel=1e-6)
-
-    def drain(self) -> list:
-        out = []
-        for packet in self.vehicle.endpoint.outbox:
-            out += self.gcs.parse_buffer(packet) or []
-        self.vehicle.endpoint.outbox.clear()
-        self.log += [(self.t, m) for m in out]
-        return out
-
-    def step(self, n: int = 1) -> list:
-        out = []
-        for _ in range(n):
-            if self.vehicle.vehicle.time_ns % 1_000_000_000 < CONTROL_PERIOD_NS:
-                out += self.send(self.gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
-                                                           M.MAV_STATE_ACTIVE))
-            for hook in list(self.hooks):
-                out += hook(self) or []
-            self.vehicle.step()
-            out += self.drain()
-        return out
-
-    def run(self, seconds: float) -> list:
-        return self.step(int(round(seconds * STEPS_PER_S)))
-
-    def run_until(self, condition, timeout_s: float, what: str = "condition") -> float:
-        end = self.t + timeout_s
-        while self.t < end:
-            self.step()
-            if condition():
-                return self.t
-        raise AssertionError(f"{what} not met within {timeout_s} s (simulated)")
-
-    def close(self) -> None:
-        self.vehicle.link.close()
 
 
 @pytest.fixture
@@ -129,24 +42,6 @@ def take_off(rig: Rig) -> None:
         M.MAV_RESULT_ACCEPTED]
     rig.run_until(lambda: rig.commander.mode.value == "HOLD", 15, "take-off done")
     rig.run(5.0)
-
-
-def upload_mission(rig: Rig, items) -> int:
-    """MISSION_COUNT, then a MISSION_ITEM_INT for every MISSION_REQUEST_INT; returns the MISSION_ACK type.
-    items: (frame, command, param1..param4, x, y, z) each."""
-    pending = rig.send(rig.gcs.mission_count_encode(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION))
-    for _ in range(3 * STEPS_PER_S):
-        replies = []
-        for m in pending:
-            if m.get_type() == "MISSION_REQUEST_INT":
-                frame, command, p1, p2, p3, p4, x, y, z = items[m.seq]
-                replies += rig.send(rig.gcs.mission_item_int_encode(1, 1, m.seq, frame, command, int(m.seq == 0), 1,
-                                                                    p1, p2, p3, p4, x, y, z,
-                                                                    M.MAV_MISSION_TYPE_MISSION))
-            elif m.get_type() == "MISSION_ACK":
-                return m.type
-        pending = replies or rig.step()
-    raise AssertionError("no MISSION_ACK")
 
 
 # ----- telemetry streams -----
