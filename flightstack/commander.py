@@ -68,7 +68,6 @@ class Commander:
         self.notices: list[Notice] = []
         self.reached: list[int] = []  # mission sequence numbers completed since last emptied
         self.home: np.ndarray | None = None
-        self.home_yaw = 0.0
         self.failsafe: str | None = None
         self._last_gcs_ns: int | None = None
         self._last_pose_ns: int | None = None
@@ -146,7 +145,7 @@ class Commander:
         if why:
             return Verdict(False, why)
         est = self.stack.estimate
-        self.home, self.home_yaw = est.position.copy(), float(est.attitude[2])
+        self.home = est.position.copy()
         self.stack.arm()  # idling on the floor until a take-off or a mission
         self.failsafe = None
         self._set_mode(Mode.HOLD)
@@ -301,16 +300,14 @@ class Commander:
         out: list[MissionItem] = []
         if self.landed_state is LandedState.ON_GROUND:  # the prefilter is stale on the floor: start from here
             est = self.stack.estimate
-            ref, yaw = est.position.copy(), float(est.attitude[2])
+            yaw = float(est.attitude[2])
+            takeoff = mission[0] if mission and mission[0].kind is ItemKind.TAKEOFF else None
+            h = takeoff.position[2] if takeoff else self._param("MIS_TAKEOFF_ALT")
+            out.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), yaw, takeoff.tag if takeoff else -1))
+            ref = np.array([est.position[0], est.position[1], self.home[2] + h])
         else:
             ref = self.stack.prefilter.state[0, :3].copy()
             yaw = float(self.stack.prefilter.state[0, 3])
-        if self.landed_state is LandedState.ON_GROUND:
-            h = self._param("MIS_TAKEOFF_ALT")
-            if mission and mission[0].kind is ItemKind.TAKEOFF:
-                h = mission[0].position[2]
-            out.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), yaw, mission[0].tag if mission and mission[0].kind is ItemKind.TAKEOFF else -1))
-            ref = np.array([ref[0], ref[1], self.home[2] + h])
         for item in mission:
             if item.kind is ItemKind.TAKEOFF:
                 continue

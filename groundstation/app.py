@@ -77,14 +77,11 @@ class GroundStationApp:
             self.param_search = gui.add_text("Search", initial_value="")
             self.param_search.on_update(lambda _: self._filter_params())
             self.param_md = gui.add_markdown("")
-            self._param_folders: dict[str, viser.GuiFolderHandle] = {}
             groups = defaultdict(list)
             for name in self.metadata:
                 groups[name.split("_")[0]].append(name)
             for group, names in groups.items():
-                folder = gui.add_folder(group, expand_by_default=False)
-                self._param_folders[group] = folder
-                with folder:
+                with gui.add_folder(group, expand_by_default=False):
                     for name in names:
                         m = self.metadata[name]
                         hint = f"{m['description']} [{m['unit'] or '-'}], range {m['min']:g}..{m['max']:g}, default {m['default']:g}"
@@ -167,8 +164,6 @@ class GroundStationApp:
         text = self.param_search.value.strip().upper()
         for name, handle in self._param_inputs.items():
             handle.visible = not text or text in name or text in self.metadata[name]["description"].upper()
-        for group, folder in self._param_folders.items():
-            folder.expand_by_default = bool(text)
 
     def _param_edited(self, name: str, event) -> None:
         v = self._vehicle()

@@ -8,7 +8,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from frames.rotations import euler_from_quat, wrap_pi
+from frames.rotations import euler_from_quat
 from quadstack.lockstep import LockstepVehicle
 
 
@@ -93,5 +93,3 @@ def attitude_error(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     e[..., 2] = (e[..., 2] + np.pi) % (2 * np.pi) - np.pi
     return e
 
-
-__all__ = ["FlightRecord", "attitude_error", "wrap_pi"]

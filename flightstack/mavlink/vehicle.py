@@ -6,6 +6,8 @@ socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see 
 and the README's MAVLink section for why), bytewise parameter encoding, MISSION_INT, COMMAND_INT.
 
 All frame conversions between K_E (ENU, FLU bodies) and MAVLink's NED / FRD happen through frames.ned.
+MAVLink's local frame (LOCAL_POSITION_NED, SET_POSITION_TARGET_LOCAL_NED, VISION_POSITION_ESTIMATE,
+ATT_POS_MOCAP, MISSION_ITEM_INT in LOCAL_NED) shares K_E's origin: the room's floor centre.
 """
 
 import logging
@@ -248,7 +250,7 @@ class VehicleEndpoint:
             self.statustext(4, f"offboard: frame {msg.coordinate_frame} unsupported (LOCAL_NED only)")
             return
         if not ignore_pos:
-            position = ned_to_enu([msg.x, msg.y, msg.z]) + self._home_enu()
+            position = ned_to_enu([msg.x, msg.y, msg.z])
             if msg.coordinate_frame == M.MAV_FRAME_LOCAL_OFFSET_NED:
                 position = ned_to_enu([msg.x, msg.y, msg.z]) + self.stack.prefilter.state[0, :3]
         if not ignore_vel:
@@ -258,19 +260,14 @@ class VehicleEndpoint:
 
     def _on_vision_position_estimate(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw)
-        self._external(ned_to_enu([msg.x, msg.y, msg.z]) + self._origin_offset(), (roll, pitch, yaw))
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw))
 
     def _on_att_pos_mocap(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(*euler_from_quat(np.array(msg.q, dtype=float)))
-        self._external(ned_to_enu([msg.x, msg.y, msg.z]) + self._origin_offset(), (roll, pitch, yaw))
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw))
 
     def _external(self, position, attitude) -> None:
         self.external_pose = ExternalPose(self.now_ns, np.asarray(position, float), np.asarray(attitude, float))
-
-    @staticmethod
-    def _origin_offset() -> np.ndarray:
-        """External poses and LOCAL_POSITION_NED share K_E's origin (the room's floor centre)."""
-        return np.zeros(3)
 
     # ----- commands -----
     def _on_command_long(self, msg) -> None:
@@ -467,9 +464,6 @@ class VehicleEndpoint:
     def _time_us(self) -> int:
         return self.now_ns // 1000
 
-    def _home_enu(self) -> np.ndarray:
-        return np.zeros(3)  # LOCAL_POSITION_NED's origin is K_E's origin, the room's floor centre
-
     def _heartbeat(self):
         c = self.commander
         status = M.MAV_STATE_ACTIVE if c.armed else M.MAV_STATE_STANDBY
@@ -526,7 +520,7 @@ class VehicleEndpoint:
         est = self.stack.estimate
         if est is None:
             return None
-        p, v = enu_to_ned(est.position - self._home_enu()), enu_to_ned(est.velocity)
+        p, v = enu_to_ned(est.position), enu_to_ned(est.velocity)
         return self.mav.local_position_ned_encode(self._time_ms(), *p, *v)
 
     def _global_position(self):
@@ -570,7 +564,7 @@ class VehicleEndpoint:
         if home is None:
             return None
         lat, lon, alt = self.origin.to_global(home)
-        local = enu_to_ned(home - self._home_enu())
+        local = enu_to_ned(home)
         q = [1.0, 0.0, 0.0, 0.0]
         return self.mav.home_position_encode(round(lat * 1e7), round(lon * 1e7), round(alt * 1000), *local, q, 0, 0, 0,
                                              self._time_us())
@@ -653,7 +647,7 @@ class VehicleEndpoint:
         if not self.stack.armed or self.stack.navigator is None:
             return None
         ref = self.stack.prefilter.state
-        p, v, a = enu_to_ned(ref[0, :3] - self._home_enu()), enu_to_ned(ref[1, :3]), enu_to_ned(ref[2, :3])
+        p, v, a = enu_to_ned(ref[0, :3]), enu_to_ned(ref[1, :3]), enu_to_ned(ref[2, :3])
         yaw = euler_enu_to_ned(0.0, 0.0, float(ref[0, 3]))[2]
         mask = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         return self.mav.position_target_local_ned_encode(self._time_ms(), M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a,
