@@ -6,7 +6,7 @@ import time
 import numpy as np
 
 from flightstack.mission import Pentagon
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 
 SETTLE_S = 2.0  # s on the ground before take-off, as the pentagon flight does (shorter)
 
@@ -14,11 +14,7 @@ SETTLE_S = 2.0  # s on the ground before take-off, as the pentagon flight does (
 def bench_sim(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict:
     """Fly N independent vehicles (seeds seed..seed+N-1) through take-off and the pentagon's first legs."""
     fleet = [LockstepVehicle(np.random.SeedSequence([seed, k])) for k in range(vehicles)]
-    warm = LockstepVehicle(np.random.SeedSequence([seed, vehicles]))  # compiles (or loads) every kernel
-    for k in range(50):
-        if k == 5:
-            warm.stack.start_mission(Pentagon().items((0.0, 0.0), 1.0))
-        warm.step()
+    compile_kernels()
     items = Pentagon().items((0.0, 0.0), 1.0)
     settle = int(SETTLE_S * 1e9 / CONTROL_PERIOD_NS)
     steps = int(sim_seconds * 1e9 / CONTROL_PERIOD_NS)

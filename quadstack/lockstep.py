@@ -50,3 +50,15 @@ class LockstepVehicle:
             pose.position if pose else None, pose.attitude if pose else None,
         )
         self.batch = self.world.advance(self.volts, CONTROL_PERIOD_NS)
+
+
+def compile_kernels() -> None:
+    """Fly a throwaway vehicle for half a second so numba compiles (or loads from its cache) every kernel
+    of the loop: timings taken afterwards measure flight, not compilation (tens of seconds when cold)."""
+    from flightstack.mission import ItemKind, MissionItem
+
+    v = LockstepVehicle(np.random.SeedSequence(0))
+    for k in range(50):
+        if k == 5:
+            v.stack.start_mission([MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, 1.0), 0.0)])
+        v.step()

@@ -9,7 +9,7 @@ import numpy as np
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
 
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
@@ -30,7 +30,9 @@ class PentagonFlight:
 
 def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
                  record: bool = True) -> PentagonFlight:
-    """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`."""
+    """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`. The wall time
+    excludes numba's compilation (see lockstep.compile_kernels)."""
+    compile_kernels()
     vehicle = LockstepVehicle(seed, registry)
     rec = FlightRecord()
     rec.true_gyro_bias = vehicle.world.gyro_bias.copy()
