@@ -64,6 +64,7 @@ class FlightStack:
         self._target = np.zeros(4)
         self.last_gyro: np.ndarray | None = None  # last IMU sample, K_s
         self.last_accel: np.ndarray | None = None
+        self.last_rotor_speeds = np.zeros(4)  # rad/s, last tachometer sample
         self.battery_voltage: float | None = None  # V, last power-module reading
         self.battery_current: float | None = None  # A
         self._config_version = -1
@@ -108,6 +109,16 @@ class FlightStack:
                              self.prefilter.state.copy())
 
     @property
+    def max_lift(self) -> float:
+        """4 b Omega_max^2 (N): the lift of all four rotors at the motors' voltage limit."""
+        return 4.0 * self.control.lift_b * backstepping.max_rotor_speed(self.control) ** 2
+
+    @property
+    def measured_lift(self) -> float:
+        """b sum(Omega^2) (N) from the tachometers' last rotor speeds, (2.8)."""
+        return self.control.lift_b * float(self.last_rotor_speeds @ self.last_rotor_speeds)
+
+    @property
     def phase(self) -> Phase | None:
         return self.navigator.phase if self.navigator else None
 
@@ -147,6 +158,7 @@ class FlightStack:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V)."""
         self._rebuild()
         self.last_gyro, self.last_accel = gyro, accel
+        self.last_rotor_speeds = np.asarray(rotor_speeds, float)
         ready = self.estimator.step(gyro, accel, pose_position, pose_attitude)
         if self.armed and self.navigator is not None and self.navigator.phase is Phase.LANDED:
             self.disarm()

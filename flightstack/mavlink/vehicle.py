@@ -63,6 +63,8 @@ DEFAULT_RATES_HZ = {
     M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 2.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 10.0,
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 10.0,  # THR_MEAS, see _measured_thrust
 }
 
 #: REQUEST_DATA_STREAM's legacy groups (as ArduPilot maps them).
@@ -134,6 +136,8 @@ class VehicleEndpoint:
             M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
             M.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
             M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
+            M.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
+            M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._measured_thrust,
             M.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
@@ -343,7 +347,7 @@ class VehicleEndpoint:
         below home's altitude is read as relative (MAVProxy sends `takeoff 1.5` as 1.5), else AMSL."""
         if not math.isfinite(altitude):
             return None
-        home_alt = self.origin.alt_m + (self.commander.home[2] if self.commander.home is not None else 0.0)
+        home_alt = self.origin.alt_m + self._home_z()
         if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) or altitude < home_alt:
             return altitude
         return altitude - home_alt
@@ -356,7 +360,7 @@ class VehicleEndpoint:
             target[:2] = self.origin.to_local(lat, lon, self.origin.alt_m)[:2]
         if math.isfinite(alt):
             rel = frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-            home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+            home_z = self._home_z()
             target[2] = home_z + alt if rel else alt - self.origin.alt_m
         yaw = None if not math.isfinite(p[3]) else euler_ned_to_enu(0.0, 0.0, math.radians(p[3]))[2]
         self._verdict(msg, self.commander.reposition(target, yaw), "reposition")
@@ -412,7 +416,7 @@ class VehicleEndpoint:
     def _item_position(self, item: StoredItem, previous: np.ndarray) -> np.ndarray:
         """The item's point in K_E. Global frames take lat/lon in 1e-7 deg; RELATIVE_ALT heights are above
         home; LOCAL_NED takes x, y in 1e-4 m (MISSION_ITEM_INT's scaling) from K_E's origin."""
-        home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+        home_z = self._home_z()
         f = item.frame
         if f == M.MAV_FRAME_LOCAL_NED:
             return ned_to_enu([item.x / 1e4, item.y / 1e4, item.z])
@@ -440,7 +444,7 @@ class VehicleEndpoint:
                 previous = pos
             elif item.command == M.MAV_CMD_NAV_TAKEOFF:
                 h = item.z if item.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
-                    else self._item_position(item, previous)[2] - (self.commander.home[2] if self.commander.home is not None else 0.0)
+                    else self._item_position(item, previous)[2] - self._home_z()
                 plan.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), math.nan, item.seq))
             elif item.command == M.MAV_CMD_NAV_LAND:
                 pos = self._item_position(item, previous)
@@ -528,7 +532,7 @@ class VehicleEndpoint:
         if est is None:
             return None
         lat, lon, alt = self.origin.to_global(est.position)
-        home_z = self.commander.home[2] if self.commander.home is not None else 0.0
+        home_z = self._home_z()
         v = enu_to_ned(est.velocity)
         hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2]) * 100) % 36000
         return self.mav.global_position_int_encode(self._time_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
@@ -554,10 +558,16 @@ class VehicleEndpoint:
         return self.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed[self.commander.landed_state])
 
     def _home_point(self) -> np.ndarray | None:
+        """Home (K_E, m): where the vehicle was armed; before the first arming, where it is now."""
         if self.commander.home is not None:
             return self.commander.home
         est = self.stack.estimate
         return None if est is None else est.position
+
+    def _home_z(self) -> float:
+        """Height (m) that relative altitudes count from: the home HOME_POSITION advertises."""
+        home = self._home_point()
+        return 0.0 if home is None else float(home[2])
 
     def _home_position(self):
         home = self._home_point()
@@ -652,6 +662,24 @@ class VehicleEndpoint:
         mask = M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
         return self.mav.position_target_local_ned_encode(self._time_ms(), M.MAV_FRAME_LOCAL_NED, mask, *p, *v, *a,
                                                          yaw, 0.0)
+
+    def _attitude_target(self):
+        """The attitude reference of the position loop (phi_d, theta_d, psi_d) and the commanded lift f as
+        a fraction of max_lift (MAVLink's normalised thrust); body-rate fields unused. In flight only."""
+        if not self.stack.armed or self.stack.navigator is None:
+            return None
+        out = self.stack.output
+        q = quat_enu_to_ned(quat_from_euler(*out.attitude_ref))
+        mask = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
+        return self.mav.attitude_target_encode(self._time_ms(), mask, q, 0.0, 0.0, 0.0, out.lift / self.stack.max_lift)
+
+    def _measured_thrust(self):
+        """NAMED_VALUE_FLOAT "THR_MEAS": the lift b sum(Omega^2) of the measured rotor speeds, normalised
+        like ATTITUDE_TARGET's thrust, so a ground station can plot commanded against achieved thrust."""
+        if not self.stack.armed:
+            return None
+        return self.mav.named_value_float_encode(self._time_ms(), b"THR_MEAS", self.stack.measured_lift / self.stack.max_lift)
 
     def _autopilot_version(self):
         uid = 0x5155_4144_0000_0000 | self.system_id  # "QUAD" + system id

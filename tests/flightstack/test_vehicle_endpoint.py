@@ -49,13 +49,15 @@ def take_off(rig: Rig) -> None:
 def test_default_telemetry_rates_over_10_simulated_seconds(rig):
     """Every stream of DEFAULT_RATES_HZ, counted over 10 s (after 1 s of start-up), is its rate * 10 s
     within one message: HEARTBEAT 10, ATTITUDE 200, GLOBAL_POSITION_INT 100, ... (measured: all exact).
-    The brief's bound is +-1 message per second; this one is ten times tighter. POSITION_TARGET_LOCAL_NED is
-    silent on the floor (no flight is commanded, so there is no setpoint) and counted in flight instead."""
+    The brief's bound is +-1 message per second; this one is ten times tighter. POSITION_TARGET_LOCAL_NED,
+    ATTITUDE_TARGET and THR_MEAS are silent on the floor (no flight is commanded, so there is no setpoint)
+    and checked in flight instead."""
     rig.run(1.0)
     messages = rig.run(10.0)
     counts = {mid: sum(1 for m in messages if m.get_msgId() == mid) for mid in DEFAULT_RATES_HZ}
-    in_flight_only = {M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED}
-    assert counts[M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED] == 0
+    in_flight_only = {M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_ATTITUDE_TARGET,
+                      M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT}
+    assert all(counts[mid] == 0 for mid in in_flight_only)
     for mid, hz in DEFAULT_RATES_HZ.items():
         if mid in in_flight_only:
             continue
