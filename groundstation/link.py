@@ -1,5 +1,5 @@
 """The ground station's one MAVLink link: a UDP socket that hears every vehicle and keeps, per system id,
-its state, its parameter client and its command client. `GroundLink` is sockets-and-clock only; the
+its state, its parameter, command and mission clients. `GroundLink` is sockets-and-clock only; the
 protocol logic lives in the classes it holds (and is tested without it)."""
 
 import socket
@@ -9,19 +9,32 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as M
 
 from groundstation.command_client import CommandClient
+from groundstation.mission_client import MissionClient
 from groundstation.param_client import ParamClient
 from groundstation.vehicle_state import StatusLine, VehicleState
 
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
+#: Telemetry the ground station asks each vehicle for when it first hears it (SET_MESSAGE_INTERVAL), as
+#: QGroundControl does: poses above the 3D view's 30 Hz, the tuning plots' series at 25 Hz.
+STREAM_RATES_HZ = {
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 25.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 25.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 25.0,
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 25.0,
+}
 
 
 class Vehicle:
     """One vehicle as the ground station sees it."""
 
     def __init__(self, system_id: int, mav: M.MAVLink, send: Callable):
+        self.mav, self.send = mav, send  # for messages no client owns (offboard setpoints)
         self.state = VehicleState(system_id)
         self.params = ParamClient(mav, send, system_id)
         self.commands = CommandClient(mav, send, system_id)
+        self.missions = MissionClient(mav, send, system_id)
 
 
 class GroundLink:
@@ -66,6 +79,7 @@ class GroundLink:
         for v in self.vehicles.values():
             v.params.tick(now_s)
             v.commands.tick(now_s)
+            v.missions.tick(now_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0
             hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
@@ -76,12 +90,16 @@ class GroundLink:
     def _dispatch(self, msg, addr, now_s: float) -> None:
         if msg.get_type() == "BAD_DATA" or msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
             return
+        new = msg.get_srcSystem() not in self.vehicles
         v = self.vehicle(msg.get_srcSystem())
         v.state.address = addr
+        if new:
+            for message_id, hz in STREAM_RATES_HZ.items():
+                v.commands.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [message_id, 1e6 / hz], now_s)
         line = v.state.apply(msg, now_s)
         if line is not None and self.on_status:
             self.on_status(v.state.system_id, line)
-        v.params.handle(msg, now_s) or v.commands.handle(msg, now_s)
+        v.params.handle(msg, now_s) or v.commands.handle(msg, now_s) or v.missions.handle(msg, now_s)
 
     def close(self) -> None:
         self.sock.close()

@@ -10,11 +10,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from frames.ned import euler_ned_to_enu, ned_to_enu, quat_ned_to_enu
+from frames.ned import GeoOrigin, euler_ned_to_enu, ned_to_enu, quat_ned_to_enu
+from frames.rotations import euler_from_quat
 
 PX4_MAIN = {1: "MANUAL", 2: "ALTCTL", 3: "POSCTL", 4: "AUTO", 5: "ACRO", 6: "OFFBOARD", 7: "STABILIZED"}
 PX4_AUTO = {1: "READY", 2: "TAKEOFF", 3: "HOLD", 4: "MISSION", 5: "RTL", 6: "LAND"}
-HISTORY = 1200  # samples of (time s, position, setpoint) kept for the tuning plots: 2 min at 10 Hz
+HISTORY = 6000  # samples per series kept for the tuning plots: 2 min at 50 Hz
+#: Time series for the tuning plots, each (vehicle time s, value): estimates and the setpoints they track.
+#: position/velocity m, m/s in K_E; attitude (roll, pitch, yaw) rad, FLU in ENU; thrust as a fraction of
+#: the vehicle's maximum (ATTITUDE_TARGET's normalisation; the estimate is its THR_MEAS).
+SERIES = ("position", "position_sp", "velocity", "velocity_sp", "attitude", "attitude_sp", "thrust", "thrust_sp")
 LANDED = {M.MAV_LANDED_STATE_UNDEFINED: "unknown", M.MAV_LANDED_STATE_ON_GROUND: "on ground",
           M.MAV_LANDED_STATE_IN_AIR: "in air", M.MAV_LANDED_STATE_TAKEOFF: "taking off",
           M.MAV_LANDED_STATE_LANDING: "landing"}
@@ -26,6 +31,13 @@ def px4_mode_name(custom_mode: int) -> str:
     if main == 4:
         return PX4_AUTO.get(sub, f"AUTO.{sub}")
     return PX4_MAIN.get(main, f"MODE {main}")
+
+
+def _name(raw) -> str:
+    """A MAVLink char array as text (pymavlink gives str or bytes, NUL-padded)."""
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0]
 
 
 @dataclass
@@ -50,8 +62,9 @@ class VehicleState:
     attitude: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))  # roll, pitch, yaw (rad), ENU/FLU
     quaternion: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))  # (w, x, y, z) FLU in ENU
     home: np.ndarray | None = None  # m, K_E (from HOME_POSITION's local x, y, z)
+    origin: GeoOrigin | None = None  # WGS84 position of K_E's origin (from GPS_GLOBAL_ORIGIN)
     setpoint: np.ndarray | None = None  # m, K_E: the reference the vehicle tracks (POSITION_TARGET_LOCAL_NED)
-    history: collections.deque = field(default_factory=lambda: collections.deque(maxlen=HISTORY))
+    series: dict = field(default_factory=lambda: {k: collections.deque(maxlen=HISTORY) for k in SERIES})
     battery_voltage: float | None = None  # V
     battery_percent: int | None = None
     sensors_health: int = 0
@@ -59,6 +72,7 @@ class VehicleState:
     mission_current: int = -1
     mission_total: int = 0
     statustext: collections.deque = field(default_factory=lambda: collections.deque(maxlen=200))
+    pose_updates: int = 0  # LOCAL_POSITION_NED and ATTITUDE_QUATERNION messages applied
     received: int = 0
     lost: int = 0
     _last_seq: int | None = None
@@ -97,16 +111,28 @@ class VehicleState:
             self.time_boot_ms = msg.time_boot_ms
             self.position = ned_to_enu([msg.x, msg.y, msg.z])
             self.velocity = ned_to_enu([msg.vx, msg.vy, msg.vz])
-            setpoint = self.setpoint if self.setpoint is not None else np.full(3, np.nan)
-            self.history.append((msg.time_boot_ms / 1000.0, self.position, setpoint))
+            self.pose_updates += 1
+            self._record("position", msg.time_boot_ms, self.position)
+            self._record("velocity", msg.time_boot_ms, self.velocity)
         elif kind == "POSITION_TARGET_LOCAL_NED":
             self.setpoint = ned_to_enu([msg.x, msg.y, msg.z])
+            self._record("position_sp", msg.time_boot_ms, self.setpoint)
+            self._record("velocity_sp", msg.time_boot_ms, ned_to_enu([msg.vx, msg.vy, msg.vz]))
         elif kind == "ATTITUDE":
             self.attitude = np.array(euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw))
+            self._record("attitude", msg.time_boot_ms, self.attitude)
+        elif kind == "ATTITUDE_TARGET":
+            self._record("attitude_sp", msg.time_boot_ms, np.array(euler_from_quat(quat_ned_to_enu(msg.q))))
+            self._record("thrust_sp", msg.time_boot_ms, msg.thrust)
+        elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == "THR_MEAS":
+            self._record("thrust", msg.time_boot_ms, msg.value)
         elif kind == "ATTITUDE_QUATERNION":
             self.quaternion = quat_ned_to_enu([msg.q1, msg.q2, msg.q3, msg.q4])
+            self.pose_updates += 1
         elif kind == "HOME_POSITION":
             self.home = ned_to_enu([msg.x, msg.y, msg.z])
+        elif kind == "GPS_GLOBAL_ORIGIN":
+            self.origin = GeoOrigin(msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000)
         elif kind == "EXTENDED_SYS_STATE":
             self.landed = LANDED.get(msg.landed_state, "unknown")
         elif kind == "SYS_STATUS":
@@ -122,6 +148,9 @@ class VehicleState:
             return self._statustext(msg, now_s)
         return None
 
+    def _record(self, series: str, time_boot_ms: int, value) -> None:
+        self.series[series].append((time_boot_ms / 1000.0, value))
+
     def _count(self, msg) -> None:
         seq = msg.get_seq()
         if self._last_seq is not None:
@@ -130,8 +159,7 @@ class VehicleState:
         self.received += 1
 
     def _statustext(self, msg, now_s: float) -> StatusLine | None:
-        text = msg.text if isinstance(msg.text, str) else msg.text.decode("ascii", "replace")
-        text = text.split("\x00", 1)[0]
+        text = _name(msg.text)
         if msg.id:  # a chunked text: complete when a chunk is shorter than 50 characters
             parts = self._chunks.setdefault(msg.id, {})
             parts[msg.chunk_seq] = text

@@ -9,6 +9,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from groundstation.link import GroundLink
+from groundstation.vehicle_state import SERIES
 from quadstack.sitl import Sitl, spawn_positions
 
 
@@ -100,8 +101,16 @@ def test_commands_report_their_ack_and_fly(setup):
     # the vehicle's setpoint (POSITION_TARGET_LOCAL_NED) is the prefilter's reference, in K_E
     reference = sitl.vehicles[1].vehicle.stack.prefilter.state[0, :3]
     np.testing.assert_allclose(v.state.setpoint, reference, atol=0.01)
-    t, position, setpoint = v.state.history[-1]
-    assert np.all(np.isfinite(setpoint)) and t > 10.0
+    for series in SERIES:  # every tuning-plot series has recent samples in flight
+        t, value = v.state.series[series][-1]
+        assert t > 10.0 and np.all(np.isfinite(value)), series
+    stack = sitl.vehicles[1].vehicle.stack
+    _, thrust = v.state.series["thrust"][-1]
+    _, thrust_sp = v.state.series["thrust_sp"][-1]
+    assert thrust * stack.max_lift == pytest.approx(stack.control.mass * 9.81, rel=0.05)  # hovering: f = m g
+    assert thrust_sp == pytest.approx(thrust, rel=0.05)
+    _, attitude_sp = v.state.series["attitude_sp"][-1]
+    assert attitude_sp[2] == pytest.approx(stack.output.attitude_ref[2], abs=0.01)  # yaw, ENU
     assert not link.vehicles[1].state.armed
     assert (2, "armed") in statuses and (2, "mode TAKEOFF") in statuses
     v.commands.command(M.MAV_CMD_DO_FENCE_ENABLE, [1], clock["t"], lambda r, t: results.append(t))
