@@ -1,5 +1,6 @@
-"""The browser ground station (viser): live 3D view, vehicle status, commands and parameter tuning, every
-control going through MAVLink (groundstation.link), so it works the same with any MAVLink vehicle.
+"""The browser ground station (viser): live 3D view, vehicle status, commands, missions, tuning plots with
+the step-test helper, and parameter tuning, every control going through MAVLink (groundstation.link), so it
+works the same with any MAVLink vehicle.
 
 Parameter metadata (unit, range, default, description) comes as data: the registry's JSON export
 (`quadstack params`), passed in by the command line. The ground station never imports the flight stack.
@@ -8,41 +9,45 @@ Parameter metadata (unit, range, default, description) comes as data: the regist
 import math
 import threading
 import time
-from collections import defaultdict
 
 import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
-from viser import uplot
 
-from groundstation.link import GroundLink
-from groundstation.scene import VehicleModel, add_room, vehicle_color
+from groundstation.link import GroundLink, Vehicle
+from groundstation.missions_panel import MissionsPanel
+from groundstation.parameters_panel import ParametersPanel
+from groundstation.scene import VehicleModel, add_room
+from groundstation.tuning_panel import TuningPanel
 
-FRAME_HZ = 30.0  # scene updates
-PANEL_HZ = 4.0  # status text and plot updates
-PLOT_SPAN_S = 30.0  # seconds of history in the tuning plot
-PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2)}
+FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
+PANEL_HZ = 4.0  # status text, plots, progress bars
+#: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
+PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
+                "OFFBOARD": (6, 0)}
 
 
 class GroundStationApp:
     def __init__(self, link: GroundLink, metadata: list[dict], host: str = "127.0.0.1", port: int = 8080):
         self.link = link
-        self.metadata = {m["name"]: m for m in metadata}
         self.server = viser.ViserServer(host=host, port=port, label="quadstack ground station")
         self.server.scene.set_up_direction("+z")
         self.server.initial_camera.position = (6.5, -7.5, 5.5)  # outside the room, looking at its centre
         self.server.initial_camera.look_at = (0.0, 0.0, 1.2)
         add_room(self.server.scene)
         self.models: dict[int, VehicleModel] = {}
+        self._pose_seen: dict[int, int] = {}
         self.selected: int | None = None
-        self._lock = threading.Lock()
+        self.clock = time.monotonic  # s; tests drive the app on simulated time instead
+        self.lock = threading.Lock()  # the link is used by the loop and by the GUI's callback threads
         self._running = False
-        self._param_inputs: dict[str, viser.GuiInputHandle] = {}
-        self._param_status: dict[str, str] = {}
-        self._build_gui()
+        self._build_gui({m["name"]: m for m in metadata})
+
+    def selected_vehicle(self) -> Vehicle | None:
+        return self.link.vehicles.get(self.selected) if self.selected is not None else None
 
     # ----- GUI -----
-    def _build_gui(self) -> None:
+    def _build_gui(self, metadata: dict[str, dict]) -> None:
         gui = self.server.gui
         tabs = gui.add_tab_group()
         with tabs.add_tab("Vehicles"):
@@ -59,48 +64,24 @@ class GroundStationApp:
                                   ("Hold", lambda: self._mode("HOLD")), ("Start mission", lambda: self._mode("MISSION"))):
                 button = gui.add_button(label)
                 button.on_click(lambda _, a=action: a())
+            self.mode_select = gui.add_dropdown("Mode", options=list(PX4_SET_MODE), initial_value="HOLD")
+            self.mode_button = gui.add_button("Set mode")
+            self.mode_button.on_click(lambda _: self._mode(self.mode_select.value))
             self.command_md = gui.add_markdown("")
+        with tabs.add_tab("Missions"):
+            self.missions = MissionsPanel(gui, self.server.scene, self)
         with tabs.add_tab("Tuning"):
-            self.tune_axis = gui.add_dropdown("Axis", options=["x", "y", "z"], initial_value="z")
-            empty = np.zeros(2)
-            self.tune_plot = gui.add_uplot(
-                data=(empty, empty, empty),
-                series=(uplot.Series(label="time (s)"),
-                        uplot.Series(label="estimate (m)", stroke="#1f77b4", width=1.5),
-                        uplot.Series(label="setpoint (m)", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
-                scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-                title="setpoint against estimate", aspect=1.4)
+            self.tuning = TuningPanel(gui, self)
         with tabs.add_tab("Parameters"):
-            self.param_download = gui.add_button("Download all")
-            self.param_download.on_click(lambda _: self._download_params())
-            self.param_progress = gui.add_progress_bar(0.0)
-            self.param_search = gui.add_text("Search", initial_value="")
-            self.param_search.on_update(lambda _: self._filter_params())
-            self.param_md = gui.add_markdown("")
-            groups = defaultdict(list)
-            for name in self.metadata:
-                groups[name.split("_")[0]].append(name)
-            for group, names in groups.items():
-                with gui.add_folder(group, expand_by_default=False):
-                    for name in names:
-                        m = self.metadata[name]
-                        hint = f"{m['description']} [{m['unit'] or '-'}], range {m['min']:g}..{m['max']:g}, default {m['default']:g}"
-                        handle = gui.add_number(name, initial_value=float(m["default"]), min=float(m["min"]),
-                                                max=float(m["max"]), step=1 if m["type"] == "int" else None,
-                                                hint=hint, disabled=True)
-                        handle.on_update(lambda event, n=name: self._param_edited(n, event))
-                        self._param_inputs[name] = handle
-
-    def _vehicle(self):
-        return self.link.vehicles.get(self.selected) if self.selected is not None else None
+            self.parameters = ParametersPanel(gui, self, metadata)
 
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
-        self._refresh_param_inputs()
+        self.parameters.refresh()
 
     def _camera_preset(self) -> None:
         mode = self.camera_mode.value
-        v = self._vehicle()
+        v = self.selected_vehicle()
         for client in self.server.get_clients().values():
             if mode == "top":
                 client.camera.position = (0.0, -0.01, 9.0)
@@ -112,7 +93,7 @@ class GroundStationApp:
 
     # ----- commands (each through MAVLink, each ACK shown) -----
     def _command(self, label: str, command: int, params) -> None:
-        v = self._vehicle()
+        v = self.selected_vehicle()
         if v is None:
             self.command_md.content = "select a vehicle first"
             return
@@ -121,8 +102,8 @@ class GroundStationApp:
         def done(result, text):
             self.command_md.content = f"**{label}**: {text}" + (
                 f" ({v.state.statustext[-1].text})" if result not in (None, M.MAV_RESULT_ACCEPTED) and v.state.statustext else "")
-        with self._lock:
-            v.commands.command(command, params, time.monotonic(), done)
+        with self.lock:
+            v.commands.command(command, params, self.clock(), done)
 
     def _arm(self):
         self._command("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, [1])
@@ -138,65 +119,19 @@ class GroundStationApp:
         main, sub = PX4_SET_MODE[name]
         self._command(name.lower(), M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub])
 
-    # ----- parameters -----
-    def _download_params(self) -> None:
-        v = self._vehicle()
-        if v is not None:
-            with self._lock:
-                v.params.download(time.monotonic())
-
-    def _refresh_param_inputs(self) -> None:
-        v = self._vehicle()
-        for name, handle in self._param_inputs.items():  # assign only what changed: each is a websocket message
-            value = v.params.values.get(name) if v is not None else None
-            if handle.disabled != (value is None):
-                handle.disabled = value is None
-            if value is not None and name not in v.params.pending:
-                m = self.metadata[name]
-                if handle.value != value.value:
-                    handle.value = value.value
-                changed = not math.isclose(value.value, float(m["default"]), rel_tol=1e-6, abs_tol=1e-12)
-                label = f"{name} *" if changed else name  # * marks a value changed from its default
-                if handle.label != label:
-                    handle.label = label
-
-    def _filter_params(self) -> None:
-        text = self.param_search.value.strip().upper()
-        for name, handle in self._param_inputs.items():
-            handle.visible = not text or text in name or text in self.metadata[name]["description"].upper()
-
-    def _param_edited(self, name: str, event) -> None:
-        v = self._vehicle()
-        if v is None or event.client is None:
-            return  # our own refresh, not a person's edit
-        value = float(self._param_inputs[name].value)
-        known = v.params.values.get(name)
-        if known is not None and math.isclose(known.value, value, rel_tol=1e-7, abs_tol=1e-12):
-            return
-        sent = time.monotonic()
-        self.param_md.content = f"{name} = {value:g}: sent"
-
-        def done(confirmed: bool, reason: str) -> None:
-            ms = (time.monotonic() - sent) * 1000
-            if confirmed:
-                self.param_md.content = f"{name} = {value:g}: **confirmed** by the vehicle in {ms:.0f} ms"
-            else:
-                self.param_md.content = f"{name} = {value:g}: **refused** ({reason})"
-            self._refresh_param_inputs()
-        with self._lock:
-            v.params.set(name, value, sent, done)
-
     # ----- the loop -----
     def _status_markdown(self) -> str:
-        rows = ["| # | armed | mode | landed | battery | link | pos. | est. |", "|---|---|---|---|---|---|---|---|"]
-        now = time.monotonic()
+        rows = ["| # | armed | mode | landed | battery | link | pos. | est. | mission |",
+                "|---|---|---|---|---|---|---|---|---|"]
+        now = self.clock()
         for sid in sorted(self.link.vehicles):
             s = self.link.vehicles[sid].state
             hb = f"{now - s.last_heartbeat_s:.1f} s" if s.last_heartbeat_s else "-"
             battery = f"{s.battery_voltage:.2f} V {s.battery_percent}%" if s.battery_voltage else "-"
             rows.append(f"| {sid} | {'yes' if s.armed else 'no'} | {s.mode} | {s.landed} | {battery} | "
                         f"{100 * s.packet_loss:.1f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
-                        f"{'ok' if s.estimator_ok else '-'} |")
+                        f"{'ok' if s.estimator_ok else '-'} | "
+                        f"{f'{s.mission_current + 1}/{s.mission_total}' if s.mission_total else '-'} |")
         return "\n".join(rows)
 
     def _log_markdown(self) -> str:
@@ -213,9 +148,10 @@ class GroundStationApp:
                 client.add_notification(f"vehicle {system_id}", line.text, color="red", auto_close_seconds=8.0)
 
     def step(self, now: float) -> None:
-        with self._lock:
+        """Read the link; move each vehicle whose telemetry brought a new pose since the last frame."""
+        with self.lock:
             self.link.poll(now)
-        for sid, v in self.link.vehicles.items():
+        for sid, v in list(self.link.vehicles.items()):
             if sid not in self.models:
                 self.models[sid] = VehicleModel(self.server.scene, sid)
                 options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
@@ -224,10 +160,20 @@ class GroundStationApp:
                     self.vehicle_select.value = options[0]
                     self._select(options[0])
             s = v.state
-            self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}")
-            self.models[sid].show_setpoint(s.setpoint)
+            if self._pose_seen.get(sid) != s.pose_updates:
+                self._pose_seen[sid] = s.pose_updates
+                self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}", now)
+                self.models[sid].show_setpoint(s.setpoint)
+        self.tuning.tick(now)
         if self.camera_mode.value == "follow":
             self._camera_preset()
+
+    def refresh_panels(self) -> None:
+        self.status_md.content = self._status_markdown()
+        self.log_md.content = self._log_markdown()
+        self.parameters.refresh()
+        self.tuning.refresh()
+        self.missions.refresh()
 
     def run(self) -> None:
         """Scene at FRAME_HZ, panels at PANEL_HZ, until `stop`."""
@@ -240,28 +186,8 @@ class GroundStationApp:
             self.step(start)
             if start >= next_panel:
                 next_panel = start + 1.0 / PANEL_HZ
-                self.status_md.content = self._status_markdown()
-                self.log_md.content = self._log_markdown()
-                v = self._vehicle()
-                if v is not None:
-                    self.param_progress.value = 100.0 * v.params.progress
-                    self._refresh_param_inputs()
-                    self._update_plot(v.state)
+                self.refresh_panels()
             time.sleep(max(0.0, period - (time.monotonic() - start)))
-
-    def _update_plot(self, state) -> None:
-        """The last PLOT_SPAN_S of the chosen axis: estimate (LOCAL_POSITION_NED) and setpoint
-        (POSITION_TARGET_LOCAL_NED), both in K_E."""
-        if len(state.history) < 2:
-            return
-        axis = "xyz".index(self.tune_axis.value)
-        # only samples with a setpoint (a flight is commanded): uPlot cannot scale NaN, and a binary array
-        # has no null for a gap
-        rows = [h for h in state.history if h[0] >= state.history[-1][0] - PLOT_SPAN_S and np.isfinite(h[2][axis])]
-        if len(rows) < 2:
-            return
-        t = np.array([r[0] for r in rows])
-        self.tune_plot.data = (t - t[-1], np.array([r[1][axis] for r in rows]), np.array([r[2][axis] for r in rows]))
 
     def stop(self, *_args) -> None:
         self._running = False
@@ -269,6 +195,3 @@ class GroundStationApp:
     def close(self) -> None:
         self.server.stop()
         self.link.close()
-
-
-__all__ = ["GroundStationApp", "vehicle_color"]

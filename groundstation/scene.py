@@ -14,7 +14,9 @@ ROOM_CENTRE = np.array([0.0, 0.0, 2.0])
 UNIT_VERTICAL_FOV = 2.0 * math.atan(4.32 / 6.1)
 ARM = 0.23  # m, motor axes from the centre (Table 2.6)
 ROTOR_RADIUS = 0.11
-TRAIL_POINTS = 300  # 10 s at 30 Hz
+TRAIL_POINTS = 300  # kept every >= 1 cm of motion
+TRAIL_REDRAW_S = 0.2  # the trail is one line-segment node, resent whole: at most 5 times a second
+PLAN_COLOR = (200, 40, 160)  # the plan being edited: magenta, apart from every vehicle colour
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
            (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
@@ -57,10 +59,14 @@ class VehicleModel:
                                             visible=False)
         self.trail_handle = None
         self.trail: list[np.ndarray] = []
+        self._trail_drawn_s = -math.inf
+        self._trail_dirty = False
         self.mission_handle = None
         self.active_handle = None
+        self._mission_shown: tuple | None = None
 
-    def update(self, position, quaternion, label: str) -> None:
+    def update(self, position, quaternion, label: str, now_s: float) -> None:
+        """Move the model to a K_E pose (m; quaternion w, x, y, z of FLU in ENU); now_s paces the trail."""
         if not np.all(np.isfinite(position)):
             return
         self.frame.position = tuple(position)
@@ -70,6 +76,9 @@ class VehicleModel:
         if not self.trail or np.linalg.norm(position - self.trail[-1]) > 0.01:
             self.trail.append(np.array(position, float))
             self.trail = self.trail[-TRAIL_POINTS:]
+            self._trail_dirty = True
+        if self._trail_dirty and now_s - self._trail_drawn_s >= TRAIL_REDRAW_S:
+            self._trail_drawn_s, self._trail_dirty = now_s, False
             self._draw_trail()
 
     def _draw_trail(self) -> None:
@@ -92,7 +101,12 @@ class VehicleModel:
         self.setpoint.visible = True
 
     def show_mission(self, points: list, active: int) -> None:
-        """The mission's waypoints joined by lines, the active one highlighted."""
+        """The mission's waypoints (K_E, m) joined by lines, the active one highlighted; redrawn only when
+        the mission or the active waypoint changed."""
+        shown = (tuple(map(tuple, points)), active)
+        if shown == self._mission_shown:
+            return
+        self._mission_shown = shown
         name = f"/missions/{self.system_id}"
         if len(points) >= 2:
             pts = np.array(points, float)
@@ -104,11 +118,54 @@ class VehicleModel:
         if points:
             self.scene.add_point_cloud(f"{name}/points", np.array(points, float), vehicle_color(self.system_id),
                                        point_size=0.06, point_shape="circle")
+        else:
+            self.scene.remove_by_name(f"{name}/points")
         if 0 <= active < len(points):
             self.active_handle = self.scene.add_icosphere(f"{name}/active", radius=0.07, color=(255, 200, 0),
                                                           position=tuple(points[active]))
         elif self.active_handle is not None:
             self.active_handle.visible = False
+
+
+class PlanView:
+    """The mission being edited: magenta waypoints joined by lines, numbered, and a 3D handle (viser transform
+    controls, translation only) on the selected waypoint that moves it."""
+
+    def __init__(self, scene: viser.SceneApi, on_moved):
+        self.scene = scene
+        self.on_moved = on_moved  # (index, new K_E position) when the handle is dragged
+        self.selected = -1
+        self.handle = scene.add_transform_controls("/plan/handle", scale=0.5, disable_rotations=True, visible=False,
+                                                   depth_test=False)
+        self.handle.on_update(lambda _: self._dragged())
+        self._count = 0
+
+    def draw(self, points: list, selected: int) -> None:
+        pts = np.array(points, float).reshape(-1, 3)
+        if len(pts) >= 2:
+            self.scene.add_line_segments("/plan/legs", np.stack([pts[:-1], pts[1:]], axis=1), PLAN_COLOR,
+                                         thickness=0.012)
+        else:
+            self.scene.remove_by_name("/plan/legs")
+        if len(pts):
+            self.scene.add_point_cloud("/plan/points", pts, PLAN_COLOR, point_size=0.08, point_shape="circle")
+        else:
+            self.scene.remove_by_name("/plan/points")
+        for k in range(len(pts), self._count):
+            self.scene.remove_by_name(f"/plan/labels/{k + 1}")
+        for k, p in enumerate(pts):
+            self.scene.add_label(f"/plan/labels/{k + 1}", str(k + 1), position=tuple(p + (0.0, 0.0, 0.12)))
+        self._count = len(pts)
+        self.selected = selected
+        if 0 <= selected < len(pts):
+            self.handle.position = tuple(pts[selected])
+            self.handle.visible = True
+        else:
+            self.handle.visible = False
+
+    def _dragged(self) -> None:
+        if self.selected >= 0:
+            self.on_moved(self.selected, np.array(self.handle.position, float))
 
 
 def add_room(scene: viser.SceneApi) -> None:

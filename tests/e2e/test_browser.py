@@ -1,7 +1,8 @@
 """The ground station in a real headless browser (Debian's chromium, driven by Playwright) against a live
 SITL: the page loads, the vehicle appears, the parameter panel lists every parameter, an edit in the page
 changes the parameter on the vehicle (read back over MAVLink by the test), and arm + take-off from the
-page make the vehicle climb. Screenshots are kept in test-artifacts/."""
+page make the vehicle climb, and the pentagon preset uploaded from the page is the vehicle's mission.
+Screenshots are kept in test-artifacts/."""
 
 import os
 import shutil
@@ -116,4 +117,21 @@ def test_page_tunes_and_flies_the_vehicle(system):
         page.locator(".uplot").first.wait_for(timeout=10_000)  # the setpoint-against-estimate plot
         time.sleep(1.0)
         page.screenshot(path=ARTIFACTS / "gcs-tuning.png")
+
+        page.get_by_role("tab", name="Missions").click()
+        page.get_by_role("button", name="Pentagon preset").click()
+        page.get_by_role("button", name="Upload plan").click()
+        page.get_by_text("uploaded 8 items").or_(page.get_by_text("uploaded** 8 items")).first.wait_for(timeout=10_000)
+        page.screenshot(path=ARTIFACTS / "gcs-mission.png")
+        assert _mission_count(m) == 8  # read back over MAVLink by a second client
         browser.close()
+
+
+def _mission_count(m) -> int:
+    for _ in range(5):
+        m.mav.mission_request_list_send(1, 1)
+        msg = m.recv_match(type="MISSION_COUNT", blocking=True, timeout=1)
+        if msg is not None:
+            m.mav.mission_ack_send(1, 1, 0)
+            return msg.count
+    raise TimeoutError("MISSION_COUNT")
