@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench clean
+.PHONY: install demo fly test bench clean
 
 install: $(STAMP)
 
@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: install
+	$(BIN)/quadstack up --vehicles 1
+
+fly: install
 	$(BIN)/quadstack fly pentagon --seed 1 --json var/pentagon.json --plot var/plots
 
 test: install

@@ -94,18 +94,34 @@ def _gcs(args) -> int:
 
 
 def _up(args) -> int:
-    """SITL with N vehicles in a subprocess and the ground station here; Ctrl-C stops both."""
+    """SITL with N vehicles in a subprocess and the ground station here. Ctrl-C (or SIGTERM) stops both;
+    if the SITL dies, the ground station stops too."""
+    import os
+    import signal
     import subprocess
+    import threading
 
     sitl = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(args.vehicles),
                              "--speed", str(args.speed), "--gcs", f"udp:127.0.0.1:{args.mavlink_port}",
-                             "--data-dir", args.data_dir])
+                             "--base-port", str(args.base_port), "--data-dir", args.data_dir])
+
+    stopping = threading.Event()
+
+    def watch() -> None:
+        status = sitl.wait()
+        if not stopping.is_set():
+            print(f"quadstack up: the SITL exited (status {status}); stopping", file=sys.stderr, flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=watch, daemon=True).start()
     try:
         args.connect = f"udpin:127.0.0.1:{args.mavlink_port}"
         return _gcs(args)
     finally:
-        sitl.terminate()
+        stopping.set()
+        if sitl.poll() is None:
+            sitl.terminate()
         sitl.wait(timeout=20)
+        print("quadstack up: stopped", flush=True)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -151,7 +167,8 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--speed", type=float, default=1.0)
     up.add_argument("--host", default="127.0.0.1")
     up.add_argument("--port", type=int, default=8080)
-    up.add_argument("--mavlink-port", type=int, default=14550)
+    up.add_argument("--mavlink-port", type=int, default=14550, help="the ground station's MAVLink port")
+    up.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
     up.add_argument("--data-dir", default="var")
     up.set_defaults(run=_up)
 
