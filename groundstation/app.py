@@ -32,6 +32,7 @@ class GroundStationApp:
         self.link = link
         self.server = viser.ViserServer(host=host, port=port, label="quadstack ground station")
         self.server.scene.set_up_direction("+z")
+        self.server.scene.configure_default_lights(cast_shadow=False)  # shadow maps cost most frames in software
         self.server.initial_camera.position = (6.5, -7.5, 5.5)  # outside the room, looking at its centre
         self.server.initial_camera.look_at = (0.0, 0.0, 1.2)
         add_room(self.server.scene)

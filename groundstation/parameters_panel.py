@@ -20,6 +20,7 @@ class ParametersPanel:
         self.file_a: tuple[str, dict[str, float]] | None = None  # (file name, values)
         self.file_b: tuple[str, dict[str, float]] | None = None
         self._to_apply: list[tuple[str, float]] = []  # (name, value) where file A differs from the vehicle
+        self._shown: dict[str, float] = {}  # the vehicle's value last written into each input
         self.download_button = gui.add_button("Download all")
         self.download_button.on_click(lambda _: self._download())
         self.progress = gui.add_progress_bar(0.0)
@@ -64,7 +65,9 @@ class ParametersPanel:
         return {} if v is None else {name: p.value for name, p in v.params.values.items()}
 
     def refresh(self) -> None:
-        """Inputs follow the vehicle's values (assigning only what changed: each is a websocket message)."""
+        """Inputs follow the vehicle's values. An input is written only when the vehicle's value changed
+        since it was last written: viser stores a person's edit in the input before our on_update runs,
+        and writing the old value back in between would undo the edit. (Each write is also a message.)"""
         v = self.app.selected_vehicle()
         self.progress.value = 100.0 * v.params.progress if v is not None else 0.0
         for name, handle in self.inputs.items():
@@ -73,7 +76,8 @@ class ParametersPanel:
                 handle.disabled = value is None
             if value is not None and name not in v.params.pending:
                 m = self.metadata[name]
-                if handle.value != value.value:
+                if self._shown.get(name) != value.value:
+                    self._shown[name] = value.value
                     handle.value = value.value
                 changed = not math.isclose(value.value, float(m["default"]), rel_tol=1e-6, abs_tol=1e-12)
                 label = f"{name} *" if changed else name
@@ -111,6 +115,7 @@ class ParametersPanel:
                 self.status.content = f"{name} = {value:g}: **confirmed** by the vehicle in {ms:.0f} ms"
             else:
                 self.status.content = f"{name} = {value:g}: **refused** ({reason})"
+                self._shown.pop(name, None)  # the input shows the refused value: write the vehicle's back
             self.refresh()
         with self.app.lock:
             v.params.set(name, value, sent, done)

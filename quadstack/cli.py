@@ -40,6 +40,12 @@ def _fly(args) -> int:
 
 
 def _bench(args) -> int:
+    if args.target == "gcs":
+        from quadstack.bench_gcs import run as bench_gcs
+
+        print(json.dumps(bench_gcs(args.vehicles or 10, args.seconds if args.seconds is not None else 10.0)))
+        return 0
+    args.seconds = args.seconds if args.seconds is not None else 60.0
     if args.target == "mavlink":
         from quadstack.bench_mavlink import bench_mavlink
 
@@ -138,10 +144,11 @@ def build_parser() -> argparse.ArgumentParser:
     fly.set_defaults(run=_fly)
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
-    bench.add_argument("target", choices=["sim", "mavlink"])
-    bench.add_argument("--vehicles", type=int, default=0, help="vehicles (default: sim 1, mavlink 25)")
-    bench.add_argument("--seconds", type=float, default=60.0,
-                       help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60)")
+    bench.add_argument("target", choices=["sim", "mavlink", "gcs"])
+    bench.add_argument("--vehicles", type=int, default=0, help="vehicles (default: sim 1, mavlink 25, gcs 10)")
+    bench.add_argument("--seconds", type=float, default=None,
+                       help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60); "
+                            "gcs: seconds of pose counting in the browser (default 10)")
     bench.add_argument("--seed", type=int, default=1)
     bench.set_defaults(run=_bench)
 
