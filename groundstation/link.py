@@ -1,5 +1,5 @@
 """The ground station's one MAVLink link: a UDP socket that hears every vehicle and keeps, per system id,
-its state, its parameter, command and mission clients. `GroundLink` is sockets-and-clock only; the
+its state, its parameter, command, mission and log clients. `GroundLink` is sockets-and-clock only; the
 protocol logic lives in the classes it holds (and is tested without it)."""
 
 import socket
@@ -9,6 +9,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as M
 
 from groundstation.command_client import CommandClient
+from groundstation.log_client import LogClient
 from groundstation.mission_client import MissionClient
 from groundstation.param_client import ParamClient
 from groundstation.vehicle_state import StatusLine, VehicleState
@@ -35,11 +36,13 @@ class Vehicle:
         self.params = ParamClient(mav, send, system_id)
         self.commands = CommandClient(mav, send, system_id)
         self.missions = MissionClient(mav, send, system_id)
+        self.logs = LogClient(mav, send, system_id)
 
 
 class GroundLink:
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
-                 on_status: Callable[[int, StatusLine], None] | None = None):
+                 on_status: Callable[[int, StatusLine], None] | None = None, recorder=None):
+        """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -49,6 +52,7 @@ class GroundLink:
         self.mav.robust_parsing = True
         self.vehicles: dict[int, Vehicle] = {}
         self.on_status = on_status
+        self.recorder = recorder
         self._next_heartbeat_s = 0.0
 
     def vehicle(self, system_id: int) -> Vehicle:
@@ -74,12 +78,17 @@ class GroundLink:
             except ConnectionRefusedError:
                 continue
             for msg in self.mav.parse_buffer(data) or []:
+                if self.recorder is not None:
+                    self.recorder.record(msg, time.time_ns())
                 self._dispatch(msg, addr, now_s)
                 n += 1
+        if self.recorder is not None:
+            self.recorder.flush_if_due()
         for v in self.vehicles.values():
             v.params.tick(now_s)
             v.commands.tick(now_s)
             v.missions.tick(now_s)
+            v.logs.tick(now_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0
             hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
@@ -99,7 +108,8 @@ class GroundLink:
         line = v.state.apply(msg, now_s)
         if line is not None and self.on_status:
             self.on_status(v.state.system_id, line)
-        v.params.handle(msg, now_s) or v.commands.handle(msg, now_s) or v.missions.handle(msg, now_s)
+        (v.params.handle(msg, now_s) or v.commands.handle(msg, now_s) or v.missions.handle(msg, now_s)
+         or v.logs.handle(msg, now_s))
 
     def close(self) -> None:
         self.sock.close()

@@ -13,6 +13,7 @@ ATT_POS_MOCAP, MISSION_ITEM_INT in LOCAL_NED) shares K_E's origin: the room's fl
 import logging
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -20,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.commander import MAX_CRUISE_SPEED, SPEED_PER_SPACING, Commander, LandedState, Mode, Verdict
 from flightstack.mavlink import modes
+from flightstack.mavlink.log_protocol import LogProtocol
 from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
 from flightstack.mavlink.params_protocol import ParamProtocol
 from flightstack.mission import ItemKind, MissionItem
@@ -115,6 +117,8 @@ class VehicleEndpoint:
                                     lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
         self.missions.accepts = self._mission_item_result
+        self.log_dir: Path | None = None  # whose *.mcap files LOG_REQUEST_LIST lists; set by the SITL's owner
+        self.logs = LogProtocol(self.mav, self._send, lambda: self.log_dir)
         self._intervals_ns = {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_ns = {mid: 0 for mid in self._intervals_ns}
         self._builders = {
@@ -191,13 +195,14 @@ class VehicleEndpoint:
                 msg = self._builders[mid]()
                 if msg is not None:
                     self._send(msg)
+        self.logs.tick()
 
     # ----- incoming -----
     def _handle(self, msg) -> None:
         kind = msg.get_type()
         if kind == "BAD_DATA":
             return
-        if self.params.handle(msg) or self.missions.handle(msg, self.now_ns):
+        if self.params.handle(msg) or self.missions.handle(msg, self.now_ns) or self.logs.handle(msg):
             return
         handler = getattr(self, "_on_" + kind.lower(), None)
         if handler is not None:

@@ -1,0 +1,160 @@
+"""The vehicle side of MAVLink's log download: LOG_REQUEST_LIST -> LOG_ENTRY, LOG_REQUEST_DATA -> LOG_DATA,
+LOG_ERASE, LOG_REQUEST_END (https://mavlink.io/en/messages/common.html#LOG_REQUEST_LIST), serving the *.mcap
+files of a directory. Free of sockets and clocks: `handle` takes requests, `tick` (once per control period)
+sends the data, `send(msg, target_system, target_component)` emits. Where the spec leaves room (ArduPilot's
+AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
+
+- Ids are 1..N over the files sorted by name (ArduPilot; PX4 counts from 0); each LOG_REQUEST_LIST takes a new
+  snapshot of the directory, so the ids a ground station listed stay valid while it downloads. LOG_ENTRY: id,
+  num_logs = last_log_num = N, time_utc the file's mtime (s), size its size (bytes) at listing time. No logs: one
+  LOG_ENTRY with id 0 and num_logs 0 (the spec). Entries go out at once, like the parameter list.
+- LOG_REQUEST_DATA (count 0xFFFFFFFF: to the end) joins a queue served in order, so a ground station may ask for
+  several gaps at once (MAVProxy sends up to 20; ArduPilot answers each at once if it can, PX4 keeps only the
+  latest). The queue holds MAX_QUEUED requests; one already queued, or one more, is dropped (the ground station
+  asks again for what it misses). A request for another log clears the queue, as do LIST, ERASE and END. The data
+  goes out in `tick`, at most DATA_PER_TICK LOG_DATA of 90 bytes per control period, so a download shares the
+  link with telemetry instead of queueing it behind a whole file; a request's last LOG_DATA may be shorter. A
+  request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
+  a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
+- LOG_ERASE deletes every *.mcap of the directory (both erase all); LOG_REQUEST_END empties the queue.
+"""
+
+import os
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import BinaryIO, Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+DATA_LEN = 90  # bytes in one LOG_DATA
+#: LOG_DATA per 10 ms control period: 3.6 kB, 360 kB/s, a 1 MB log in about 3 s (ArduPilot's SITL sends 40 per
+#: update too); with the default telemetry (about 200 messages/s) the link still carries it every period.
+DATA_PER_TICK = 40
+TO_THE_END = 0xFFFFFFFF  # LOG_REQUEST_DATA.count for "the rest of the log"
+MAX_QUEUED = 64
+
+
+@dataclass
+class _Request:
+    partner: tuple[int, int]
+    log_id: int
+    ofs: int  # next byte to send
+    end: int  # one past the last byte to send
+
+
+class LogProtocol:
+    """Serves the logs of `log_dir()` (a callable, so the owner may set or change the directory; None: no logs)."""
+
+    def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None]):
+        self.mav = mav
+        self.send = send
+        self.log_dir = log_dir
+        self._files: list[Path] | None = None  # the last listing's snapshot, ids 1..N
+        self._queue: deque[_Request] = deque()  # the requests to serve, all of one log
+        self._open: tuple[int, BinaryIO] | None = None  # (id, file) of the log being read
+
+    @property
+    def busy(self) -> bool:
+        """Data is being sent."""
+        return bool(self._queue)
+
+    def handle(self, msg) -> bool:
+        """Consume a log request addressed to us; False for anything else."""
+        kind = msg.get_type()
+        if kind not in ("LOG_REQUEST_LIST", "LOG_REQUEST_DATA", "LOG_ERASE", "LOG_REQUEST_END"):
+            return False
+        if msg.target_system not in (0, self.mav.srcSystem) or msg.target_component not in (0, self.mav.srcComponent):
+            return False
+        partner = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "LOG_REQUEST_LIST":
+            self._list(msg.start, msg.end, partner)
+        elif kind == "LOG_REQUEST_DATA":
+            self._request_data(msg.id, msg.ofs, msg.count, partner)
+        elif kind == "LOG_ERASE":
+            self._erase()
+        else:
+            self._stop()
+        return True
+
+    def tick(self) -> None:
+        """Send the next burst of the queued requests: at most DATA_PER_TICK LOG_DATA."""
+        budget = DATA_PER_TICK
+        while budget and self._queue:
+            t = self._queue[0]
+            f = self._file(t.log_id)
+            f.seek(t.ofs)
+            want = min(t.end - t.ofs, budget * DATA_LEN)
+            data = f.read(want)
+            for k in range(0, len(data), DATA_LEN):
+                self._send_data(t, data[k:k + DATA_LEN])
+                budget -= 1
+            if t.ofs >= t.end or len(data) < want:  # done, or the file shrank since the request
+                self._queue.popleft()
+
+    # --- requests ---
+
+    def _scan(self) -> list[Path]:
+        directory = self.log_dir()
+        if directory is None or not directory.is_dir():
+            return []
+        return sorted(p for p in directory.glob("*.mcap") if p.is_file())
+
+    def _list(self, start: int, end: int, partner) -> None:
+        self._stop()
+        self._files = self._scan()
+        n = len(self._files)
+        if n == 0:
+            self.send(self.mav.log_entry_encode(0, 0, 0, 0, 0), *partner)
+            return
+        for log_id in range(max(start, 1), min(end, n) + 1):
+            try:
+                st = self._files[log_id - 1].stat()
+            except FileNotFoundError:  # deleted since the snapshot: listed as empty
+                mtime = size = 0
+            else:
+                mtime, size = int(st.st_mtime), st.st_size
+            self.send(self.mav.log_entry_encode(log_id, n, n, mtime & 0xFFFFFFFF, min(size, 0xFFFFFFFF)), *partner)
+
+    def _request_data(self, log_id: int, ofs: int, count: int, partner) -> None:
+        if self._files is None:
+            self._files = self._scan()
+        if not 1 <= log_id <= len(self._files):
+            self._queue.clear()
+            return
+        try:
+            f = self._file(log_id)
+        except FileNotFoundError:
+            return
+        size = os.fstat(f.fileno()).st_size
+        end = size if count == TO_THE_END else min(size, ofs + count)
+        t = _Request(partner, log_id, ofs, end)
+        if ofs >= size:
+            self._send_data(t, b"")  # end of log
+        elif end > ofs and t not in self._queue and len(self._queue) < MAX_QUEUED:
+            self._queue.append(t)
+
+    def _erase(self) -> None:
+        self._stop()
+        for path in self._scan():
+            path.unlink(missing_ok=True)
+        self._files = []
+
+    def _stop(self) -> None:
+        self._queue.clear()
+        if self._open is not None:
+            self._open[1].close()
+            self._open = None
+
+    # --- helpers ---
+
+    def _file(self, log_id: int) -> BinaryIO:
+        """The log's file, kept open between the requests of one download (another log's clears the queue)."""
+        if self._open is None or self._open[0] != log_id:
+            self._stop()
+            self._open = (log_id, open(self._files[log_id - 1], "rb"))
+        return self._open[1]
+
+    def _send_data(self, t: _Request, chunk: bytes) -> None:
+        self.send(self.mav.log_data_encode(t.log_id, t.ofs, len(chunk), chunk.ljust(DATA_LEN, b"\0")), *t.partner)
+        t.ofs += len(chunk)
