@@ -85,17 +85,25 @@ def _gcs(args) -> int:
     from flightstack.mavlink.udp import parse_address
     from groundstation.app import GroundStationApp
     from groundstation.link import GroundLink
+    from groundstation.telemetry_log import TelemetryRecorder, default_path
 
     host, port = parse_address(args.connect.replace("udpin:", "udp:"))
-    app = GroundStationApp(GroundLink((host, port)), param_metadata(), args.host, args.port)
+    data_dir = Path(getattr(args, "data_dir", "var"))
+    recorder = None if args.no_telemetry_log else TelemetryRecorder(args.telemetry_log or default_path(data_dir),
+                                                                     args.connect)
+    app = GroundStationApp(GroundLink((host, port), recorder=recorder), param_metadata(), args.host, args.port)
     signal.signal(signal.SIGINT, app.stop)
     signal.signal(signal.SIGTERM, app.stop)
     print(f"quadstack gcs: open http://{args.host}:{args.port} (listening for MAVLink on udp {host}:{port})",
           flush=True)
+    if recorder is not None:
+        print(f"quadstack gcs: telemetry log {recorder.path}", flush=True)
     try:
         app.run()
     finally:
         app.close()
+        if recorder is not None:
+            recorder.close()
     return 0
 
 
@@ -167,6 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     gcs.add_argument("--connect", default="udpin:127.0.0.1:14550", help="where to listen for MAVLink")
     gcs.add_argument("--host", default="127.0.0.1", help="web server address (default: localhost only)")
     gcs.add_argument("--port", type=int, default=8080)
+    gcs.add_argument("--telemetry-log", metavar="FILE", default=None,
+                     help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
+    gcs.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
     gcs.set_defaults(run=_gcs)
 
     up = sub.add_parser("up", help="SITL vehicles and the ground station together")
@@ -177,6 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--mavlink-port", type=int, default=14550, help="the ground station's MAVLink port")
     up.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
     up.add_argument("--data-dir", default="var")
+    up.add_argument("--telemetry-log", metavar="FILE", default=None,
+                     help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
+    up.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
     up.set_defaults(run=_up)
 
     params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")

@@ -29,15 +29,30 @@ if not Path(CHROMIUM).exists():
 
 
 @pytest.fixture
-def system(start_sitl):
+def system(start_sitl, tmp_path):
     mavlink_port, web_port = free_udp_port(), free_tcp_port()
     sitl = start_sitl(speed=2.0, gcs_ports=[mavlink_port])
+    telemetry = tmp_path / "telemetry.mcap"
     gcs = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "gcs", "--connect", f"udpin:127.0.0.1:{mavlink_port}",
-                            "--port", str(web_port)], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            "--port", str(web_port), "--telemetry-log", str(telemetry)],
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     wait_until(lambda: "quadstack gcs: open" in (gcs.stdout.readline() or ""), 30)
     yield sitl, f"http://127.0.0.1:{web_port}"
     gcs.terminate()
-    gcs.wait(timeout=20)
+    assert gcs.wait(timeout=20) == 0
+    _check_telemetry_log(telemetry)
+
+
+def _check_telemetry_log(path: Path) -> None:
+    """The ground station recorded what it heard: vehicle 1's heartbeats, poses and the ACKs of the page's
+    commands, in a complete MCAP file."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[c].topic: n for c, n in summary.statistics.channel_message_counts.items()}
+    assert counts["/mavlink/1/HEARTBEAT"] > 10 and counts["/mavlink/1/LOCAL_POSITION_NED"] > 500
+    assert counts["/mavlink/1/COMMAND_ACK"] >= 2
 
 
 def _vehicle_client(sitl):
