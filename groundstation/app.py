@@ -9,12 +9,14 @@ Parameter metadata (unit, range, default, description) comes as data: the regist
 import math
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
 from groundstation.link import GroundLink, Vehicle
+from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
 from groundstation.parameters_panel import ParametersPanel
 from groundstation.scene import VehicleModel, add_room
@@ -28,8 +30,10 @@ PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6)
 
 
 class GroundStationApp:
-    def __init__(self, link: GroundLink, metadata: list[dict], host: str = "127.0.0.1", port: int = 8080):
+    def __init__(self, link: GroundLink, metadata: list[dict], host: str = "127.0.0.1", port: int = 8080,
+                 data_dir: Path = Path("var")):
         self.link = link
+        self.data_dir = Path(data_dir)  # downloaded vehicle logs go to DATA_DIR/downloads
         self.server = viser.ViserServer(host=host, port=port, label="quadstack ground station")
         self.server.scene.set_up_direction("+z")
         self.server.scene.configure_default_lights(cast_shadow=False)  # shadow maps cost most frames in software
@@ -75,6 +79,8 @@ class GroundStationApp:
             self.tuning = TuningPanel(gui, self)
         with tabs.add_tab("Parameters"):
             self.parameters = ParametersPanel(gui, self, metadata)
+        with tabs.add_tab("Logs"):
+            self.logs = LogsPanel(gui, self, self.data_dir / "downloads", self.link.recorder)
 
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
@@ -175,6 +181,7 @@ class GroundStationApp:
         self.parameters.refresh()
         self.tuning.refresh()
         self.missions.refresh()
+        self.logs.refresh()
 
     def run(self) -> None:
         """Scene at FRAME_HZ, panels at PANEL_HZ, until `stop`."""

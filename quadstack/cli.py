@@ -91,7 +91,8 @@ def _gcs(args) -> int:
     data_dir = Path(getattr(args, "data_dir", "var"))
     recorder = None if args.no_telemetry_log else TelemetryRecorder(args.telemetry_log or default_path(data_dir),
                                                                      args.connect)
-    app = GroundStationApp(GroundLink((host, port), recorder=recorder), param_metadata(), args.host, args.port)
+    app = GroundStationApp(GroundLink((host, port), recorder=recorder), param_metadata(), args.host, args.port,
+                           data_dir)
     signal.signal(signal.SIGINT, app.stop)
     signal.signal(signal.SIGTERM, app.stop)
     print(f"quadstack gcs: open http://{args.host}:{args.port} (listening for MAVLink on udp {host}:{port})",

@@ -192,3 +192,29 @@ def test_step_test_measures_the_closed_loop(gs, axis, size, tf_param, tf):
     else:
         assert math.degrees(state.attitude[2] - tuning.test.start_yaw) == pytest.approx(30.0, abs=2.0)
     assert "rise" in tuning.step_md.content
+
+
+def test_logs_tab_lists_downloads_and_refuses_to_erase_while_armed(gs, tmp_path):
+    """Two on-board logs on vehicle 1: the tab lists both, downloads the newest byte for byte into the data
+    directory (over LOG_REQUEST_DATA / LOG_DATA, progress to 100 %), and will not erase while armed."""
+    log_dir = tmp_path / "vehicle-logs"
+    log_dir.mkdir()
+    content = np.random.default_rng(3).bytes(150_000)
+    (log_dir / "a-flight1.mcap").write_bytes(b"old")
+    (log_dir / "b-flight2.mcap").write_bytes(content)
+    gs.vehicle().endpoint.log_dir = log_dir
+    gs.app.data_dir = tmp_path / "gcs"
+    panel = gs.app.logs
+    panel.download_dir = tmp_path / "gcs" / "downloads"
+    panel.list()
+    gs.run_until(lambda: len(panel.entries) == 2, 5, "logs listed")
+    assert panel.select.value.startswith("2:") and "146.5 KiB" in panel.select.value
+    panel.download()
+    gs.run_until(lambda: "downloaded" in panel.status.content, 10, "download")
+    gs.app.refresh_panels()
+    assert panel.progress.value == pytest.approx(100.0)
+    assert panel.last_file.read_bytes() == content and panel.last_file.is_relative_to(panel.download_dir)
+    gs.app._arm()
+    gs.run_until(lambda: gs.link.vehicles[1].state.armed, 5, "armed")
+    panel._erase()
+    assert "refused" in panel.status.content and len(list(log_dir.iterdir())) == 2
