@@ -1,0 +1,17 @@
+"""`quadstack bench positioning` returns Table 3.3's figures as plain JSON data (timings are not judged here)."""
+
+import json
+
+from quadstack.bench_positioning import SWEEP_PX, run
+
+
+def test_bench_positioning_fields():
+    result = json.loads(json.dumps(run(poses=20, seed=3)))
+    assert result["poses"] == 20 and result["poses_resolved"] <= 20
+    for figures in list(result["methods"].values()) + [result["independent"], result["ml"]]:
+        assert figures["time_ms"] > 0 and figures["pos_rms_cm"] > 0 and figures["att_rms_deg"] > 0
+    assert set(result["methods"]) == {"constrained", "penalty"}
+    assert set(result["single_marker"]) == {"plain", "area", "distance"}
+    assert result["single_marker_rms_cm"] == result["single_marker"]["plain"]
+    assert [level["jitter_px"] for level in result["noise_sweep"]] == list(SWEEP_PX)
+    assert set(result["noise_sweep"][0]["methods"]["penalty"]) == {"pos_rms_cm", "att_rms_deg", "ratio_to_ml"}
