@@ -48,6 +48,18 @@ class Notice:
     text: str
 
 
+def landed_state(stack: FlightStack) -> LandedState:
+    """On the ground, taking off, in the air or landing, from the flight stack's navigator."""
+    nav = stack.navigator
+    if not stack.armed or nav is None or nav.phase is Phase.LANDED:
+        return LandedState.ON_GROUND
+    if nav.phase is Phase.TAKEOFF:
+        return LandedState.TAKEOFF
+    if nav.phase is Phase.LANDING:
+        return LandedState.LANDING
+    return LandedState.IN_AIR
+
+
 ACCEPTED = Verdict(True)
 NS = 1_000_000_000
 #: Cruise speed per waypoint spacing of the (2.92) stepping with lambda = 3/4 and T_f = 0.5 s, measured on a
@@ -87,14 +99,7 @@ class Commander:
 
     @property
     def landed_state(self) -> LandedState:
-        nav = self.stack.navigator
-        if not self.armed or nav is None or nav.phase is Phase.LANDED:
-            return LandedState.ON_GROUND
-        if nav.phase is Phase.TAKEOFF:
-            return LandedState.TAKEOFF
-        if nav.phase is Phase.LANDING:
-            return LandedState.LANDING
-        return LandedState.IN_AIR
+        return landed_state(self.stack)
 
     def _param(self, name: str) -> float:
         return self.stack.params[name]

@@ -50,6 +50,10 @@ def _reference_and_control(est, rotor_speeds, pf_state, target, memory, config, 
     out[8:11] = att_ref
 
 
+#: Layout of FlightStack.out, as _reference_and_control writes it.
+OUT_VOLTS, OUT_LIFT, OUT_TORQUE, OUT_ATT_REF = slice(0, 4), 4, slice(5, 8), slice(8, 11)
+
+
 class FlightStack:
     def __init__(self, registry: ParamRegistry | None = None):
         self.params = registry or ParamRegistry()
@@ -60,8 +64,8 @@ class FlightStack:
         self.memory = ControlMemory()
         self.navigator: Navigator | None = None
         self.armed = False
-        self._out = np.zeros(11)
-        self._target = np.zeros(4)
+        self.out = np.zeros(11)  # the cascades' last output (OUT_* layout): V, N, N m (K_h), rad
+        self.target = np.zeros(4)  # the navigator's last target: x, y, z (m, K_E), yaw (rad)
         self.last_gyro: np.ndarray | None = None  # last IMU sample, K_s
         self.last_accel: np.ndarray | None = None
         self.last_rotor_speeds = np.zeros(4)  # rad/s, last tachometer sample
@@ -100,13 +104,13 @@ class FlightStack:
     @property
     def output(self) -> ControlOutput:
         """What the controller decided in the last step (copies)."""
-        o = self._out
+        o = self.out
         if not self.armed:
             return ControlOutput(volts=np.zeros(4))
         if self.navigator is None:
             return ControlOutput(volts=np.full(4, self.params["MOT_V_IDLE"]))
-        return ControlOutput(o[0:4].copy(), float(o[4]), o[5:8].copy(), o[8:11].copy(), self.memory.speed_ref.copy(),
-                             self.prefilter.state.copy())
+        return ControlOutput(o[OUT_VOLTS].copy(), float(o[OUT_LIFT]), o[OUT_TORQUE].copy(), o[OUT_ATT_REF].copy(),
+                             self.memory.speed_ref.copy(), self.prefilter.state.copy())
 
     @property
     def max_lift(self) -> float:
@@ -169,11 +173,11 @@ class FlightStack:
         p, nav, est = self.params, self.navigator, self.estimator.out
         nav.update(est[4], float(est[0, 2]), est[5], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
                    p["LND_SPEED"], p["LND_DETECT_T"])
-        self._target[:3] = nav.target
-        self._target[3] = nav.target_yaw
-        _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self._target,
-                               self.memory.buffer, self._packed_control, self._out, self.dt)
-        return self._out[0:4].copy()
+        self.target[:3] = nav.target
+        self.target[3] = nav.target_yaw
+        _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
+                               self.memory.buffer, self._packed_control, self.out, self.dt)
+        return self.out[OUT_VOLTS].copy()
 
 
 _VOLTS_MAX = backstepping.ControlConfig._fields.index("volts_max")

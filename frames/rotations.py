@@ -146,6 +146,24 @@ def euler_from_quat(q):
 
 
 @njit(cache=True)
+def quats_from_eulers(eulers):
+    """quat_from_euler of each row of eulers (n, 3), rad: (n, 4) quaternions (w, x, y, z)."""
+    out = np.empty((eulers.shape[0], 4))
+    for k in range(eulers.shape[0]):
+        out[k] = quat_from_euler(eulers[k, 0], eulers[k, 1], eulers[k, 2])
+    return out
+
+
+@njit(cache=True)
+def eulers_from_quats(quats):
+    """euler_from_quat of each row of quats (n, 4), (w, x, y, z): (n, 3) angles, rad."""
+    out = np.empty((quats.shape[0], 3))
+    for k in range(quats.shape[0]):
+        out[k] = euler_from_quat(quats[k])
+    return out
+
+
+@njit(cache=True)
 def wrap_pi(angle):
     """angle wrapped into [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi

@@ -10,7 +10,7 @@ import numpy as np
 from flightstack.config import CONTROL_PERIOD
 from flightstack.onboard import FlightStack
 from flightstack.params import ParamRegistry
-from sim.world import SensorBatch, World
+from sim.world import PowerSample, SensorBatch, World
 
 CONTROL_PERIOD_NS = int(round(CONTROL_PERIOD * 1e9))
 
@@ -23,6 +23,9 @@ class LockstepVehicle:
         self.batch: SensorBatch = self.world.advance(np.zeros(4), CONTROL_PERIOD_NS)
         self.volts = np.zeros(4)
         self.last_pose_ns: int | None = None  # time of the last pose the flight stack was given
+        self.pose = None  # the pose fed in the last step (PoseSample or ExternalPose), None if none
+        self.pose_external = False  # whether that pose came over MAVLink rather than the positioning system
+        self.power: PowerSample | None = None  # the power-module sample fed in the last step, if any
 
     @property
     def time_ns(self) -> int:
@@ -43,8 +46,10 @@ class LockstepVehicle:
             pose = None
         if pose is not None:
             self.last_pose_ns = pose.time_ns
-        if b.power:
-            self.stack.power_sample(b.power[-1].voltage, b.power[-1].current)
+        self.pose, self.pose_external = pose, use_external
+        self.power = b.power[-1] if b.power else None
+        if self.power is not None:
+            self.stack.power_sample(self.power.voltage, self.power.current)
         self.volts = self.stack.step(
             gyro, accel, b.rotors[-1].speeds,
             pose.position if pose else None, pose.attitude if pose else None,

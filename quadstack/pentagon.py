@@ -3,12 +3,15 @@
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from flightstack.commander import landed_state
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
+from logs.flight_log import FlightLogger
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
 
@@ -29,15 +32,17 @@ class PentagonFlight:
 
 
 def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
-                 record: bool = True) -> PentagonFlight:
-    """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`. The wall time
-    excludes numba's compilation (see lockstep.compile_kernels)."""
+                 record: bool = True, log: Path | None = None) -> PentagonFlight:
+    """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`, and written to the
+    MCAP flight log `log` when given. The wall time excludes numba's compilation (see
+    lockstep.compile_kernels) and, with a log, runs until the file is closed."""
     compile_kernels()
     vehicle = LockstepVehicle(seed, registry)
+    stack = vehicle.stack
     rec = FlightRecord()
     rec.true_gyro_bias = vehicle.world.gyro_bias.copy()
     rec.true_accel_bias = vehicle.world.accel_bias.copy()
-    takeoff_height = vehicle.stack.params["MIS_TAKEOFF_ALT"]
+    takeoff_height = stack.params["MIS_TAKEOFF_ALT"]
     start_xy = tuple(vehicle.world.state[0:2])
     items = pentagon.items(start_xy, takeoff_height)
     legs = pentagon.waypoint_legs(start_xy, takeoff_height)
@@ -45,20 +50,38 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     max_steps = int(TIMEOUT_S * 1e9 / CONTROL_PERIOD_NS)
     after_steps = int(AFTER_LANDING_S * 1e9 / CONTROL_PERIOD_NS)
     wall = time.perf_counter()
-    landed_at, nav = None, None
+    logger = None if log is None else FlightLogger(log, seed, 1, None, stack.params, vehicle.time_ns)
+    landed_at, nav, phase = None, None, None
+    if logger is not None:
+        logger.status(*_status(stack))
     for k in range(max_steps):
         if k == settle_steps:
-            vehicle.stack.start_mission(items)
-            nav = vehicle.stack.navigator
+            stack.start_mission(items)
+            nav = stack.navigator
+            if logger is not None:
+                logger.mission(items)
         vehicle.step()
         if record:
             rec.sample(vehicle)
+        if logger is not None:
+            logger.step(vehicle)
+            now = stack.navigator.phase if stack.navigator else None
+            if now is not phase:  # the status can only change with the phase here
+                phase = now
+                logger.status(*_status(stack))
         if landed_at is None and nav is not None and nav.phase is Phase.LANDED:
             landed_at = k
         if landed_at is not None and k - landed_at >= after_steps:
             break
+    if logger is not None:
+        logger.close()
     wall = time.perf_counter() - wall
     return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall)
+
+
+def _status(stack) -> tuple[str, bool, str, None]:
+    """The flight log's status of a vehicle flown without a commander: MISSION while the navigator flies."""
+    return "MISSION" if stack.navigator else "HOLD", stack.armed, landed_state(stack).name, None
 
 
 def _segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

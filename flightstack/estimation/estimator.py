@@ -57,8 +57,8 @@ class Estimate(NamedTuple):
 
 
 class EstimatorState(NamedTuple):
-    """Both filters, the differentiator and the inputs held for the next prediction: named views into one
-    flat buffer (`buffer`), which is what the compiled step receives."""
+    """Both filters, the differentiator, the inputs held for the next prediction and the last step's
+    innovations: named views into one flat buffer (`buffer`), which is what the compiled step receives."""
 
     buffer: np.ndarray
     x1: np.ndarray  # eta (rad), gyro bias in K_s (rad/s)
@@ -69,16 +69,18 @@ class EstimatorState(NamedTuple):
     gyro: np.ndarray  # last gyro sample (K_s); NaN before the first step
     accel_t: np.ndarray  # last a_t (K_h)
     omega: np.ndarray  # last omega_e (K_h)
+    innovation1: np.ndarray  # EKF1's innovation of this step's pose update (rad); NaN: no pose this step
+    innovation2: np.ndarray  # EKF2's (m); NaN: no pose this step
 
 
-STATE_SIZE = 6 + 36 + 9 + 81 + 6 + 3 + 3 + 3
+STATE_SIZE = 6 + 36 + 9 + 81 + 6 + 3 + 3 + 3 + 3 + 3
 
 
 @njit(cache=True)
 def _views(b):
-    """(x1, p1, x2, p2, red, gyro, accel_t, omega) views of a state buffer."""
+    """(x1, p1, x2, p2, red, gyro, accel_t, omega, innovation1, innovation2) views of a state buffer."""
     return (b[0:6], b[6:42].reshape((6, 6)), b[42:51], b[51:132].reshape((9, 9)), b[132:138].reshape((3, 2)),
-            b[138:141], b[141:144], b[144:147])
+            b[138:141], b[141:144], b[144:147], b[147:150], b[150:153])
 
 
 def state_views(buffer: np.ndarray) -> EstimatorState:
@@ -94,6 +96,8 @@ def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias,
     s.p2[:, :] = np.diag([p0_vel**2] * 3 + [p0_acc_bias**2] * 3 + [p0_pos**2] * 3)
     s.red[:, :] = np.nan
     s.gyro[:] = np.nan
+    s.innovation1[:] = np.nan
+    s.innovation2[:] = np.nan
     return s
 
 
@@ -103,14 +107,14 @@ INPUT_SIZE = 12
 
 @njit(cache=True)
 def estimator_step(buffer, inputs, has_pose, config, out):
-    """One step of Fig. 2.2 on the state buffer (updated in place); the estimate goes to out (10, 3),
-    rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3)."""
+    """One step of Fig. 2.2 on the state buffer (updated in place, innovations included); the estimate goes
+    to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3)."""
     n = _N_CONFIG
     c = _unpack(config[0:n])
     mount_rot = config[n:n + 9].reshape((3, 3))
     mount_pos = config[n + 9:n + 12]
     gyro, accel, pose_pos, pose_att = inputs[0:3], inputs[3:6], inputs[6:9], inputs[9:12]
-    s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega = _views(buffer)
+    s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega, s_innovation1, s_innovation2 = _views(buffer)
     x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
     if not np.isnan(s_gyro[0]):
         rot_prev = rot_body_to_world(x1[0], x1[1], x1[2])
@@ -121,8 +125,13 @@ def estimator_step(buffer, inputs, has_pose, config, out):
                                     c.vel_nsd)
         x2, p2 = predict(x2b, p2, a2, q2)
     if has_pose:
-        x1, p1, _ = update_position_block(x1, p1, pose_att, 0, c.att_msd**2, True)
-        x2, p2, _ = update_position_block(x2, p2, pose_pos, 6, c.pos_msd**2, False)
+        x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, c.att_msd**2, True)
+        x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, c.pos_msd**2, False)
+        s_innovation1[:] = innovation1
+        s_innovation2[:] = innovation2
+    else:
+        s_innovation1[:] = np.nan
+        s_innovation2[:] = np.nan
 
     omega = mount_rot @ (gyro - x1[3:6])
     red = differentiator_step(s_red, omega, c.lipschitz, c.dt)
@@ -159,7 +168,7 @@ class StateEstimator:
         self._p0 = p0
         self.state: EstimatorState | None = None
         self.out = np.zeros((len(Estimate._fields), 3))
-        self._inputs = np.zeros(INPUT_SIZE)
+        self.inputs = np.zeros(INPUT_SIZE)  # this step's samples (INPUT_SIZE layout); the pose part when one came
 
     def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray) -> None:
         self.config = config
@@ -183,7 +192,7 @@ class StateEstimator:
             if not has_pose:
                 return False
             self.state = initial_state(pose_position, pose_attitude, *self._p0)
-        u = self._inputs
+        u = self.inputs
         u[0:3] = gyro
         u[3:6] = accel
         if has_pose:

@@ -8,7 +8,9 @@ import pytest
 from frames.rotations import (
     body_to_rates,
     euler_from_quat,
+    eulers_from_quats,
     quat_from_euler,
+    quats_from_eulers,
     rates_to_body,
     rates_to_body_dot,
     rot_body_to_world,
@@ -73,6 +75,14 @@ def test_quaternion_round_trip():
         assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
         np.testing.assert_allclose(rot_from_quat(q), rot_body_to_world(phi, theta, psi), atol=1e-12)
         np.testing.assert_allclose(euler_from_quat(q), [phi, theta, psi], atol=1e-9)
+
+
+def test_row_wise_conversions_are_the_single_ones():
+    """quats_from_eulers and eulers_from_quats apply the single conversions row by row, exactly."""
+    eulers = np.array(ANGLES[:50])
+    quats = quats_from_eulers(eulers)
+    np.testing.assert_array_equal(quats, [quat_from_euler(*e) for e in eulers])
+    np.testing.assert_array_equal(eulers_from_quats(quats), [euler_from_quat(q) for q in quats])
 
 
 def test_skew_is_the_cross_product():
