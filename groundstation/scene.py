@@ -69,10 +69,7 @@ class VehicleModel:
         """Move the model to a K_E pose (m; quaternion w, x, y, z of FLU in ENU); now_s paces the trail."""
         if not np.all(np.isfinite(position)):
             return
-        self.frame.position = tuple(position)
-        self.frame.wxyz = tuple(quaternion)
-        if self.label.text != label:
-            self.label.text = label
+        self.move(position, quaternion, label)
         if not self.trail or np.linalg.norm(position - self.trail[-1]) > 0.01:
             self.trail.append(np.array(position, float))
             self.trail = self.trail[-TRAIL_POINTS:]
@@ -81,8 +78,26 @@ class VehicleModel:
             self._trail_drawn_s, self._trail_dirty = now_s, False
             self._draw_trail()
 
+    def move(self, position, quaternion, label: str) -> None:
+        """Pose and label only (K_E, m; quaternion w, x, y, z of FLU in ENU)."""
+        self.frame.position = tuple(position)
+        self.frame.wxyz = tuple(quaternion)
+        if self.label.text != label:
+            self.label.text = label
+
+    def set_trail(self, points: np.ndarray) -> None:
+        """Replace the trail (K_E, m, oldest first; thinned evenly to TRAIL_POINTS): the replay draws the
+        path behind its cursor."""
+        keep = np.unique(np.linspace(0, len(points) - 1, min(len(points), TRAIL_POINTS)).round().astype(int))
+        self.trail = [np.asarray(points[k], float) for k in keep] if len(points) else []
+        self._trail_dirty = False
+        self._draw_trail()
+
     def _draw_trail(self) -> None:
         if len(self.trail) < 2:
+            if self.trail_handle is not None:
+                self.trail_handle.remove()
+                self.trail_handle = None
             return
         pts = np.array(self.trail)
         segments = np.stack([pts[:-1], pts[1:]], axis=1)

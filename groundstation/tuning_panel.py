@@ -16,6 +16,18 @@ OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
 HOLD = (4, 3)
 
 
+def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str):
+    """A uPlot of estimate (solid) against setpoint (dashed) over time: the tuning plots' one look."""
+    empty = np.zeros(2)
+    return gui.add_uplot(
+        data=(empty, empty, empty),
+        series=(uplot.Series(label=time_label),
+                uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
+                uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
+        scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
+        title=title, aspect=1.4)
+
+
 class TuningPanel:
     def __init__(self, gui: viser.GuiApi, app):
         self.app = app
@@ -24,14 +36,7 @@ class TuningPanel:
         self.quantity = gui.add_dropdown("Quantity", options=list(QUANTITIES), initial_value="position")
         self.axis = gui.add_dropdown("Axis", options=list(QUANTITIES["position"].axes), initial_value="z")
         self.quantity.on_update(lambda _: self._quantity_changed())
-        empty = np.zeros(2)
-        self.plot = gui.add_uplot(
-            data=(empty, empty, empty),
-            series=(uplot.Series(label="time (s)"),
-                    uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
-                    uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
-            scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-            title=self._title(), aspect=1.4)
+        self.plot = add_tracking_plot(gui, self._title(), "time (s)")
         with gui.add_folder("Step test"):
             self.step_axis = gui.add_dropdown("Step axis", options=list(AXES), initial_value="z")
             self.step_size = gui.add_number("Step size (m or deg)", initial_value=0.5, min=-90.0, max=90.0, step=0.05)

@@ -1,0 +1,162 @@
+"""What `quadstack log info | plot | export | params` do with an on-board flight log (logs.topics).
+
+Each function takes a `logs.reader.FlightLog`; files are written only where a directory is passed in.
+"""
+
+import csv
+import math
+from pathlib import Path
+from typing import Callable, NamedTuple
+
+import numpy as np
+
+from frames.rotations import euler_from_quat
+from logs import topics
+from logs.figures import write_figures
+from logs.reader import FlightLog
+
+GRAVITY = 9.81  # m/s^2, for the hover line of the lift figure
+
+
+def info(log: FlightLog) -> dict:
+    """Duration, topics with message counts and rates, metadata, parameters, and the flight's summary."""
+    duration = log.duration_s
+    log.load([topics.TRUTH, topics.ESTIMATE, topics.STATUS, topics.PARAMS, topics.LOG])
+    per_topic = {topic: {"messages": n, "rate_hz": round(n / duration, 2) if duration > 0 else None}
+                 for topic, n in sorted(log.counts.items())}
+    t, z = log.column(topics.TRUTH, "position")
+    _, est = log.column(topics.ESTIMATE, "position")
+    path = est if len(est) else z
+    flown = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1))) if len(path) > 1 else 0.0
+    status_t, status = log.messages(topics.STATUS)
+    armed_t = [float(ts) for ts, s in zip(status_t, status) if s["armed"]]
+    summary = {
+        "steps": log.counts.get(topics.ESTIMATE, 0),
+        "armed_s": armed_t[0] if armed_t else None,
+        "distance_flown_m": round(flown, 3),
+        "max_height_m": round(float(np.max(path[:, 2])), 3) if len(path) else None,
+        "modes": list(dict.fromkeys(s["mode"] for s in status)),
+        "failsafes": sorted({s["failsafe"] for s in status if s.get("failsafe")}),
+        "events": len(log.events()),
+    }
+    return {"file": str(log.path), "duration_s": round(duration, 3), "bytes": log.path.stat().st_size,
+            "metadata": log.metadata, "topics": per_topic, "parameters": len(log.params_initial()),
+            "parameter_changes": sum(1 for e in log.events() if e.kind == "param"), "summary": summary}
+
+
+def record_from_log(log: FlightLog) -> dict:
+    """The per-step arrays of quadstack.recorder.FlightRecord.arrays(), rebuilt from a log, plus the EKFs'
+    innovations: what logs.figures draws."""
+    log.load([topics.TRUTH, topics.ESTIMATE, topics.EKF1, topics.EKF2, topics.REFERENCE, topics.CONTROL,
+              topics.STATUS, topics.POSITIONING])
+    t, true_pos = log.column(topics.TRUTH, "position")
+    _, est_pos = log.column(topics.ESTIMATE, "position")
+    _, ekf1_cov = log.column(topics.EKF1, "covariance_diagonal")
+    _, ekf2_cov = log.column(topics.EKF2, "covariance_diagonal")
+    _, filtered = log.column(topics.REFERENCE, "filtered")
+    filtered = filtered.reshape(-1, 3, 4)
+    _, target = log.column(topics.REFERENCE, "target")
+    _, tags = log.column(topics.REFERENCE, "active_tag")
+    flying = np.array([m["phase"] is not None for m in log.messages(topics.REFERENCE)[1]], dtype=bool)
+    filtered[~flying], target[~flying] = np.nan, np.nan  # no navigator, no reference (as the recorder has it)
+    status_t, status = log.messages(topics.STATUS)
+    armed_at = np.searchsorted(status_t, t, side="right") - 1
+    armed = np.array([status[k]["armed"] if k >= 0 else False for k in armed_at], dtype=bool)
+    meas_t, meas_pos = log.column(topics.POSITIONING, "position")
+    r = {
+        "time": t, "true_pos": true_pos,
+        "true_vel": log.column(topics.TRUTH, "velocity")[1],
+        "true_att": log.column(topics.TRUTH, "attitude")[1],
+        "est_pos": est_pos,
+        "est_vel": log.column(topics.ESTIMATE, "velocity")[1],
+        "est_att": log.column(topics.ESTIMATE, "attitude")[1],
+        "est_pos_std": np.sqrt(ekf2_cov[:, 6:9]), "est_att_std": np.sqrt(ekf1_cov[:, 0:3]),
+        "est_gyro_bias": log.column(topics.ESTIMATE, "gyro_bias")[1],
+        "est_accel_bias": log.column(topics.ESTIMATE, "accel_bias")[1],
+        "ref_pos": filtered[:, 0, :3], "ref_yaw": filtered[:, 0, 3], "target_pos": target[:, :3],
+        "lift": log.column(topics.CONTROL, "lift")[1],
+        "torque": log.column(topics.CONTROL, "torque")[1],
+        "volts": log.column(topics.CONTROL, "volts")[1],
+        "rotor_speed": log.column(topics.TRUTH, "rotor_speeds")[1],
+        "armed": armed, "active_waypoint": tags.astype(int),
+        "meas_time": meas_t, "meas_pos": meas_pos, "meas_att": log.column(topics.POSITIONING, "attitude")[1],
+        "true_gyro_bias": np.full(3, np.nan), "true_accel_bias": np.full(3, np.nan),  # not in the log
+    }
+    r["meas_true_pos"] = np.stack([np.interp(meas_t, t, true_pos[:, k]) for k in range(3)], axis=1)
+    r["meas_true_att"] = np.array([euler_from_quat(q) for q in _interp_quats(meas_t, t, log)]).reshape(-1, 3)
+    _, inn_pos = log.column(topics.EKF2, "innovation")
+    _, inn_att = log.column(topics.EKF1, "innovation")
+    updated = np.all(np.isfinite(inn_pos), axis=1)
+    r["innovation_time"], r["innovation_pos"], r["innovation_att"] = t[updated], inn_pos[updated], inn_att[updated]
+    return r
+
+
+def _interp_quats(at: np.ndarray, t: np.ndarray, log: FlightLog) -> np.ndarray:
+    """Truth quaternions at the step nearest before each time in `at`."""
+    _, q = log.column(topics.TRUTH, "quaternion")
+    return q[np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 1)]
+
+
+def plot(log: FlightLog, out_dir: Path) -> list[Path]:
+    """The thesis-style figures (logs.figures) of the log into out_dir."""
+    params = log.params_initial()
+    _, missions = log.messages(topics.MISSION)
+    vertices = np.array([it["position"] for it in missions[-1]["items"] if it["kind"] == "waypoint"]) \
+        if missions else None
+    hover = params["MDL_MASS"] * GRAVITY if "MDL_MASS" in params else None
+    return write_figures(record_from_log(log), out_dir, vertices, hover, log.path.stem)
+
+
+def _flatten(prefix: str, value, out: dict) -> None:
+    if isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(f"{prefix}.{k}" if prefix else k, v, out)
+    elif isinstance(value, list):
+        for k, v in enumerate(value):
+            _flatten(f"{prefix}[{k}]", v, out)
+    else:
+        out[prefix] = value
+
+
+def export_csv(log: FlightLog, out_dir: Path, progress: Callable[[float], None] = lambda fraction: None) -> list[Path]:
+    """One CSV per topic (time_s, then every field flattened: position[0], pose.position.x, ...) into
+    out_dir; progress(fraction of messages written)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    total, done, paths = max(sum(log.counts.values()), 1), 0, []
+    for topic in sorted(log.counts):
+        t, rows = log.messages(topic)
+        path = out_dir / (topic.strip("/").replace("/", "_") + ".csv")
+        flat = []
+        for row in rows:
+            f: dict = {}
+            _flatten("", row, f)
+            flat.append(f)
+        columns = list(dict.fromkeys(k for f in flat for k in f))
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time_s", *columns])
+            for k, (ts, f) in enumerate(zip(t, flat)):
+                w.writerow([f"{ts:.3f}", *(f.get(c, "") for c in columns)])
+                if k % 5000 == 0:
+                    progress((done + k) / total)
+        done += len(rows)
+        paths.append(path)
+    progress(1.0)
+    return paths
+
+
+class ParamDifference(NamedTuple):
+    name: str
+    log: float | None
+    other: float | None
+
+
+def param_differences(values: dict[str, float], other: dict[str, float], rel_tol: float = 1e-6) -> list[ParamDifference]:
+    """Parameters whose values differ (compared as float32, the wire's precision) or exist on one side."""
+    out = []
+    for name in sorted(set(values) | set(other)):
+        a, b = values.get(name), other.get(name)
+        if a is None or b is None or not math.isclose(float(np.float32(a)), float(np.float32(b)), rel_tol=rel_tol,
+                                                      abs_tol=1e-9):
+            out.append(ParamDifference(name, a, b))
+    return out
