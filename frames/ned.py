@@ -63,6 +63,16 @@ def quat_ned_to_enu(q_ned_frd) -> np.ndarray:
     return quat_from_euler(*euler_ned_to_enu(*euler_from_quat(np.asarray(q_ned_frd, dtype=float))))
 
 
+def pose_covariance_enu_to_ned(cov) -> np.ndarray:
+    """A (6, 6) covariance of (x, y, z, roll, pitch, yaw) in K_E (ENU, m; angles of (2.1), rad) as MAVLink's
+    (north, east, down, roll, pitch, yaw of FRD in NED): enu_to_ned and euler_enu_to_ned are linear in each
+    component (roll, -pitch, pi/2 - yaw), so the map is exact. Its own inverse."""
+    C = np.zeros((6, 6))
+    C[:3, :3] = ENU_TO_NED
+    C[3:, 3:] = np.diag([1.0, -1.0, -1.0])
+    return C @ np.asarray(cov, dtype=float) @ C.T
+
+
 def rotation_ned_frd(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """R (FRD body to NED) of an ENU/FLU attitude, built from the frame swaps: a check on the formulas."""
     return ENU_TO_NED @ rot_body_to_world(roll, pitch, yaw) @ FLU_TO_FRD

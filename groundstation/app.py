@@ -19,6 +19,7 @@ from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
 from groundstation.parameters_panel import ParametersPanel
+from groundstation.positioning_view import PositioningView
 from groundstation.scene import VehicleModel, add_room
 from groundstation.tuning_panel import TuningPanel
 
@@ -40,6 +41,8 @@ class GroundStationApp:
         self.server.initial_camera.position = (6.5, -7.5, 5.5)  # outside the room, looking at its centre
         self.server.initial_camera.look_at = (0.0, 0.0, 1.2)
         add_room(self.server.scene)
+        self.positioning = PositioningView(self.server.scene)  # the positioning service: rays and health
+        self.link.on_component = self.positioning.handle
         self.models: dict[int, VehicleModel] = {}
         self._pose_seen: dict[int, int] = {}
         self.selected: int | None = None
@@ -59,6 +62,7 @@ class GroundStationApp:
             self.vehicle_select = gui.add_dropdown("Vehicle", options=["none"], initial_value="none")
             self.vehicle_select.on_update(lambda _: self._select(self.vehicle_select.value))
             self.status_md = gui.add_markdown("waiting for vehicles")
+            self.positioning_md = gui.add_markdown("positioning service: not heard")
             self.camera_mode = gui.add_dropdown("Camera", options=["free", "top", "follow"], initial_value="free")
             self.camera_mode.on_update(lambda _: self._camera_preset())
             self.log_md = gui.add_markdown("")
@@ -171,12 +175,15 @@ class GroundStationApp:
                 self._pose_seen[sid] = s.pose_updates
                 self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}", now)
                 self.models[sid].show_setpoint(s.setpoint)
+        self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
+                              now)
         self.tuning.tick(now)
         if self.camera_mode.value == "follow":
             self._camera_preset()
 
     def refresh_panels(self) -> None:
         self.status_md.content = self._status_markdown()
+        self.positioning_md.content = self.positioning.health.markdown(self.clock())
         self.log_md.content = self._log_markdown()
         self.parameters.refresh()
         self.tuning.refresh()

@@ -41,8 +41,11 @@ class Vehicle:
 
 class GroundLink:
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
-                 on_status: Callable[[int, StatusLine], None] | None = None, recorder=None):
-        """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None."""
+                 on_status: Callable[[int, StatusLine], None] | None = None, recorder=None,
+                 on_component: Callable[[object, float], None] | None = None):
+        """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None.
+        on_component(message, now_s) takes the messages of components other than an autopilot (component 1),
+        e.g. the positioning service's (system 200, component 197): they are not vehicles."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -52,6 +55,7 @@ class GroundLink:
         self.mav.robust_parsing = True
         self.vehicles: dict[int, Vehicle] = {}
         self.on_status = on_status
+        self.on_component = on_component
         self.recorder = recorder
         self._next_heartbeat_s = 0.0
 
@@ -97,7 +101,11 @@ class GroundLink:
         return n
 
     def _dispatch(self, msg, addr, now_s: float) -> None:
-        if msg.get_type() == "BAD_DATA" or msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+        if msg.get_type() == "BAD_DATA":
+            return
+        if msg.get_srcComponent() != M.MAV_COMP_ID_AUTOPILOT1:
+            if self.on_component is not None:
+                self.on_component(msg, now_s)
             return
         new = msg.get_srcSystem() not in self.vehicles
         v = self.vehicle(msg.get_srcSystem())

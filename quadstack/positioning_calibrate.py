@@ -83,6 +83,17 @@ def draw_intrinsics(rng: np.random.Generator, units: list[Camera]) -> list[Camer
     return out
 
 
+#: The simulated room's seed: the SITL's sensor units (quadstack/unit_emitter.py) are room_units(ROOM_SEED),
+#: and the positioning service calibrates with it when it finds no calibration file.
+ROOM_SEED = 1
+
+
+def room_units(seed: int = ROOM_SEED) -> list[Camera]:
+    """The true units of the room simulate_procedure(seed) calibrates: default_units() with the intrinsics it
+    draws (its first stream)."""
+    return draw_intrinsics(np.random.default_rng(np.random.SeedSequence(seed).spawn(4)[0]), default_units())
+
+
 def gaussian_readings(rng: np.random.Generator, units: list[Camera], world_points, noise_px: float,
                       count: int) -> np.ndarray:
     """Window centres (units, placements, n, count, 2) px of the marker at world_points (placements, n, 3)

@@ -13,6 +13,7 @@ from frames.ned import (
     euler_ned_to_enu,
     flu_to_frd,
     ned_to_enu,
+    pose_covariance_enu_to_ned,
     quat_enu_to_ned,
     quat_ned_to_enu,
     rotation_ned_frd,
@@ -65,3 +66,16 @@ def test_geo_origin_round_trip_and_scale():
     for _ in range(20):
         p = rng.uniform(-3, 3, size=3)
         np.testing.assert_allclose(o.to_local(*o.to_global(p)), p, atol=1e-9)
+
+
+def test_pose_covariance_follows_the_samples():
+    """Poses drawn around an ENU pose with a known covariance, each converted by enu_to_ned and
+    euler_enu_to_ned, scatter with the covariance pose_covariance_enu_to_ned gives (and it is its own
+    inverse)."""
+    a = rng.normal(size=(6, 6)) * [0.01, 0.01, 0.01, 0.02, 0.02, 0.02]
+    cov = a @ a.T
+    mean = np.array([1.0, -2.0, 1.5, 0.1, -0.2, 2.0])
+    samples = rng.multivariate_normal(mean, cov, size=20000)
+    converted = np.array([np.concatenate([enu_to_ned(s[:3]), euler_enu_to_ned(*s[3:])]) for s in samples])
+    np.testing.assert_allclose(np.cov(converted.T), pose_covariance_enu_to_ned(cov), atol=0.03 * np.abs(cov).max())
+    np.testing.assert_allclose(pose_covariance_enu_to_ned(pose_covariance_enu_to_ned(cov)), cov, atol=1e-15)

@@ -1,0 +1,136 @@
+"""The sensor units' wire format: one UDP datagram per unit and frame (what the real units' CAN frames of one
+exposure carry), and the central unit's predicted windows back to a unit. Pure encode / decode.
+
+Every datagram is an 18-byte header followed by n fixed-size records; little-endian, no padding, no
+alignment. A receiver rejects (WireError) anything that is not exactly this.
+
+Header (18 bytes)
+
+| offset | size | type  | field                                                                              |
+|-------:|-----:|-------|------------------------------------------------------------------------------------|
+| 0      | 2    | bytes | magic `QU` (0x51 0x55)                                                             |
+| 2      | 1    | u8    | version, 1                                                                         |
+| 3      | 1    | u8    | kind: 1 readings (unit -> central unit), 2 predicted windows (central unit -> unit) |
+| 4      | 1    | u8    | unit id: the unit's index in the calibration file (0-based; sim.sensor_units' id)   |
+| 5      | 1    | u8    | n, the records that follow (0..255)                                                |
+| 6      | 4    | u32   | frame counter of the unit, wrapping at 2^32; kind 2: the readings frame it answers |
+| 10     | 8    | u64   | exposure instant, ns, on the system's shared clock (the SITL: simulation time); kind 2: the answered frame's |
+
+Readings record (kind 1, 12 bytes): one marker the unit tracks in this frame
+
+| offset | size | type | field                                                         |
+|-------:|-----:|------|---------------------------------------------------------------|
+| 0      | 2    | u16  | marker id: the LED's PWM frequency, Hz (it names the vehicle) |
+| 2      | 4    | f32  | u, window centre, px: column, to the right (half pixels)      |
+| 6      | 4    | f32  | v, window centre, px: row, downwards                          |
+| 10     | 2    | u16  | window area, px^2, >= 1                                       |
+
+Predicted window record (kind 2, 10 bytes): where the central unit expects a marker the unit does not report
+(back-projection of the reconstructed pose, 3.5.1); the unit applies it at its next frame. The central unit
+answers every readings frame with one kind 2 frame, n = 0 when it predicts nothing.
+
+| offset | size | type | field              |
+|-------:|-----:|------|--------------------|
+| 0      | 2    | u16  | marker id, Hz      |
+| 2      | 4    | f32  | u, px              |
+| 6      | 4    | f32  | v, px              |
+
+A datagram is at most 18 + 255 x 12 = 3078 bytes. UDP's checksum stands in for the CAN CRC.
+"""
+
+import math
+import struct
+from typing import NamedTuple
+
+MAGIC = b"QU"
+VERSION = 1
+KIND_READINGS, KIND_WINDOWS = 1, 2
+HEADER = struct.Struct("<2sBBBBIQ")
+READING = struct.Struct("<HffH")
+WINDOW = struct.Struct("<Hff")
+MAX_RECORDS = 255
+
+
+class WireError(ValueError):
+    """A datagram that is not a valid frame of this format."""
+
+
+class MarkerReading(NamedTuple):
+    marker_id: int  # PWM frequency, Hz
+    u: float  # px, column
+    v: float  # px, row
+    area: int  # px^2
+
+
+class ReadingsFrame(NamedTuple):
+    """One unit's readings at one instant."""
+
+    unit_id: int
+    frame: int  # the unit's frame counter
+    time_ns: int  # exposure instant, ns
+    readings: tuple  # MarkerReading, ...
+
+
+class Window(NamedTuple):
+    marker_id: int  # PWM frequency, Hz
+    u: float  # px
+    v: float  # px
+
+
+class WindowsFrame(NamedTuple):
+    """The central unit's predicted windows for one unit's next frame."""
+
+    unit_id: int
+    frame: int  # the readings frame they were predicted from
+    time_ns: int  # that frame's instant, ns
+    windows: tuple  # Window, ...
+
+
+def _header(kind: int, msg, n: int) -> bytes:
+    if n > MAX_RECORDS:
+        raise WireError(f"{n} records: at most {MAX_RECORDS} fit a frame")
+    try:
+        return HEADER.pack(MAGIC, VERSION, kind, msg.unit_id, n, msg.frame, msg.time_ns)
+    except struct.error as err:
+        raise WireError(f"header field out of range: {err}") from None
+
+
+def encode(msg: ReadingsFrame | WindowsFrame) -> bytes:
+    """The datagram of a readings frame or a predicted-windows frame."""
+    try:
+        if isinstance(msg, ReadingsFrame):
+            if any(r.area < 1 for r in msg.readings):
+                raise WireError("a window's area is at least 1 px^2")
+            body = b"".join(READING.pack(r.marker_id, r.u, r.v, r.area) for r in msg.readings)
+            return _header(KIND_READINGS, msg, len(msg.readings)) + body
+        if isinstance(msg, WindowsFrame):
+            body = b"".join(WINDOW.pack(w.marker_id, w.u, w.v) for w in msg.windows)
+            return _header(KIND_WINDOWS, msg, len(msg.windows)) + body
+    except struct.error as err:
+        raise WireError(f"record field out of range: {err}") from None
+    raise TypeError(f"cannot encode {type(msg).__name__}")
+
+
+def decode(data: bytes) -> ReadingsFrame | WindowsFrame:
+    """The frame in a datagram; WireError if it is short, long, of another format or version, or holds a
+    non-finite pixel coordinate or an empty window."""
+    if len(data) < HEADER.size:
+        raise WireError(f"{len(data)} bytes: shorter than the {HEADER.size}-byte header")
+    magic, version, kind, unit_id, n, frame, time_ns = HEADER.unpack_from(data)
+    if magic != MAGIC:
+        raise WireError(f"magic {magic!r} is not {MAGIC!r}")
+    if version != VERSION:
+        raise WireError(f"version {version} unsupported (this is {VERSION})")
+    record = {KIND_READINGS: READING, KIND_WINDOWS: WINDOW}.get(kind)
+    if record is None:
+        raise WireError(f"kind {kind} unknown")
+    if len(data) != HEADER.size + n * record.size:
+        raise WireError(f"{len(data)} bytes for {n} records of {record.size}: expected {HEADER.size + n * record.size}")
+    rows = list(record.iter_unpack(memoryview(data)[HEADER.size:])) if n else []
+    if not all(math.isfinite(row[1]) and math.isfinite(row[2]) for row in rows):
+        raise WireError("a window centre is not finite")
+    if kind == KIND_READINGS:
+        if any(row[3] < 1 for row in rows):
+            raise WireError("a window's area is 0")
+        return ReadingsFrame(unit_id, frame, time_ns, tuple(MarkerReading(*row) for row in rows))
+    return WindowsFrame(unit_id, frame, time_ns, tuple(Window(*row) for row in rows))

@@ -1,0 +1,250 @@
+"""The positioning service's core, the thesis's central unit: the units' readings frames in, each vehicle's pose
+with its covariance out, and predicted windows back to the units (3.5). Pure: the caller passes the clock.
+
+- Instants. Every unit sends one frame per exposure (positioning/readings_wire.py), all stamped on the shared
+  clock. Frames are grouped by their time_ns; an instant is solved as soon as every unit's frame for it is in,
+  or `deadline_ns` (caller's clock) after its first frame arrived, or when a later instant is complete.
+  Frames of an instant already solved are late and dropped.
+- Vehicles. A marker's PWM frequency names its vehicle and its place in the vehicle's layout (`vehicles`:
+  system id -> the frequencies in layout order). Each vehicle with three markers seen by two units or more
+  gets its pose from positioning.pose.estimate_pose (method "penalty" by default, Table 3.3's faster one).
+- Covariance. First order, from the reprojection model at the estimated pose: J (2k x 6) the derivative of the
+  k readings' projections with respect to the CoG position and a rotation vector in K_E, the readings weighted
+  by 1/area (the premise of (3.15): a window centre's variance grows with the window's area), so
+  cov = s^2 (J^T W J)^-1. The scale s^2 (px^2 per px^2 of area) is empirical: the weighted reprojection
+  residuals' sum of squares over its 2k - 6 degrees of freedom, averaged per vehicle over the last frames
+  (exponentially, VARIANCE_SMOOTHING). The rotation part is mapped to roll, pitch, yaw of (2.1) by
+  R_r^-1 R^T. It does not hold the calibration's own error, which is the same in every frame.
+- Predicted windows. For every located vehicle, each marker (the layout placed at the pose) that a unit did
+  not report but whose back-projection (3.5.1) falls on that unit's panel goes back to the unit as a
+  predicted window for its next frame: a unit that lost a marker locks it again at once. Every frame is
+  answered, with no windows if there is nothing to predict (or it came late): the answer also tells the unit
+  that its frame has been dealt with (the SITL's units wait for it, to run in lockstep with the service).
+
+Frames: K_E z up, m; bodies FLU; quaternions (w, x, y, z) body -> K_E; angles rad.
+"""
+
+from typing import Callable, NamedTuple, Sequence
+
+import numpy as np
+
+from frames.rotations import body_to_rates, euler_from_quat
+from positioning.camera import Camera
+from positioning.marker import Rig, back_project
+from positioning.pose import Layout, estimate_pose, rotation_matrix
+from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
+
+DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
+VARIANCE_SMOOTHING = 1.0 / 25.0  # weight of a new frame in the variance factor: about 0.5 s at 50 Hz
+
+
+class PoseEstimate(NamedTuple):
+    """One vehicle's pose at one instant."""
+
+    system_id: int
+    time_ns: int  # the readings' instant, ns (shared clock)
+    position: np.ndarray  # (3,) CoG in K_E, m
+    quaternion: np.ndarray  # (4,) w, x, y, z, body FLU -> K_E
+    attitude: np.ndarray  # (3,) roll, pitch, yaw of (2.1), rad
+    covariance: np.ndarray  # (6, 6) of x, y, z (m, K_E) and roll, pitch, yaw (rad)
+    seen: int  # bit N s + m: unit s reported marker m (N markers in the layout)
+    ready_ns: int  # caller's clock: arrival of the instant's last frame (the latency's start)
+
+
+def pose_covariance(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, position: np.ndarray,
+                    rotation: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """The normal matrix J^T W J (6, 6) of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing)
+    at the pose (position m, rotation body -> K_E) for (position, K_E rotation vector), with W = 1/area; the
+    weighted residual sum of squares (px^2 / px^2) and its degrees of freedom 2k - 6."""
+    mi, si = np.nonzero(~np.isnan(uv[..., 0]))
+    arm = layout.body[mi] @ rotation.T  # R b, m
+    M, p4 = rig.P[si, :, :3], rig.P[si, :, 3]
+    h = (M @ (position + arm)[:, :, None])[:, :, 0] + p4
+    proj = h[:, :2] / h[:, 2:3]
+    weight = 1.0 / area[mi, si]
+    residual = ((proj - uv[mi, si]) ** 2).sum(axis=1) @ weight
+    duv = (M[:, :2, :] - proj[:, :, None] * M[:, 2:3, :]) / h[:, 2:3, None]  # (k, 2, 3) d(u, v)/dX
+    skew = np.zeros((len(arm), 3, 3))  # dX/dw = -[R b x]
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = arm[:, 2], -arm[:, 1], arm[:, 0]
+    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = -arm[:, 2], arm[:, 1], -arm[:, 0]
+    J = np.concatenate([duv, duv @ skew], axis=2) * np.sqrt(weight)[:, None, None]
+    J = J.reshape(-1, 6)
+    return J.T @ J, float(residual), 2 * len(mi) - 6
+
+
+def euler_jacobian(attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(6, 6) d(x, y, z, roll, pitch, yaw) / d(x, y, z, w) for a K_E rotation vector w: R_r^-1 R^T (2.4)."""
+    G = np.eye(6)
+    G[3:, 3:] = body_to_rates(attitude[0], attitude[1]) @ rotation.T
+    return G
+
+
+class _Instant:
+    __slots__ = ("frames", "first_ns", "last_ns")
+
+    def __init__(self, receive_ns: int):
+        self.frames: dict[int, ReadingsFrame] = {}
+        self.first_ns = self.last_ns = receive_ns
+
+
+class PositioningService:
+    def __init__(self, cameras: Sequence[Camera], vehicles: dict[int, Sequence[int]], layout: Layout | None = None,
+                 method: str = "penalty", deadline_ns: int = DEADLINE_NS):
+        """cameras: the calibrated units, index = unit id; vehicles: system id -> marker frequencies (Hz) in
+        the layout's order (default layout: section 3.6's)."""
+        self.cameras = list(cameras)
+        self.rig = Rig.from_cameras(cameras)
+        self.units = len(cameras)
+        self.layout = Layout() if layout is None else layout
+        self.method = method
+        self.deadline_ns = deadline_ns
+        self.system_ids = list(vehicles)
+        self._marker: dict[int, tuple[int, int]] = {}  # frequency -> (vehicle index, marker index)
+        for k, sid in enumerate(self.system_ids):
+            if len(vehicles[sid]) != len(self.layout.body):
+                raise ValueError(f"vehicle {sid}: {len(vehicles[sid])} frequencies for {len(self.layout.body)} markers")
+            for m, frequency in enumerate(vehicles[sid]):
+                if frequency in self._marker:
+                    raise ValueError(f"frequency {frequency} Hz is used twice")
+                self._marker[frequency] = (k, m)
+        self._frequencies = {sid: tuple(vehicles[sid]) for sid in self.system_ids}
+        self._pending: dict[int, _Instant] = {}
+        self._solved_ns = -1  # newest instant solved
+        self.variance: dict[int, float] = {}  # per vehicle: s^2, the variance factor
+        self.seen: dict[int, int] = {sid: 0 for sid in self.system_ids}  # the last instant's bitmask per vehicle
+        self.windows: list[WindowsFrame] = []  # predicted windows to send; the caller empties it
+        self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "instants",
+                                    "partial_instants", "poses", "unresolved"), 0)
+
+    def warm_up(self) -> None:
+        """Pay the first-use costs (numba's loading, the layout's marker subsets) before serving: a throwaway
+        service on the same layout solves a level pose 1.5 m above the room's centre with every marker, then
+        without each one in turn."""
+        n = len(self.layout.body)
+        probe = PositioningService(self.cameras, {0: range(n)}, self.layout, self.method)
+        uv = back_project(self.rig, self.layout.body + [0.0, 0.0, 1.5])
+        for k, dropped in enumerate([None, *range(n)]):
+            for s in range(self.units):
+                readings = tuple(MarkerReading(m, *map(float, uv[m, s]), 64) for m in range(n)
+                                 if m != dropped and not np.isnan(uv[m, s, 0]))
+                probe.on_frame(ReadingsFrame(s, k, k, readings), 0)
+            probe.tick(0)
+
+    def on_frame(self, frame: ReadingsFrame, receive_ns: int) -> None:
+        """A unit's frame, received at receive_ns (caller's clock)."""
+        self.stats["frames"] += 1
+        if not 0 <= frame.unit_id < self.units:
+            self.stats["unknown_units"] += 1
+            return
+        if frame.time_ns <= self._solved_ns:  # answered all the same: the unit waits for it in lockstep
+            self.stats["late_frames"] += 1
+            self.windows.append(WindowsFrame(frame.unit_id, frame.frame, frame.time_ns, ()))
+            return
+        instant = self._pending.get(frame.time_ns)
+        if instant is None:
+            instant = self._pending[frame.time_ns] = _Instant(receive_ns)
+        instant.frames[frame.unit_id] = frame
+        instant.last_ns = receive_ns
+
+    def next_deadline_ns(self) -> int | None:
+        """When the oldest incomplete instant falls due (caller's clock), None if nothing is pending."""
+        if not self._pending:
+            return None
+        return min(i.first_ns for i in self._pending.values()) + self.deadline_ns
+
+    def tick(self, now_ns: int, on_pose: Callable[[PoseEstimate], None] | None = None) -> list[PoseEstimate]:
+        """Solve every instant that is due, oldest first: the poses, each also given to on_pose as soon as it
+        is computed. Predicted windows go to self.windows."""
+        if not self._pending:
+            return []
+        complete = [t for t, i in self._pending.items() if len(i.frames) == self.units]
+        newest_complete = max(complete, default=-1)
+        due = sorted(t for t, i in self._pending.items()
+                     if t <= newest_complete or now_ns - i.first_ns >= self.deadline_ns)
+        out = []
+        for t in due:
+            instant = self._pending.pop(t)
+            self._solved_ns = t
+            self.stats["instants"] += 1
+            if len(instant.frames) < self.units:
+                self.stats["partial_instants"] += 1
+            out += self._solve(t, instant, on_pose)
+        return out
+
+    def _solve(self, time_ns: int, instant: _Instant, on_pose) -> list[PoseEstimate]:
+        n_markers = len(self.layout.body)
+        uv = np.full((len(self.system_ids), n_markers, self.units, 2), np.nan)
+        area = np.full((len(self.system_ids), n_markers, self.units), np.nan)
+        for s, frame in instant.frames.items():
+            for r in frame.readings:
+                place = self._marker.get(r.marker_id)
+                if place is None:
+                    self.stats["unknown_markers"] += 1
+                    continue
+                uv[place[0], place[1], s] = r.u, r.v
+                area[place[0], place[1], s] = r.area
+        windows: dict[int, list[Window]] = {}
+        out = []
+        seen_bits = 1 << (np.arange(n_markers)[:, None] + n_markers * np.arange(self.units)[None, :])
+        for k, sid in enumerate(self.system_ids):
+            seen = ~np.isnan(uv[k, :, :, 0])
+            self.seen[sid] = int(seen_bits[seen].sum())
+            if not seen.any():
+                continue
+            pose = estimate_pose(self.rig, uv[k], area[k], self.layout, self.method)
+            if pose is None:
+                self.stats["unresolved"] += 1
+                continue
+            estimate = self._estimate(sid, time_ns, pose.position, pose.quaternion, uv[k], area[k], instant.last_ns)
+            self.stats["poses"] += 1
+            out.append(estimate)
+            if on_pose is not None:
+                on_pose(estimate)
+            if seen.all():
+                continue
+            predicted = back_project(self.rig, pose.position + self.layout.body @ rotation_matrix(pose.quaternion).T)
+            for m, s in zip(*np.nonzero(~seen & ~np.isnan(predicted[..., 0]))):
+                windows.setdefault(int(s), []).append(Window(self._frequencies[sid][m], *map(float, predicted[m, s])))
+        for s, frame in sorted(instant.frames.items()):
+            self.windows.append(WindowsFrame(s, frame.frame, time_ns, tuple(windows.get(s, ()))))
+        return out
+
+    def _estimate(self, sid: int, time_ns: int, position, quaternion, uv, area, ready_ns: int) -> PoseEstimate:
+        rotation = rotation_matrix(quaternion)
+        normal, residual, dof = pose_covariance(self.rig, uv, area, self.layout, position, rotation)
+        s2 = residual / dof
+        if sid in self.variance:
+            s2 = self.variance[sid] + VARIANCE_SMOOTHING * (s2 - self.variance[sid])
+        self.variance[sid] = s2
+        attitude = euler_from_quat(quaternion)
+        G = euler_jacobian(attitude, rotation)
+        covariance = G @ (s2 * np.linalg.inv(normal)) @ G.T
+        return PoseEstimate(sid, time_ns, position, quaternion, attitude, covariance, self.seen[sid], ready_ns)
+
+
+class Health:
+    """Per vehicle, over the last `window_ns` of readings time: the pose rate (Hz of readings time) and the
+    median latency (ms, caller's clock) from an instant's last frame to its pose leaving."""
+
+    def __init__(self, system_ids, window_ns: int = 1_000_000_000):
+        self.window_ns = window_ns
+        self._poses: dict[int, list[tuple[int, int]]] = {sid: [] for sid in system_ids}  # (time_ns, latency_ns)
+        self._newest_ns = -1  # newest readings instant recorded
+        self._sent_ns = None  # caller's clock of the last record
+
+    def record(self, estimate: PoseEstimate, sent_ns: int) -> None:
+        self._poses[estimate.system_id].append((estimate.time_ns, sent_ns - estimate.ready_ns))
+        self._newest_ns = max(self._newest_ns, estimate.time_ns)
+        self._sent_ns = sent_ns
+
+    def report(self, now_ns: int) -> dict[int, tuple[float, float]]:
+        """system id -> (rate Hz, median latency ms; NaN without poses). Rates are 0 once no pose has left for
+        window_ns of the caller's clock (the readings stopped)."""
+        stale = self._sent_ns is None or now_ns - self._sent_ns > self.window_ns
+        out = {}
+        for sid, poses in self._poses.items():
+            start = self._newest_ns - self.window_ns
+            poses[:] = [p for p in poses if p[0] > start]
+            latency = float(np.median([p[1] for p in poses])) * 1e-6 if poses else float("nan")
+            out[sid] = (0.0 if stale else len(poses) * 1e9 / self.window_ns, latency)
+        return out

@@ -1,0 +1,122 @@
+"""The service's sockets (positioning/service_link.py) on loopback: VISION_POSITION_ESTIMATE in NED from the
+service's own identity, an answer to every unit frame, health to the ground station; and two workers behind
+a Relay answering each frame once, with both workers' windows."""
+
+import socket
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+from scipy.spatial.transform import Rotation
+
+from frames.ned import enu_to_ned
+from positioning.camera import default_units
+from positioning.readings_wire import MarkerReading, ReadingsFrame, WindowsFrame, decode, encode
+from positioning.service import PositioningService
+from positioning.service_link import SERVICE_COMPONENT_ID, SERVICE_SYSTEM_ID, Relay, ServiceLink
+from sim.sensor_units import corner_units, thesis_vehicle
+
+POSES = {1: (np.array([0.8, 1.1, 2.2]), Rotation.from_euler("z", 0.7).as_matrix()),
+         2: (np.array([-1.0, -0.4, 1.0]), Rotation.from_euler("z", -2.0).as_matrix())}
+
+
+def _socket() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.settimeout(0.01)
+    return s
+
+
+def _frames(n: int, drop_unit0: bool = False) -> list[bytes]:
+    """The four units' datagrams of instant n; unit 0 without vehicle 2's front marker if drop_unit0."""
+    rng = np.random.default_rng(n)
+    out = []
+    for unit in corner_units():
+        readings = [MarkerReading(r.marker_id, r.u, r.v, r.area) for sid, (p, R) in POSES.items()
+                    for r in unit.observe(None, thesis_vehicle(sid - 1), p, R, rng)[0]]
+        if drop_unit0 and unit.unit_id == 0:
+            readings = [r for r in readings if r.marker_id != thesis_vehicle(1).marker_ids[0]]
+        out.append(encode(ReadingsFrame(unit.unit_id, n, n * 20_000_000, tuple(readings))))
+    return out
+
+
+def _drain(sock) -> list[bytes]:
+    out = []
+    while True:
+        try:
+            out.append(sock.recv(65535))
+        except (socket.timeout, BlockingIOError):
+            return out
+
+
+def _service(vehicles: dict, gcs) -> ServiceLink:
+    core = PositioningService(default_units(), {sid: thesis_vehicle(sid - 1).marker_ids for sid in vehicles})
+    return ServiceLink(core, ("127.0.0.1", 0), {sid: s.getsockname() for sid, s in vehicles.items()},
+                       [gcs.getsockname()])
+
+
+def test_poses_answers_and_health_on_loopback():
+    cars, gcs, unit = {1: _socket(), 2: _socket()}, _socket(), _socket()
+    link = _service(cars, gcs)
+    mav = M.MAVLink(None)
+    try:
+        for n in range(3):
+            for data in _frames(n):
+                unit.sendto(data, link.address)
+            time.sleep(0.01)
+            link.step(max_wait_s=0.05)
+        for sid, car in cars.items():
+            got = [m for d in _drain(car) for m in mav.parse_buffer(d) or []]
+            assert sorted(m.get_type() for m in got) == ["HEARTBEAT"] + ["VISION_POSITION_ESTIMATE"] * 3
+            got = [m for m in got if m.get_type() == "VISION_POSITION_ESTIMATE"]
+            assert all((m.get_srcSystem(), m.get_srcComponent()) == (SERVICE_SYSTEM_ID, SERVICE_COMPONENT_ID)
+                       for m in got)
+            vpe = got[-1]
+            assert vpe.usec == 2 * 20_000
+            np.testing.assert_allclose([vpe.x, vpe.y, vpe.z], enu_to_ned(POSES[sid][0]), atol=0.01)
+            yaw_enu = Rotation.from_matrix(POSES[sid][1]).as_euler("ZYX")[0]
+            assert (vpe.yaw - (np.pi / 2 - yaw_enu) + np.pi) % (2 * np.pi) - np.pi == pytest.approx(0, abs=0.1)
+            cov = np.array(vpe.covariance)
+            assert len(cov) == 21 and np.all(cov[[0, 6, 11, 15, 18, 20]] > 0)  # the diagonal of the triangle
+            assert np.sqrt(cov[[0, 6, 11]]).max() < 0.01 and np.sqrt(cov[[15, 18, 20]]).max() < np.radians(5)
+        answers = [decode(d) for d in _drain(unit)]
+        assert sorted((a.frame, a.unit_id) for a in answers) == [(n, s) for n in range(3) for s in range(4)]
+        assert all(isinstance(a, WindowsFrame) and not a.windows for a in answers)  # every marker reported
+        health = {m.name: m.value for d in _drain(gcs) for m in mav.parse_buffer(d) or []
+                  if m.get_type().startswith("NAMED_VALUE")}
+        assert health["SEEN_1"] == health["SEEN_2"] == 0xFFFF
+        assert {"POS_HZ", "POS_LAT_MS", "HZ_1", "LAT_MS_1", "HZ_2", "LAT_MS_2"} <= set(health)
+    finally:
+        link.close()
+        for s in [unit, gcs, *cars.values()]:
+            s.close()
+
+
+def test_two_workers_behind_a_relay():
+    """Vehicle 1 in one worker, vehicle 2 in the other: both get their poses, each unit gets one answer per
+    frame, and unit 0's answer carries the window worker 2 predicted for the marker it did not report."""
+    cars, gcs, unit = {1: _socket(), 2: _socket()}, _socket(), _socket()
+    workers = [_service({1: cars[1]}, gcs), _service({2: cars[2]}, gcs)]
+    relay = Relay(("127.0.0.1", 0), [w.address for w in workers], units=4)
+    mav = M.MAVLink(None)
+    try:
+        for data in _frames(0, drop_unit0=True):
+            unit.sendto(data, relay.address)
+        for _ in range(5):
+            relay.step(max_wait_s=0.01)
+            for w in workers:
+                w.step(max_wait_s=0.01)
+        for sid, car in cars.items():
+            kinds = [m.get_type() for d in _drain(car) for m in mav.parse_buffer(d) or []]
+            assert kinds.count("VISION_POSITION_ESTIMATE") == 1, (sid, kinds)
+        answers = sorted((decode(d) for d in _drain(unit)), key=lambda a: a.unit_id)
+        assert [a.unit_id for a in answers] == [0, 1, 2, 3]
+        assert [w.marker_id for w in answers[0].windows] == [thesis_vehicle(1).marker_ids[0]]
+        assert all(not a.windows for a in answers[1:])
+    finally:
+        relay.close()
+        for w in workers:
+            w.close()
+        for s in [unit, gcs, *cars.values()]:
+            s.close()
