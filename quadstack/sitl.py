@@ -4,15 +4,22 @@ vehicle (failsafes, retransmissions) is simulation time.
 
 Ports: vehicle k (system id k, 1-based) binds 127.0.0.1:(base_port + k) and sends to every --gcs address
 and to whoever talks to it. Parameters are saved to DATA_DIR/params/vehicle-K.json on every change and at
-exit, and loaded at start. SIGINT and SIGTERM stop the loop; files are written and sockets closed.
+exit, and loaded at start. With a log directory, each flight (arm to disarm) of vehicle k is an MCAP flight
+log (logs/flight_log.py) LOG_DIR/vehicle-K/{UTC start}-flight{N}.mcap. With --positioning udp:HOST:PORT the
+room's sensor units read every vehicle every 20 ms of simulated time and send their frames to the positioning
+service there (quadstack/unit_emitter.py), and the vehicles fuse its poses (POS_SOURCE = 1 at start). SIGINT
+and SIGTERM stop the loop; files are written and sockets closed.
 """
 
 import json
+import logging
 import math
 import signal
 import sys
 import time
+from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -20,11 +27,14 @@ from flightstack.commander import Commander
 from flightstack.mavlink.udp import UdpLink, parse_address
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
+from logs.flight_log import FlightLogger, log_level
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.vehicle_model import QuadrotorParams
 from sim.world import World
 
+_log = logging.getLogger(__name__)
 DEFAULT_BASE_PORT = 14600
 DEFAULT_GCS = "udp:127.0.0.1:14550"
 SPAWN_SPACING = 1.0  # m between vehicles on the floor
@@ -37,12 +47,31 @@ def spawn_positions(n: int) -> list[tuple[float, float]]:
     return [((k % cols - (cols - 1) / 2) * SPAWN_SPACING, (k // cols - (rows - 1) / 2) * SPAWN_SPACING) for k in range(n)]
 
 
-class SitlVehicle:
-    """One vehicle: world + flight stack + commander + MAVLink endpoint + UDP socket + parameter file."""
+class _Endpoint(VehicleEndpoint):
+    """The vehicle's MAVLink endpoint; every STATUSTEXT it sends also goes to on_statustext(severity, text)."""
 
-    def __init__(self, system_id: int, seed: int, spawn_xy, data_dir: Path, bind: tuple[str, int], targets):
+    on_statustext: Callable[[int, str], None] | None = None
+
+    def statustext(self, severity: int, text: str) -> None:
+        super().statustext(severity, text)
+        if self.on_statustext is not None:
+            self.on_statustext(severity, text)
+
+
+class SitlVehicle:
+    """One vehicle: world + flight stack + commander + MAVLink endpoint + UDP socket + parameter file, and
+    with a log_dir its flight logs (one plain MCAP file per flight in log_dir)."""
+
+    def __init__(self, system_id: int, seed: int, spawn_xy, data_dir: Path, bind: tuple[str, int], targets,
+                 log_dir: Path | None = None):
         self.system_id = system_id
+        self.seed = seed
         self.param_file = data_dir / "params" / f"vehicle-{system_id}.json"
+        self.log_dir = None if log_dir is None else Path(log_dir) / f"vehicle-{system_id}"
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.flight_log: FlightLogger | None = None  # open from arming to disarming
+        self._logged_mission: list | None = None
         registry = ParamRegistry()
         self.load_warnings = load_params(registry, self.param_file)
         p = dynamics.as_params(QuadrotorParams())
@@ -50,17 +79,52 @@ class SitlVehicle:
                       initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)))
         self.vehicle = LockstepVehicle(world=world, registry=registry)
         self.commander = Commander(self.vehicle.stack)
-        self.endpoint = VehicleEndpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
+        self.endpoint = _Endpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
+        self.endpoint.on_statustext = self._statustext
+        self.endpoint.log_dir = self.log_dir  # what LOG_REQUEST_LIST serves
         self.link = UdpLink(self.endpoint, bind, targets)
 
     def step(self) -> None:
-        v, ep = self.vehicle, self.endpoint
+        v, ep, c = self.vehicle, self.endpoint, self.commander
+        if self.log_dir is not None and self.flight_log is None and c.armed:
+            self._open_flight_log()
         v.step(use_external=v.stack.params["POS_SOURCE"] == 1, external_pose=ep.external_pose)
         now = v.time_ns
         if v.last_pose_ns is not None:
-            self.commander.pose_received(v.last_pose_ns)
-        self.commander.update(now)
-        ep.tick(now)
+            c.pose_received(v.last_pose_ns)
+        c.update(now)
+        log = self.flight_log
+        if log is not None:
+            log.step(v)
+            log.status(c.mode.value, c.armed, c.landed_state.name, c.failsafe)
+            if c.mission is not self._logged_mission:
+                self._logged_mission = c.mission
+                log.mission(c.mission)
+        ep.tick(now)  # STATUSTEXT of this step's notices, into the log too
+        if log is not None and not c.armed:
+            self._close_flight_log()
+
+    # ----- flight logs -----
+    def _open_flight_log(self) -> None:
+        flight = len(list(self.log_dir.glob("*-flight*.mcap"))) + 1
+        path = self.log_dir / f"{datetime.now(timezone.utc):%Y%m%dT%H%M%SZ}-flight{flight}.mcap"
+        c = self.commander
+        self.flight_log = FlightLogger(path, self.seed, self.system_id, self.param_file, self.vehicle.stack.params,
+                                       self.vehicle.time_ns)
+        self.flight_log.status(c.mode.value, c.armed, c.landed_state.name, c.failsafe, "armed")
+        self._logged_mission = c.mission
+        self.flight_log.mission(c.mission)
+
+    def _close_flight_log(self) -> None:
+        log, self.flight_log = self.flight_log, None
+        try:
+            log.close()
+        except RuntimeError as err:  # a lost log must not take the vehicle down
+            _log.error("vehicle %d: %s", self.system_id, err)
+
+    def _statustext(self, severity: int, text: str) -> None:
+        if self.flight_log is not None:
+            self.flight_log.log_line(log_level(severity), text)
 
     def save_params(self) -> None:
         self.param_file.parent.mkdir(parents=True, exist_ok=True)
@@ -70,6 +134,8 @@ class SitlVehicle:
 
     def close(self) -> None:
         self.save_params()
+        if self.flight_log is not None:
+            self._close_flight_log()
         self.link.close()
 
 
@@ -86,13 +152,34 @@ def load_params(registry: ParamRegistry, path: Path) -> list[str]:
     return warnings
 
 
+#: What a vehicle flies with when the positioning service feeds it: its poses (POS_SOURCE = 1), with the EKFs'
+#: measurement noise matched to the service's (attitude 1.4 deg per axis where the built-in stand-in has
+#: 0.67; position 5.4 mm). With the defaults the pentagon's cross-track error is 3.9 cm RMS / 13.3 cm max,
+#: with these 2.7 / 8.0 cm (tests/e2e/test_positioning_loop.py).
+SERVICE_PARAMS = {"POS_SOURCE": 1, "EKF1_ATT_MSD": 0.025, "EKF2_POS_MSD": 0.003}
+
+
 class Sitl:
     def __init__(self, vehicles: int = 1, speed: float = 1.0, gcs: list[str] | None = None, seed: int = 1,
-                 base_port: int = DEFAULT_BASE_PORT, data_dir: Path = Path("var"), host: str = "127.0.0.1"):
+                 base_port: int = DEFAULT_BASE_PORT, data_dir: Path = Path("var"), host: str = "127.0.0.1",
+                 log_dir: Path | None = None, positioning: str | None = None):
+        """positioning: 'udp:HOST:PORT' of the positioning service: the sensor units are simulated and send it
+        their readings (quadstack/unit_emitter.py), and every vehicle starts with SERVICE_PARAMS (POS_SOURCE = 1,
+        fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
+        says."""
         self.speed = speed
         targets = [parse_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
-        self.vehicles = [SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets)
+        self.vehicles = [SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets, log_dir)
                          for k, xy in enumerate(spawn_positions(vehicles))]
+        self.units = None if positioning is None else sitl_units(parse_address(positioning),
+                                                                 [v.system_id for v in self.vehicles], seed)
+        for v in self.vehicles:
+            if positioning is not None:
+                for name, value in SERVICE_PARAMS.items():
+                    v.vehicle.stack.params.set(name, value)
+            elif v.vehicle.stack.params["POS_SOURCE"] == 1:
+                v.load_warnings.append(f"vehicle {v.system_id}: POS_SOURCE = 1 from {v.param_file}, and no "
+                                       "--positioning: it fuses only poses sent to it over MAVLink")
         self.running = False
         self.steps = 0
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
@@ -106,6 +193,8 @@ class Sitl:
             v.link.poll()
         for v in self.vehicles:
             v.step()
+        if self.units is not None:
+            self.units.step(self.vehicles[0].vehicle.time_ns, {v.system_id: v.vehicle.world.state for v in self.vehicles})
         for v in self.vehicles:
             v.link.flush()
         self.steps += 1
@@ -133,10 +222,13 @@ class Sitl:
     def close(self) -> None:
         for v in self.vehicles:
             v.close()
+        if self.units is not None:
+            self.units.close()
 
 
 def main(args) -> int:
-    sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir))
+    sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
+                log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
     for v in sitl.vehicles:
         for w in v.load_warnings:
             print(w, file=sys.stderr)
@@ -145,7 +237,8 @@ def main(args) -> int:
     sitl.step()  # compiles (or loads) the numba kernels before we say we are ready: tens of seconds when cold
     ports = ", ".join(f"{v.system_id}: udp {v.link.address[0]}:{v.link.address[1]}" for v in sitl.vehicles)
     print(f"quadstack sitl: {len(sitl.vehicles)} vehicle(s) ({ports}); sending to "
-          f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}", flush=True)
+          f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}"
+          f"{f'; sensor units to {args.positioning}' if args.positioning else ''}", flush=True)
     try:
         sitl.run(args.duration)
     finally:

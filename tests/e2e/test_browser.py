@@ -109,8 +109,8 @@ def test_page_tunes_and_flies_the_vehicle(system):
             assert page.get_by_label(name, exact=True).count() == 1, name
         wait_until(lambda: page.get_by_label("BS_POS_A1", exact=True).is_enabled(), 10)
         field = page.get_by_label("BS_POS_A1", exact=True)
-        field.fill("0.8")
-        field.press("Enter")
+        field.fill("0.8")  # viser's number input sends the value as it changes; no Enter needed (and once the
+        # vehicle confirms, the label becomes "BS_POS_A1 *": changed from its default)
         page.get_by_text("confirmed by the vehicle").wait_for(timeout=10_000)
         page.screenshot(path=ARTIFACTS / "gcs-parameters.png")
         m = _vehicle_client(sitl)
