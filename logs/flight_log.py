@@ -86,7 +86,6 @@ def _layout(fields) -> tuple[dict[str, slice], int]:
 
 ROW, ROW_SIZE = _layout(ROW_FIELDS)
 PHASES = tuple(Phase)
-_STATE_OF_PHASE = {phase: 2 + k for k, phase in enumerate(PHASES)}
 _NO_POWER = (-1, 0.0, 0.0)  # (time_ns, voltage, current) when no power-module sample came this step
 
 
@@ -400,7 +399,7 @@ class FlightLogger:
         if nav is None:
             state, tag = stack.armed, -1
         else:
-            state, items, index = _STATE_OF_PHASE[nav.phase], nav.items, nav.index
+            state, items, index = 2 + PHASES.index(nav.phase), nav.items, nav.index  # no Enum.__hash__ (Python)
             tag = items[index].tag if index < len(items) else -1
         pose, power = vehicle.pose, vehicle.power
         self.time_ns = vehicle.world.time_ns
