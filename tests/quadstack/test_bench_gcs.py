@@ -144,12 +144,15 @@ def test_frames_of_a_live_viser_server_count_each_position_assignment():
         with connect(f"ws://127.0.0.1:{server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None) as ws:
 
-            def receive(seconds: float) -> None:
+            def receive(seconds: float, until=None) -> None:
+                """Frames for `seconds`, or until one carries position `until` of node 7."""
                 end = time.monotonic() + seconds
                 while (left := end - time.monotonic()) > 0:
                     try:
                         summaries.append(summarize_frame(ws.recv(timeout=left)))
                     except TimeoutError:
+                        return
+                    if until is not None and summaries[-1].last_position.get(7) == pytest.approx(until):
                         return
 
             receive(1.0)  # the replayed scene
@@ -158,7 +161,7 @@ def test_frames_of_a_live_viser_server_count_each_position_assignment():
             for k in range(1, 6):
                 frame.position = (0.1 * k, 0.0, 1.0)
                 frame.position = (0.1 * k, 0.0, 1.0)  # unchanged: viser sends nothing
-                receive(0.1)
+                receive(10.0, until=(0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
             receive(0.5)
         assert sum(s.positions[7] for s in summaries) - replayed == 5
         last = [s.last_position[7] for s in summaries if 7 in s.last_position][-1]
