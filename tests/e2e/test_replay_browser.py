@@ -76,7 +76,13 @@ def test_timeline_moves_the_vehicle_to_the_logged_pose(replay):
             positions.clear()
             time_input.fill(str(t))
             time_input.press("Enter")
-            wait_until(lambda: any(np.allclose(q, expected, atol=1e-6) for q in positions.get("/vehicles/1", [])), 10)
+            # page.wait_for_timeout, not time.sleep: sync Playwright delivers websocket events only inside its calls
+            for _ in range(200):
+                if any(np.allclose(q, expected, atol=1e-6) for q in positions.get("/vehicles/1", [])):
+                    break
+                page.wait_for_timeout(50)
+            else:
+                raise AssertionError(f"the browser never got vehicle 1 at {expected} for t = {t} s")
             assert positions.get("/vehicles/2"), "the second log is drawn too"
         assert np.linalg.norm(np.subtract(track.frame(9.5).position, track.frame(4.25).position)) > 0.3
         time.sleep(1.0)
