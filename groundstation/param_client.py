@@ -13,16 +13,12 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as M
 
+from groundstation.vehicle_state import mavlink_text
+
 INT_TYPES = {M.MAV_PARAM_TYPE_INT8, M.MAV_PARAM_TYPE_UINT8, M.MAV_PARAM_TYPE_INT16, M.MAV_PARAM_TYPE_UINT16,
              M.MAV_PARAM_TYPE_INT32, M.MAV_PARAM_TYPE_UINT32}
 RETRY_S = 0.5  # without news, missing indices are re-requested (10 at a time) / a set is re-sent
 MAX_RETRIES = 5
-
-
-def _name(raw) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return raw.split("\x00", 1)[0]
 
 
 def decode_value(wire: float, param_type: int) -> float:
@@ -95,7 +91,7 @@ class ParamClient:
     def handle(self, msg, now_s: float) -> bool:
         kind = msg.get_type()
         if kind == "PARAM_VALUE":
-            name = _name(msg.param_id)
+            name = mavlink_text(msg.param_id)
             value = decode_value(msg.param_value, msg.param_type)
             self.values[name] = ParamValue(name, value, msg.param_type, msg.param_index)
             self.count = msg.param_count
@@ -109,7 +105,7 @@ class ParamClient:
                     pending.done(same, "" if same else f"vehicle kept {value:g}")
             return True
         if kind == "PARAM_ERROR":
-            name = _name(msg.param_id)
+            name = mavlink_text(msg.param_id)
             pending = self.pending.pop(name, None)
             if pending is not None and pending.done:
                 pending.done(False, f"error {msg.error}")

@@ -16,18 +16,12 @@ from pymavlink.dialects.v20 import common as M
 
 from frames.rotations import rot_from_quat
 from groundstation.scene import SENSOR_UNITS, vehicle_color
+from groundstation.vehicle_state import mavlink_text
 
 #: Section 3.6's LED markers, body FLU (m) from the CoG, in the service's order (front, left, rear, right).
 MARKERS_BODY = np.array([[0.1, 0.0, 0.03], [0.0, 0.1, 0.03], [-0.1, 0.0, 0.03], [0.0, -0.1, 0.03]])
 RAYS_REDRAW_S = 0.1  # the rays are one line-segment node, resent whole at most 10 times a second
 STALE_S = 2.0  # a vehicle's SEEN older than this draws no rays
-
-
-def _name(raw) -> str:
-    """A MAVLink char array as text (pymavlink gives str or bytes, NUL-padded)."""
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return raw.split("\x00", 1)[0]
 
 
 @dataclass
@@ -64,7 +58,7 @@ class PositioningHealth:
         if kind == "HEARTBEAT":
             self.last_heartbeat_s = now_s
         elif kind in ("NAMED_VALUE_FLOAT", "NAMED_VALUE_INT"):
-            name = _name(msg.name)
+            name = mavlink_text(msg.name)
             if name == "POS_HZ":
                 self.rate_hz = msg.value
             elif name == "POS_LAT_MS":

@@ -33,7 +33,7 @@ def px4_mode_name(custom_mode: int) -> str:
     return PX4_MAIN.get(main, f"MODE {main}")
 
 
-def _name(raw) -> str:
+def mavlink_text(raw) -> str:
     """A MAVLink char array as text (pymavlink gives str or bytes, NUL-padded)."""
     if isinstance(raw, bytes):
         raw = raw.decode("ascii", "replace")
@@ -124,7 +124,7 @@ class VehicleState:
         elif kind == "ATTITUDE_TARGET":
             self._record("attitude_sp", msg.time_boot_ms, np.array(euler_from_quat(quat_ned_to_enu(msg.q))))
             self._record("thrust_sp", msg.time_boot_ms, msg.thrust)
-        elif kind == "NAMED_VALUE_FLOAT" and _name(msg.name) == "THR_MEAS":
+        elif kind == "NAMED_VALUE_FLOAT" and mavlink_text(msg.name) == "THR_MEAS":
             self._record("thrust", msg.time_boot_ms, msg.value)
         elif kind == "ATTITUDE_QUATERNION":
             self.quaternion = quat_ned_to_enu([msg.q1, msg.q2, msg.q3, msg.q4])
@@ -159,7 +159,7 @@ class VehicleState:
         self.received += 1
 
     def _statustext(self, msg, now_s: float) -> StatusLine | None:
-        text = _name(msg.text)
+        text = mavlink_text(msg.text)
         if msg.id:  # a chunked text: complete when a chunk is shorter than 50 characters
             parts = self._chunks.setdefault(msg.id, {})
             parts[msg.chunk_seq] = text

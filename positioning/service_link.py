@@ -47,6 +47,25 @@ def vision_position_estimate(mav: M.MAVLink, estimate: PoseEstimate):
                                                covariance.tolist())
 
 
+
+def receive_datagrams(sock: socket.socket):
+    """(bytes, sender, decoded frame or None if malformed) of every datagram waiting on a non-blocking UDP
+    socket. An ICMP port-unreachable (the peer not up yet) is skipped."""
+    while True:
+        try:
+            data, address = sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as err:
+            if err.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
+                continue
+            raise
+        try:
+            msg = decode(data)
+        except WireError:
+            msg = None
+        yield data, address, msg
+
 class ServiceLink:
     """The service's loop: frames from the units on `listen`, poses to `vehicles` (system id -> address),
     answers to the units, health to `gcs`; clock: ns, monotonic."""
@@ -219,18 +238,8 @@ class Relay:
             first = min(f for f, _ in self._instants.values())
             wait = min(wait, max(first + DEADLINE_NS - self.clock(), 0) * 1e-9)
         select.select([self.sock], [], [], wait)
-        while True:
-            try:
-                data, address = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError as err:
-                if err.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
-                    continue
-                raise
-            try:
-                msg = decode(data)
-            except WireError:
+        for data, address, msg in receive_datagrams(self.sock):
+            if msg is None:
                 self.bad_datagrams += 1
                 continue
             if address in self._workers and not isinstance(msg, ReadingsFrame):

@@ -17,7 +17,6 @@ applied at the units' next frame.
 `UnitEmitter` is pure (true states in, frames out); `UnitLink` is its UDP socket.
 """
 
-import errno
 import select
 import socket
 import sys
@@ -26,7 +25,8 @@ import time
 import numpy as np
 
 from frames.rotations import rot_from_quat
-from positioning.readings_wire import MarkerReading, ReadingsFrame, WindowsFrame, WireError, decode, encode
+from positioning.readings_wire import MarkerReading, ReadingsFrame, WindowsFrame, encode
+from positioning.service_link import receive_datagrams
 from quadstack.positioning_calibrate import ROOM_SEED, room_units
 from sim import dynamics
 from sim.sensor_units import SensorUnit, UnitSpec, Vehicle, _box_hit, thesis_vehicle
@@ -119,18 +119,8 @@ class UnitLink:
         self._answered: set[int] = set()  # units whose last frame the service answered
 
     def _receive(self) -> None:
-        while True:
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError as err:  # ICMP port unreachable while the service is not up
-                if err.errno in (errno.ECONNREFUSED, errno.ECONNRESET):
-                    continue
-                raise
-            try:
-                msg = decode(data)
-            except WireError:
+        for _, _, msg in receive_datagrams(self.sock):
+            if msg is None:
                 self.bad_datagrams += 1
                 continue
             if isinstance(msg, WindowsFrame):
