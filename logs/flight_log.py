@@ -3,19 +3,21 @@
 Flight side (`FlightLogger`): after each control step, `step` copies the step's arrays into the next float64
 row of a block in one compiled call (the columns are `ROW`, defined once below); events (status, log lines,
 mission, parameters) are queued as small tuples. The blocks are a ring of SLOTS in memory shared with the
-writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send, its slot number,
-row count and the queued events go over a pipe, and the next free slot is taken (waiting only if the
-writer is SLOTS blocks behind). A crash loses at most that interval plus the writer's own 1 s flush.
+writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send (looked at every
+16 rows), its slot number, row count and the queued events go over a pipe, and the next free slot is taken
+(waiting only if the writer is SLOTS blocks behind). A crash loses at most that interval plus the writer's
+own 1 s flush.
 
 Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. A block is
-encoded a field at a time: orjson formats the field's column block in one call, the text is split into
-rows, and each message is one template % fields. The process (`_writer_main`) moves bytes: shared rows
-and pipe in, McapWriter out.
+encoded a field at a time (logs/json_batch.py): orjson formats the field's column block in one call, and a
+compiled pass lays out each topic's messages as MCAP records, template parts and field texts in turn. The
+process (`_writer_main`) moves bytes: shared rows and pipe in, McapWriter out.
 
 Rows start at the first step with an estimate (the estimator starts at the first positioning sample). Every
 per-step topic then has one message per logged step, log_time = the step's simulated time (ns).
 """
 
+import functools
 import gc
 import importlib.metadata
 import mmap
@@ -24,6 +26,7 @@ import signal
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import orjson
@@ -36,12 +39,13 @@ from flightstack.onboard import OUT_ATT_REF, OUT_LIFT, OUT_TORQUE
 from flightstack.params import ParamRegistry
 from frames.rotations import eulers_from_quats, quats_from_eulers
 from logs import topics
+from logs.json_batch import HOLE, Field, Template, choice_field, nullable_rows_field, rows_field
 from logs.mcap_writer import McapWriter
 from sim import dynamics
 
 NS = 1_000_000_000
-BLOCK_ROWS = 128  # rows per block: 1.28 s of flight
-SLOTS = 32  # blocks in the shared ring: 4.7 MB, 41 s of flight, which absorb the writer's stalls
+BLOCK_ROWS = 256  # rows per block: 2.56 s of flight (the writer's fixed costs are per block, the close waits for one)
+SLOTS = 8  # blocks in the shared ring: 2.4 MB, 20 s of flight, which absorb the writer's stalls
 SEND_INTERVAL_S = 0.25  # s of wall time: a block is sent at least this often while rows come in
 ESTIMATE_FIELDS = ("position", "velocity", "attitude", "omega", "gyro_bias", "accel_bias")  # what ESTIMATE holds
 
@@ -107,7 +111,10 @@ def _float64_pointer(typingctx, address):
     return types.CPointer(types.float64)(types.int64), codegen
 
 
-@njit(cache=True)
+_F8_ROWS, _F8 = types.Array(types.float64, 2, "C"), types.Array(types.float64, 1, "C", readonly=True)
+
+
+@njit(types.void(_F8_ROWS, types.int64, types.Array(types.int64, 2, "C"), _F8, _F8, *[types.float64] * 8), cache=True)
 def _fill_row(block, k, gather, tachometer, volts, time_ns, state, tag, pose_time_ns, pose_external,
               power_time_ns, voltage, current):
     """Row k of block <- the step's scalars, the gathered arrays, tachometer and volts (ROW_FIELDS order).
@@ -137,121 +144,112 @@ def _fill_row(block, k, gather, tachometer, volts, time_ns, state, tag, pose_tim
         row[i + 4 + j] = volts[j]
 
 
+#: _fill_row's compiled entry point: the dispatcher would resolve the 13 argument types on every call
+#: (0.3 us, a quarter of a logged step's cost); the signature is declared, and `FlightLogger.step` passes
+#: exactly those types (C-contiguous float64 arrays, numbers the entry point converts to float64).
+_fill_row_compiled = _fill_row.overloads[_fill_row.signatures[0]].entry_point
+
+
 # ----- rows -> JSON (pure) -----
-_OPT = orjson.OPT_SERIALIZE_NUMPY
-_HOLE = "\x00"
-
-
-def _template(message: dict) -> bytes:
-    """message's JSON with each _HOLE value made a %s hole (for `template % texts`)."""
-    return orjson.dumps(message).replace(b"%", b"%%").replace(b'"\\u0000"', b"%s")
-
-
-def _texts(a: np.ndarray) -> list[bytes]:
-    """orjson's text of each row of a: b"v" (1-D), b"v1,...,vk" (2-D), b"v11,...],[...,vmk" (3-D). Floats go
-    out at float32 precision (the shortest text that reads back as the float32 value: about 7 significant
-    digits, what PX4's ulog keeps), which halves the text to format and compress."""
-    d = a.ndim
-    a = a.astype(np.float32, order="C") if a.dtype == np.float64 else np.ascontiguousarray(a)
-    return orjson.dumps(a, option=_OPT)[d:-d].split(b"]" * (d - 1) + b"," + b"[" * (d - 1))
-
-
-def _nullable(a: np.ndarray) -> list[bytes]:
-    """JSON arrays of the rows of a (n, k), null for the rows that are NaN."""
-    missing = np.isnan(a[:, 0]).tolist()
-    return [b"null" if m else b"[%s]" % t for m, t in zip(missing, _texts(a))]
-
-
-def _fill(template: bytes, *fields: list[bytes]) -> list[bytes]:
-    return list(map(template.__mod__, zip(*fields)))
-
-
-_S, _A = _HOLE, [_HOLE]  # a scalar hole; an array hole
-_TRUTH = _template({"simulation_truth": True, "position": _A, "velocity": _A, "quaternion": _A, "attitude": _A,
-                    "omega": _A, "rotor_speeds": _A})
-_IMU = _template({"gyro": _A, "accel": _A})
-_TACHOMETER = _template({"rotor_speeds": _A})
-_EKF = _template({"state": _A, "covariance_diagonal": _A, "innovation": _S})
-_ESTIMATE = _template(dict.fromkeys(ESTIMATE_FIELDS, _A))
-_REFERENCE = _template({"target": _A, "active_tag": _S, "phase": _S, "filtered": [_A]})
-_CONTROL = _template({"lift": _S, "torque": _A, "attitude_ref": _A, "rotor_speed_ref": _A, "volts": _A})
+_S, _A = HOLE, [HOLE]  # a scalar hole; an array hole
+_TRUTH = Template({"simulation_truth": True, "position": _A, "velocity": _A, "quaternion": _A, "attitude": _A,
+                   "omega": _A, "rotor_speeds": _A})
+_IMU = Template({"gyro": _A, "accel": _A})
+_TACHOMETER = Template({"rotor_speeds": _A})
+_EKF = Template({"state": _A, "covariance_diagonal": _A, "innovation": _S})
+_ESTIMATE = Template(dict.fromkeys(ESTIMATE_FIELDS, _A))
+_REFERENCE = Template({"target": _A, "active_tag": _S, "phase": _S, "filtered": [_A]})
+_CONTROL = Template({"lift": _S, "torque": _A, "attitude_ref": _A, "rotor_speed_ref": _A, "volts": _A})
 _STAMP = {"sec": _S, "nsec": _S}
 _XYZ, _XYZW = {k: _S for k in "xyz"}, {k: _S for k in "xyzw"}
-_POSE = _template({"timestamp": _STAMP, "frame_id": topics.WORLD_FRAME,
-                   "pose": {"position": _XYZ, "orientation": _XYZW}})
+_POSE = Template({"timestamp": _STAMP, "frame_id": topics.WORLD_FRAME,
+                  "pose": {"position": _XYZ, "orientation": _XYZW}})
+_TF = Template({"timestamp": _STAMP, "parent_frame_id": topics.WORLD_FRAME, "child_frame_id": _S,
+                "translation": _XYZ, "rotation": _XYZW})
+_TF_CHILDREN = [orjson.dumps(topics.BODY_FRAME), orjson.dumps(topics.TRUTH_FRAME)]
+_POSITIONING = Template({"position": _A, "attitude": _A, "external": _S})
+_POWER = Template({"voltage": _S, "current": _S})
+_PHASE_JSON = [b"null", b"null"] + [orjson.dumps(p.value) for p in PHASES]  # by row state
+_BOOLEAN_JSON = [b"false", b"true"]
 
 
-def _transform(child: str) -> bytes:
-    return _template({"timestamp": _STAMP, "parent_frame_id": topics.WORLD_FRAME, "child_frame_id": child,
-                      "translation": _XYZ, "rotation": _XYZW})
+class Batch(NamedTuple):
+    """The messages of one topic from a block of rows: template filled with fields, one message per log time."""
+
+    topic: str
+    log_times: np.ndarray  # int64 ns
+    template: Template
+    fields: list[Field]
+
+    def payloads(self) -> list[bytes]:
+        return self.template.payloads(self.fields)
 
 
-_TF_BODY, _TF_TRUTH = _transform(topics.BODY_FRAME), _transform(topics.TRUTH_FRAME)
-_POSITIONING = _template({"position": _A, "attitude": _A, "external": _S})
-_POWER = _template({"voltage": _S, "current": _S})
-_PHASE_JSON = [b"null", b"null"] + [orjson.dumps(p.value) for p in PHASES]
+def _pose_fields(head: list[Field], position, quaternion) -> list[Field]:
+    """A Foxglove pose's or transform's holes: head (sec, nsec, and a transform's child frame), x, y, z, then
+    the quaternion's x, y, z, w."""
+    return head + [rows_field(position[:, k]) for k in range(3)] + [rows_field(quaternion[:, k]) for k in (1, 2, 3, 0)]
 
 
-def _pose_texts(sec, nsec, position, quaternion) -> list[list[bytes]]:
-    """The texts of a Foxglove pose's holes: sec, nsec, x, y, z, then the quaternion's x, y, z, w."""
-    return [sec, nsec] + [_texts(position[:, k]) for k in range(3)] + [_texts(quaternion[:, k]) for k in (1, 2, 3, 0)]
+def _interleave(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty((2 * len(a),) + a.shape[1:], a.dtype)
+    out[0::2], out[1::2] = a, b
+    return out
 
 
-def encode_rows(rows: np.ndarray) -> list[tuple[str, list[int], list[bytes]]]:
-    """The messages of a block of rows (n, ROW_SIZE): (topic, log times ns, JSON payloads) per topic, the
-    per-step topics with one message per row (TF two), POSITIONING and POWER one per sample fed."""
+def encode_rows(rows: np.ndarray) -> list[Batch]:
+    """The messages of a block of rows (n, ROW_SIZE), a Batch per topic: the per-step topics with one message
+    per row (TF two: the estimate's, then the truth's), POSITIONING and POWER one per sample fed."""
     col = {name: rows[:, s] for name, s in ROW.items()}
     time_ns = col["time_ns"][:, 0].astype(np.int64)
-    times = time_ns.tolist()
-    sec, nsec = _texts(time_ns // NS), _texts(time_ns % NS)
+    stamp = [rows_field(time_ns // NS), rows_field(time_ns % NS)]
     state = col["state"][:, 0].astype(np.int64)
     running = (state >= 2)[:, None]  # the cascades and the navigator ran this step
     out = []
 
     truth = col["truth"]
     quat = np.ascontiguousarray(truth[:, dynamics.QUAT])
-    out.append((topics.TRUTH, times, _fill(
-        _TRUTH, _texts(truth[:, dynamics.POS]), _texts(truth[:, dynamics.VEL]), _texts(quat),
-        _texts(eulers_from_quats(quat)), _texts(truth[:, dynamics.OMEGA]), _texts(truth[:, dynamics.ROTORS]))))
+    out.append(Batch(topics.TRUTH, time_ns, _TRUTH, [
+        rows_field(truth[:, dynamics.POS]), rows_field(truth[:, dynamics.VEL]), rows_field(quat),
+        rows_field(eulers_from_quats(quat)), rows_field(truth[:, dynamics.OMEGA]), rows_field(truth[:, dynamics.ROTORS])]))
     imu = col["imu"]
-    out.append((topics.IMU, times, _fill(_IMU, _texts(imu[:, 0:3]), _texts(imu[:, 3:6]))))
-    out.append((topics.TACHOMETER, times, _fill(_TACHOMETER, _texts(col["tachometer"]))))
+    out.append(Batch(topics.IMU, time_ns, _IMU, [rows_field(imu[:, 0:3]), rows_field(imu[:, 3:6])]))
+    out.append(Batch(topics.TACHOMETER, time_ns, _TACHOMETER, [rows_field(col["tachometer"])]))
 
     for topic, ekf in ((topics.EKF1, "ekf1"), (topics.EKF2, "ekf2")):
-        out.append((topic, times, _fill(_EKF, _texts(col[ekf + "_state"]), _texts(col[ekf + "_covariance"]),
-                                        _nullable(col[ekf + "_innovation"]))))
+        out.append(Batch(topic, time_ns, _EKF, [rows_field(col[ekf + "_state"]), rows_field(col[ekf + "_covariance"]),
+                                                 nullable_rows_field(col[ekf + "_innovation"])]))
     position, attitude = col["estimate_position"], col["estimate_attitude"]
-    estimate = (_texts(col[f"estimate_{name}"]) for name in ESTIMATE_FIELDS)
-    out.append((topics.ESTIMATE, times, _fill(_ESTIMATE, *estimate)))
+    out.append(Batch(topics.ESTIMATE, time_ns, _ESTIMATE, [rows_field(col[f"estimate_{name}"]) for name in ESTIMATE_FIELDS]))
 
     filtered = col["prefilter"].reshape(-1, 3, 4)
     target = np.where(running, col["target"], filtered[:, 0, :])  # no navigator: the reference holds
-    out.append((topics.REFERENCE, times, _fill(
-        _REFERENCE, _texts(target), _texts(col["active_tag"][:, 0].astype(np.int64)),
-        [_PHASE_JSON[s] for s in state.tolist()], _texts(filtered))))
+    out.append(Batch(topics.REFERENCE, time_ns, _REFERENCE, [
+        rows_field(target), rows_field(col["active_tag"][:, 0].astype(np.int64)), choice_field(_PHASE_JSON, state),
+        rows_field(filtered)]))
     control = np.where(running, col["control"], 0.0)
-    out.append((topics.CONTROL, times, _fill(
-        _CONTROL, _texts(control[:, OUT_LIFT]), _texts(control[:, OUT_TORQUE]), _texts(control[:, OUT_ATT_REF]),
-        _texts(np.where(running, col["speed_ref"], 0.0)), _texts(col["volts"]))))
+    out.append(Batch(topics.CONTROL, time_ns, _CONTROL, [
+        rows_field(control[:, OUT_LIFT]), rows_field(control[:, OUT_TORQUE]), rows_field(control[:, OUT_ATT_REF]),
+        rows_field(np.where(running, col["speed_ref"], 0.0)), rows_field(col["volts"])]))
 
-    body = _pose_texts(sec, nsec, position, quats_from_eulers(np.ascontiguousarray(attitude)))
-    true_pose = _pose_texts(sec, nsec, truth[:, dynamics.POS], quat)
-    out.append((topics.POSE, times, _fill(_POSE, *body)))
-    out.append((topics.TRUTH_POSE, times, _fill(_POSE, *true_pose)))
-    tf = [b""] * (2 * len(rows))
-    tf[0::2], tf[1::2] = _fill(_TF_BODY, *body), _fill(_TF_TRUTH, *true_pose)
-    out.append((topics.TF, np.repeat(time_ns, 2).tolist(), tf))
-
+    body_quat = quats_from_eulers(np.ascontiguousarray(attitude))
+    true_position = truth[:, dynamics.POS]
+    out.append(Batch(topics.POSE, time_ns, _POSE, _pose_fields(stamp, position, body_quat)))
+    out.append(Batch(topics.TRUTH_POSE, time_ns, _POSE, _pose_fields(stamp, true_position, quat)))
+    both = np.repeat(time_ns, 2)
+    out.append(Batch(topics.TF, both, _TF, _pose_fields(
+        [rows_field(both // NS), rows_field(both % NS), choice_field(_TF_CHILDREN, np.arange(len(both)) % 2)],
+        _interleave(position, true_position), _interleave(body_quat, quat))))
     fed = col["pose_time_ns"][:, 0] >= 0
     if fed.any():
-        external = [b"true" if e else b"false" for e in (col["pose_external"][fed, 0] > 0).tolist()]
-        out.append((topics.POSITIONING, col["pose_time_ns"][fed, 0].astype(np.int64).tolist(), _fill(
-            _POSITIONING, _texts(col["pose"][fed, 0:3]), _texts(col["pose"][fed, 3:6]), external)))
+        out.append(Batch(topics.POSITIONING, col["pose_time_ns"][fed, 0].astype(np.int64), _POSITIONING, [
+            rows_field(col["pose"][fed, 0:3]), rows_field(col["pose"][fed, 3:6]),
+            choice_field(_BOOLEAN_JSON, col["pose_external"][fed, 0] > 0)]))
     fed = col["power_time_ns"][:, 0] >= 0
     if fed.any():
         power = col["power"][fed]
-        out.append((topics.POWER, col["power_time_ns"][fed, 0].astype(np.int64).tolist(),
-                    _fill(_POWER, _texts(power[:, 0]), _texts(power[:, 1]))))
+        out.append(Batch(topics.POWER, col["power_time_ns"][fed, 0].astype(np.int64), _POWER,
+                         [rows_field(power[:, 0]), rows_field(power[:, 1])]))
     return out
 
 
@@ -279,9 +277,9 @@ def encode_event(event: tuple) -> tuple[str, int, bytes]:
 
 
 # ----- the writer process -----
-def _writer_main(conn, sender, blocks: np.ndarray, free, path: str, metadata: dict[str, str]) -> None:
+def _writer_main(conn, sender, closed, blocks: np.ndarray, free, path: str, metadata: dict[str, str]) -> None:
     """Write the (slot, rows, events) headers coming over conn, releasing each slot of `blocks` to `free`
-    once encoded, until None (or the flight process is gone)."""
+    once encoded, until None (or the flight process is gone); then say on `closed` that the file is complete."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the flight, which then closes the log
     gc.disable()  # the writer makes no reference cycles: collections would only cost time
     sender.close()  # the flight process's end: without this copy, its death would not end the pipe
@@ -295,22 +293,22 @@ def _writer_main(conn, sender, blocks: np.ndarray, free, path: str, metadata: di
             schema_ids[name] = writer.register_schema(name, "jsonschema", topics.schema_bytes(topic))
         channels[topic] = writer.register_channel(topic, "json", schema_ids[name], {})
     writer.add_metadata(topics.METADATA_NAME, metadata)
-    add = writer.add_message
     try:
         while (header := conn.recv()) is not None:
             slot, n, events = header
             for event in events:
                 topic, t, data = encode_event(event)
-                add(channels[topic], t, data, t)
+                writer.add_message(channels[topic], t, data, t)
             if n:
-                for topic, log_times, payloads in encode_rows(blocks[slot, :n]):
-                    channel = channels[topic]
-                    for t, data in zip(log_times, payloads):
-                        add(channel, t, data, t)
+                for batch in encode_rows(blocks[slot, :n]):
+                    channel = channels[batch.topic]
+                    writer.add_records(channel, batch.log_times, *batch.template.frame(batch.fields, channel,
+                                                                                       batch.log_times))
             free.release()
     except EOFError:
         pass  # the flight process died: keep what arrived
     writer.finish()
+    closed.send(True)
 
 
 def status_change(old: tuple | None, new: tuple) -> str:
@@ -340,6 +338,14 @@ def software_version() -> str:
     return importlib.metadata.version("quadstack")
 
 
+@functools.cache
+def _load_encoder_kernels() -> None:
+    """Load the encoder's numba kernels in this process, once: forked writers inherit them (each would
+    otherwise load them from numba's cache, 20 ms)."""
+    for batch in encode_rows(np.zeros((1, ROW_SIZE))):
+        batch.payloads()
+
+
 class FlightLogger:
     """Logs one flight of one vehicle to the MCAP file `path` (topics.py's contract), written by a child
     process. Parameters: all of `registry` at the start, then every change `step` sees."""
@@ -366,18 +372,22 @@ class FlightLogger:
         metadata = {"seed": str(seed), "software_version": software_version(), "vehicle_id": str(vehicle_id),
                     "parameter_file": "" if parameter_file is None else str(parameter_file),
                     "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-        encode_rows(np.zeros((1, ROW_SIZE)))  # loads the encoder's kernels here: the forked writer inherits them
+        _load_encoder_kernels()
         ctx = multiprocessing.get_context("fork")
-        ring = mmap.mmap(-1, SLOTS * BLOCK_ROWS * ROW_SIZE * 8)  # shared with the child across fork
+        # shared with the child across fork; populated now rather than faulted in page by page in flight
+        ring = mmap.mmap(-1, SLOTS * BLOCK_ROWS * ROW_SIZE * 8, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)
         self._blocks = np.frombuffer(ring, dtype=np.float64).reshape(SLOTS, BLOCK_ROWS, ROW_SIZE)
         self._slot = 0  # the block being filled (taken: the semaphore counts the others that are free)
         self._block = self._blocks[0]
         self._free = ctx.Semaphore(SLOTS - 1)
         receiver, self._conn = ctx.Pipe(duplex=False)
+        self._closed, closed = ctx.Pipe(duplex=False)
         self._process = ctx.Process(target=_writer_main, name=f"flight-log {self.path.name}", daemon=True,
-                                    args=(receiver, self._conn, self._blocks, self._free, str(self.path), metadata))
+                                    args=(receiver, self._conn, closed, self._blocks, self._free, str(self.path),
+                                          metadata))
         self._process.start()
         receiver.close()
+        closed.close()
         self._check_params()
 
     # ----- per step -----
@@ -402,14 +412,16 @@ class FlightLogger:
             state, items, index = 2 + PHASES.index(nav.phase), nav.items, nav.index  # no Enum.__hash__ (Python)
             tag = items[index].tag if index < len(items) else -1
         pose, power = vehicle.pose, vehicle.power
-        self.time_ns = vehicle.world.time_ns
-        _fill_row(self._block, self._n, self._gather, stack.last_rotor_speeds, vehicle.volts, self.time_ns, state,
-                  tag, -1 if pose is None else pose.time_ns, vehicle.pose_external,
-                  *(_NO_POWER if power is None else power))
-        self._n += 1
+        self.time_ns = time_ns = vehicle.world.time_ns
+        n = self._n
+        if power is None:
+            power = _NO_POWER
+        _fill_row_compiled(self._block, n, self._gather, stack.last_rotor_speeds, vehicle.volts, time_ns, state, tag,
+                           -1 if pose is None else pose.time_ns, vehicle.pose_external, power[0], power[1], power[2])
+        self._n = n = n + 1
         if self._registry.version != self._param_version:
             self._check_params()
-        if self._n == BLOCK_ROWS or time.monotonic() >= self._send_due:
+        if n == BLOCK_ROWS or (n & 15 == 0 and time.monotonic() >= self._send_due):
             self._send()
 
     # ----- events -----
@@ -461,11 +473,16 @@ class FlightLogger:
         self._send_due = time.monotonic() + SEND_INTERVAL_S
 
     def close(self) -> None:
-        """Send what is left, let the writer finish the file, and wait for it. Raises if the writer failed."""
+        """Send what is left, and wait until the writer has completed the file (not for its process to exit,
+        which takes milliseconds more; multiprocessing reaps it). Raises if the writer failed."""
         self._send()
         if not self._writer_gone:
             self._conn.send(None)
         self._conn.close()
-        self._process.join()
-        if self._process.exitcode != 0:
+        try:
+            self._closed.recv()
+        except EOFError:  # the writer died before completing the file
+            self._process.join()
             raise RuntimeError(f"flight log writer for {self.path} exited with status {self._process.exitcode}")
+        finally:
+            self._closed.close()

@@ -18,6 +18,7 @@ import zlib
 from pathlib import Path
 from typing import BinaryIO, Callable, Literal
 
+import numpy as np
 import zstandard
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -27,6 +28,7 @@ OP_STATISTICS, OP_METADATA, OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 
 _RECORD = struct.Struct("<BQ")  # opcode, content length
 _pack_message = struct.Struct("<BQHIQQ").pack  # record prefix + channel_id, sequence, log_time, publish_time
 _MESSAGE_HEAD = 2 + 4 + 8 + 8
+MESSAGE_RECORD_HEAD = 1 + 8 + _MESSAGE_HEAD  # bytes of a Message record ahead of its data
 
 
 def _string(value: str) -> bytes:
@@ -112,6 +114,22 @@ class McapWriter:
         index.append(len(chunk))
         chunk += head
         chunk += data
+        if len(chunk) > self._chunk_size or self._clock() >= self._flush_due:
+            self.flush()
+
+    def add_records(self, channel_id: int, log_times: np.ndarray, records: np.ndarray, offsets: np.ndarray) -> None:
+        """Append Message records of channel_id already laid out end to end (records, uint8; offsets: where
+        each starts, its log time in log_times, ns, in time order; see logs/json_batch.py), as add_message
+        would one by one."""
+        chunk = self._chunk
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._open_channel(channel_id)
+        entries = np.empty((len(offsets), 2), np.int64)
+        entries[:, 0] = log_times
+        entries[:, 1] = offsets + len(chunk)
+        index += entries.ravel().tolist()
+        chunk += memoryview(records)
         if len(chunk) > self._chunk_size or self._clock() >= self._flush_due:
             self.flush()
 
