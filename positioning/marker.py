@@ -17,11 +17,11 @@ Arrays: uv (N, S, 2) px for N markers and S units, NaN where unit s does not see
 from typing import NamedTuple, Sequence
 
 import numpy as np
+from numba import njit
 
 from positioning.camera import IMAGE_SIZE_PX, Camera
 
 WEIGHTINGS = ("plain", "area", "distance")
-_EYE = np.eye(3)
 
 
 class Rig(NamedTuple):
@@ -63,28 +63,62 @@ class Rays(NamedTuple):
 
 def rays(rig: Rig, uv: np.ndarray) -> Rays:
     """The rays through the window centres uv (N, S, 2) px."""
-    seen = ~np.isnan(uv[..., 0])
-    h = np.concatenate([np.where(seen[..., None], uv, 0.0), np.ones(uv.shape[:-1] + (1,))], axis=-1)
-    d = (rig.back @ h[..., None])[..., 0]
-    d = np.where(seen[..., None], d / np.sqrt((d * d).sum(axis=-1, keepdims=True)), 0.0)
-    along = (d * rig.centres).sum(axis=-1)
-    outer = (d[..., :, None] * d[..., None, :]).reshape(d.shape[:-1] + (9,))
-    return Rays(d, seen, along, np.concatenate([outer, rig.centres - d * along[..., None], seen[..., None]], axis=-1))
+    return Rays(*_rays(rig.back, rig.centres, np.ascontiguousarray(uv, dtype=float)))
+
+
+@njit(cache=True)
+def _rays(back, centres, uv):
+    n_markers, n_units = uv.shape[0], uv.shape[1]
+    dirs, seen = np.zeros((n_markers, n_units, 3)), np.zeros((n_markers, n_units), np.bool_)
+    along, terms = np.zeros((n_markers, n_units)), np.zeros((n_markers, n_units, 13))
+    for m in range(n_markers):
+        for s in range(n_units):
+            u, v = uv[m, s, 0], uv[m, s, 1]
+            if np.isnan(u):
+                continue
+            d = back[s, :, 0] * u + back[s, :, 1] * v + back[s, :, 2]  # R^T K^-1 (u, v, 1)
+            d /= np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+            seen[m, s] = True
+            dirs[m, s] = d
+            a = d[0] * centres[s, 0] + d[1] * centres[s, 1] + d[2] * centres[s, 2]
+            along[m, s] = a
+            for i in range(3):
+                for j in range(3):
+                    terms[m, s, 3 * i + j] = d[i] * d[j]
+                terms[m, s, 9 + i] = centres[s, i] - d[i] * a
+            terms[m, s, 12] = 1.0
+    return dirs, seen, along, terms
 
 
 def normal_equations(r: Rays, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """H (N, 3, 3) = sum_i c_i A_i and g (N, 3) = sum_i c_i A_i f_i of (3.13) for weights c (N, S) (zero
     for missing rays): the cost of marker m is 1/2 p^T H p - g^T p + const."""
-    t = (weights[:, None, :] @ r.terms)[:, 0]
-    return t[:, 12, None, None] * _EYE - t[:, :9].reshape(-1, 3, 3), t[:, 9:12]
+    return ray_normal_equations(r.terms, np.ascontiguousarray(weights, dtype=float))
 
 
-def _solve(H: np.ndarray, g: np.ndarray, ok: np.ndarray | None) -> np.ndarray:
-    """H^-1 g per marker; NaN where not ok (fewer than two rays); ok None: every marker is."""
-    if ok is None:
-        return np.linalg.solve(H, g[..., None])[..., 0]
-    p = np.linalg.solve(np.where(ok[:, None, None], H, _EYE), g[..., None])[..., 0]
-    return np.where(ok[:, None], p, np.nan)
+@njit(cache=True)
+def ray_normal_equations(terms, weights):
+    """normal_equations from the rays' terms (N, S, 13) (compiled; callable from other kernels)."""
+    n_markers = terms.shape[0]
+    H, g = np.zeros((n_markers, 3, 3)), np.zeros((n_markers, 3))
+    for m in range(n_markers):
+        t = weights[m] @ terms[m]
+        for i in range(3):
+            for j in range(3):
+                H[m, i, j] = -t[3 * i + j]
+            H[m, i, i] += t[12]
+            g[m, i] = t[9 + i]
+    return H, g
+
+
+@njit(cache=True)
+def _solve(H, g, ok):
+    """H^-1 g per marker; NaN where not ok (fewer than two rays)."""
+    points = np.full(g.shape, np.nan)
+    for m in range(len(g)):
+        if ok[m]:
+            points[m] = np.linalg.solve(H[m], g[m])
+    return points
 
 
 def triangulate(rig: Rig, uv: np.ndarray, area: np.ndarray | None = None, weighting: str = "plain",
@@ -104,26 +138,43 @@ def solve_rays(r: Rays, area: np.ndarray | None, weighting: str = "distance",
     """Points (N, 3) (NaN where fewer than two rays) and the weights (N, S) used (zero for missing rays)."""
     if weighting not in WEIGHTINGS:
         raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {weighting!r}")
-    ok = r.seen.sum(axis=1) >= 2
-    ok = None if ok.all() else ok
-    weights = r.seen.astype(float)
-    points = _solve(*normal_equations(r, weights), ok)
-    if weighting == "plain":
+    if area is None and weighting != "plain":
+        raise ValueError(f"the {weighting!r} weighting needs the windows' areas")
+    area = np.ones(r.seen.shape) if area is None else np.ascontiguousarray(area, dtype=float)
+    return _solve_rays(r.dirs, r.seen, r.along, r.terms, area, WEIGHTINGS.index(weighting), iterations)
+
+
+@njit(cache=True)
+def _solve_rays(dirs, seen, along, terms, area, weighting, iterations):
+    ok = seen.sum(axis=1) >= 2
+    weights = seen.astype(np.float64)
+    points = _solve(*ray_normal_equations(terms, weights), ok)
+    if weighting == 0:  # plain
         return points, weights
-    inv_area = np.where(r.seen, 1.0 / np.where(r.seen, area, 1.0), 0.0)
-    if weighting == "area":
-        return _solve(*normal_equations(r, inv_area), ok), inv_area
+    inv_area = np.where(seen, 1.0 / np.where(seen, area, 1.0), 0.0)
+    if weighting == 1:  # area
+        return _solve(*ray_normal_equations(terms, inv_area), ok), inv_area
     for _ in range(iterations):
-        weights = distance_weights(r, inv_area, points)
-        points = _solve(*normal_equations(r, weights), ok)
+        weights = _distance_weights(dirs, seen, along, inv_area, points)
+        points = _solve(*ray_normal_equations(terms, weights), ok)
     return points, weights
 
 
 def distance_weights(r: Rays, inv_area: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Weights (3.19) c_i / (A_i d_pr,i^2) (1/(px^2 m^2)) at estimated points (N, 3), d_pr,i = (p - f_i) . d_i
     (3.16); inv_area (N, S) holds c_i / A_i (zero for missing rays). NaN for markers without a point."""
-    d_pr = (r.dirs @ points[:, :, None])[..., 0] - r.along
-    return inv_area / np.where(r.seen, d_pr * d_pr, 1.0)
+    return _distance_weights(r.dirs, r.seen, r.along, np.ascontiguousarray(inv_area, dtype=float),
+                             np.ascontiguousarray(points, dtype=float))
+
+
+@njit(cache=True)
+def _distance_weights(dirs, seen, along, inv_area, points):
+    weights = np.empty(inv_area.shape)
+    for m in range(inv_area.shape[0]):
+        for s in range(inv_area.shape[1]):
+            d_pr = dirs[m, s] @ points[m] - along[m, s]
+            weights[m, s] = inv_area[m, s] / (d_pr * d_pr if seen[m, s] else 1.0)
+    return weights
 
 
 def back_project(cameras: Rig | Sequence[Camera], points) -> np.ndarray:

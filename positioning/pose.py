@@ -30,8 +30,9 @@ from itertools import combinations
 from typing import NamedTuple
 
 import numpy as np
+from numba import njit
 
-from positioning.marker import Rays, Rig, distance_weights, normal_equations, rays, solve_rays
+from positioning.marker import Rig, distance_weights, ray_normal_equations, rays, solve_rays
 
 #: Section 3.6's layout (body FLU, m): a square with a 20 cm diagonal along the arms, 3 cm above the CoG.
 THESIS_MARKERS = np.array([[0.1, 0.0, 0.03], [0.0, 0.1, 0.03], [-0.1, 0.0, 0.03], [0.0, -0.1, 0.03]])
@@ -53,6 +54,7 @@ class Subset(NamedTuple):
     incidence: np.ndarray  # (k, n) +1 / -1 at each constrained pair's markers
     pair_hessians: np.ndarray  # (k, 3n, 3n) Hessians of the constraints |p_i - p_j|^2 - r0^2
     affine: np.ndarray  # (3a, 3n) the affine conditions A x = 0, x = (p_1 ... p_n)
+    affine_normal: np.ndarray  # (3n, 3n) A^T A
     all_r0sq: np.ndarray  # (K,) squared lengths of every pair, for the penalty
     all_incidence: np.ndarray  # (K, n)
     triples: np.ndarray  # (t, 3) the non-degenerate triples
@@ -124,8 +126,8 @@ def _make_subset(layout_body: np.ndarray, index: np.ndarray, virtual_length: flo
     hessians = np.stack([2.0 * np.kron(np.outer(e, e), np.eye(3)) for e in incidence])
     all_pairs = np.array(list(combinations(range(n), 2)))
     virtual = body.mean(axis=0) + virtual_length * nb
-    return Subset(_sq_lengths(body, pairs), incidence, hessians,
-                  np.kron(np.array(affine).reshape(-1, n), np.eye(3)), _sq_lengths(body, all_pairs),
+    affine = np.kron(np.array(affine).reshape(-1, n), np.eye(3))
+    return Subset(_sq_lengths(body, pairs), incidence, hessians, affine, affine.T @ affine, _sq_lengths(body, all_pairs),
                   _incidence(all_pairs, n), np.array(triples), np.array([_plane_coordinates(body, t) for t in triples]),
                   triples.index(base), np.linalg.pinv(np.vstack([body, virtual])))
 
@@ -159,8 +161,14 @@ def quaternion_from_matrix(M: np.ndarray) -> np.ndarray:
     """Bar-Itzhack's quaternion (w, x, y, z) of a nearly orthonormal body -> K_E matrix M: the eigenvector of
     the largest eigenvalue of K3 (for a rotation matrix, its exact quaternion), w >= 0. It is the rotation
     nearest to M (maximising trace(R^T M))."""
-    x, y, z, w = np.linalg.eigh((_K3_LINEAR @ M.reshape(9)).reshape(4, 4))[1][:, -1]
-    return np.array([w, x, y, z]) if w >= 0 else -np.array([w, x, y, z])
+    return _quaternion_from_matrix(np.ascontiguousarray(M, dtype=float))
+
+
+@njit(cache=True)
+def _quaternion_from_matrix(M):
+    x, y, z, w = np.linalg.eigh((_K3_LINEAR @ M.copy().reshape(9)).reshape(4, 4))[1][:, -1]
+    sign = 1.0 if w >= 0 else -1.0
+    return np.array([sign * w, sign * x, sign * y, sign * z])
 
 
 def extract_pose(points: np.ndarray, sub: Subset, virtual_length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -169,29 +177,55 @@ def extract_pose(points: np.ndarray, sub: Subset, virtual_length: float) -> tupl
     The origin by (3.27)-(3.29) from every triple, averaged (p0 - (alpha v1 + beta v2 + gamma n)); then the
     LS matrix M = argmin sum |M b_m - (p_m - O_V)|^2 over the markers and the virtual marker (the markers'
     centroid plus virtual_length, m, along the base triangle's normal), and its quaternion."""
-    p0 = points[sub.triples[:, 0]]
-    v1, v2 = points[sub.triples[:, 1]] - p0, points[sub.triples[:, 2]] - p0
-    n = _cross(v1, v2)
-    n /= np.sqrt((n * n).sum(axis=1, keepdims=True))
-    origin = (p0 - sub.abg[:, 0:1] * v1 - sub.abg[:, 1:2] * v2 - sub.abg[:, 2:3] * n).sum(axis=0) / len(p0)
-    virtual = points.sum(axis=0) / len(points) + virtual_length * n[sub.base]
-    shifted = np.vstack([points, virtual]) - origin
-    return origin, quaternion_from_matrix((sub.pinv @ shifted).T)
+    return _extract_pose(np.ascontiguousarray(points, dtype=float), sub.triples, sub.abg, sub.base, sub.pinv,
+                         virtual_length)
 
 
+@njit(cache=True)
+def _extract_pose(points, triples, abg, base, pinv, virtual_length):
+    n = len(points)
+    origin, base_normal = np.zeros(3), np.zeros(3)
+    for t in range(len(triples)):
+        p0 = points[triples[t, 0]]
+        v1, v2 = points[triples[t, 1]] - p0, points[triples[t, 2]] - p0
+        normal = np.array([v1[1] * v2[2] - v1[2] * v2[1], v1[2] * v2[0] - v1[0] * v2[2], v1[0] * v2[1] - v1[1] * v2[0]])
+        normal /= np.sqrt(normal @ normal)
+        origin += p0 - abg[t, 0] * v1 - abg[t, 1] * v2 - abg[t, 2] * normal
+        if t == base:
+            base_normal = normal
+    origin /= len(triples)
+    shifted = np.empty((n + 1, 3))
+    for i in range(n):
+        shifted[i] = points[i] - origin
+    centroid = np.zeros(3)
+    for i in range(n):
+        centroid += points[i]
+    shifted[n] = centroid / n + virtual_length * base_normal - origin
+    return origin, _quaternion_from_matrix((pinv @ shifted).T)
+
+
+@njit(cache=True)
 def rotation_matrix(q) -> np.ndarray:
-    """Body -> K_E rotation matrix of the unit quaternion (w, x, y, z)."""
-    w, x, y, z = q
+    """Body -> K_E rotation matrix of the unit quaternion (w, x, y, z), an array (4,)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
     return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
 # ----- structure reconstruction -----
+@njit(cache=True)
 def _pair_terms(x: np.ndarray, incidence: np.ndarray, r0sq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Squared-distance errors (k,) and their Jacobian (k, 3n) at markers x (n, 3)."""
     diff = incidence @ x
-    return (diff * diff).sum(axis=1) - r0sq, (2.0 * incidence[:, :, None] * diff[:, None, :]).reshape(len(diff), -1)
+    k, n = incidence.shape
+    errors, J = np.empty(k), np.empty((k, 3 * n))
+    for p in range(k):
+        errors[p] = diff[p] @ diff[p] - r0sq[p]
+        for i in range(n):
+            for c in range(3):
+                J[p, 3 * i + c] = 2.0 * incidence[p, i] * diff[p, c]
+    return errors, J
 
 
 def _block_diag(H: np.ndarray) -> np.ndarray:
@@ -251,12 +285,20 @@ def penalty_markers(H: np.ndarray, g: np.ndarray, x0: np.ndarray, sub: Subset, c
     """(3.24)-(3.25): the markers (n, 3) minimising phi_M + c sum_pairs (r^2 - r0^2)^2 + c_mid/2 |A x|^2 (A the
     affine conditions) over every pair of markers, by Gauss-Newton from x0 (n, 3) until the step is below
     tol (m)."""
+    return _penalty_markers(np.ascontiguousarray(H, dtype=float), np.ascontiguousarray(g, dtype=float).reshape(-1),
+                            np.ascontiguousarray(x0, dtype=float), sub.affine_normal, sub.all_incidence, sub.all_r0sq,
+                            c, c_mid, iterations, tol)
+
+
+@njit(cache=True)
+def _penalty_markers(H, gb, x0, affine_normal, incidence, r0sq, c, c_mid, iterations, tol):
     n = len(x0)
-    fixed = _block_diag(H) + c_mid * sub.affine.T @ sub.affine
-    gb = g.reshape(-1)
-    x = x0.reshape(-1).copy()
+    fixed = c_mid * affine_normal
+    for i in range(n):
+        fixed[3 * i:3 * i + 3, 3 * i:3 * i + 3] += H[i]
+    x = x0.copy().reshape(-1)
     for _ in range(iterations):
-        rho, J = _pair_terms(x.reshape(n, 3), sub.all_incidence, sub.all_r0sq)
+        rho, J = _pair_terms(x.reshape(n, 3), incidence, r0sq)
         step = np.linalg.solve(fixed + 2.0 * c * J.T @ J, gb - fixed @ x - 2.0 * c * J.T @ rho)
         x += step
         if np.abs(step).max() < tol:
@@ -288,12 +330,20 @@ def reconstruct_markers(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layo
             weights[single] = distance_weights(r, np.where(r.seen, 1.0 / np.where(r.seen, area, 1.0), 0.0),
                                                start)[single]
         sub = layout.subset(used)
-    weights = weights[used] * (r.seen[used].sum() / weights[used][r.seen[used]].sum())
-    H, g = normal_equations(Rays(*(a[used] for a in r)), weights)
+    H, g = _used_normal_equations(r.terms, r.seen, weights, used)
     solve = constrained_markers if method == "constrained" else penalty_markers
     markers = np.full((len(uv), 3), np.nan)
     markers[used] = solve(H, g, start[used], sub)
     return markers
+
+
+@njit(cache=True)
+def _used_normal_equations(terms, seen, weights, used):
+    """H, g of (3.13) for the used markers, with their ray weights scaled to mean 1."""
+    index = np.flatnonzero(used)
+    w = weights[index] * seen[index]
+    w = w * (seen[index].sum() / w.sum())
+    return ray_normal_equations(terms[index], w)
 
 
 def estimate_pose(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, method: str = "constrained",

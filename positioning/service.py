@@ -27,6 +27,7 @@ Frames: K_E z up, m; bodies FLU; quaternions (w, x, y, z) body -> K_E; angles ra
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
+from numba import njit
 
 from frames.rotations import body_to_rates, euler_from_quat
 from positioning.camera import Camera
@@ -56,27 +57,56 @@ def pose_covariance(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, 
     """The normal matrix J^T W J (6, 6) of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing)
     at the pose (position m, rotation body -> K_E) for (position, K_E rotation vector), with W = 1/area; the
     weighted residual sum of squares (px^2 / px^2) and its degrees of freedom 2k - 6."""
-    mi, si = np.nonzero(~np.isnan(uv[..., 0]))
-    arm = layout.body[mi] @ rotation.T  # R b, m
-    M, p4 = rig.P[si, :, :3], rig.P[si, :, 3]
-    h = (M @ (position + arm)[:, :, None])[:, :, 0] + p4
-    proj = h[:, :2] / h[:, 2:3]
-    weight = 1.0 / area[mi, si]
-    residual = ((proj - uv[mi, si]) ** 2).sum(axis=1) @ weight
-    duv = (M[:, :2, :] - proj[:, :, None] * M[:, 2:3, :]) / h[:, 2:3, None]  # (k, 2, 3) d(u, v)/dX
-    skew = np.zeros((len(arm), 3, 3))  # dX/dw = -[R b x]
-    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = arm[:, 2], -arm[:, 1], arm[:, 0]
-    skew[:, 1, 0], skew[:, 2, 0], skew[:, 2, 1] = -arm[:, 2], arm[:, 1], -arm[:, 0]
-    J = np.concatenate([duv, duv @ skew], axis=2) * np.sqrt(weight)[:, None, None]
-    J = J.reshape(-1, 6)
-    return J.T @ J, float(residual), 2 * len(mi) - 6
+    normal, residual, k = _pose_covariance(rig.P, np.ascontiguousarray(uv, dtype=float),
+                                           np.ascontiguousarray(area, dtype=float), layout.body,
+                                           np.ascontiguousarray(position, dtype=float),
+                                           np.ascontiguousarray(rotation, dtype=float))
+    return normal, residual, 2 * k - 6
 
 
+@njit(cache=True)
+def _pose_covariance(P, uv, area, body, position, rotation):
+    normal, residual, k = np.zeros((6, 6)), 0.0, 0
+    J = np.empty((2, 6))
+    for m in range(uv.shape[0]):
+        arm = rotation @ body[m]  # R b, m
+        X = position + arm
+        for s in range(uv.shape[1]):
+            if np.isnan(uv[m, s, 0]):
+                continue
+            k += 1
+            M = P[s, :, :3]
+            h = P[s, :, 3].copy()
+            for c in range(3):
+                h += M[:, c] * X[c]
+            proj_u, proj_v = h[0] / h[2], h[1] / h[2]
+            weight = 1.0 / area[m, s]
+            residual += ((proj_u - uv[m, s, 0]) ** 2 + (proj_v - uv[m, s, 1]) ** 2) * weight
+            root = np.sqrt(weight)
+            for r, proj in ((0, proj_u), (1, proj_v)):
+                duv = (M[r] - proj * M[2]) / h[2]  # d(u or v)/dX
+                J[r, :3] = duv * root
+                # dX/dw = -[R b x], so d(u or v)/dw = -duv [R b x] = R b x duv
+                J[r, 3] = (arm[1] * duv[2] - arm[2] * duv[1]) * root
+                J[r, 4] = (arm[2] * duv[0] - arm[0] * duv[2]) * root
+                J[r, 5] = (arm[0] * duv[1] - arm[1] * duv[0]) * root
+            normal += J.T @ J
+    return normal, residual, k
+
+
+@njit(cache=True)
 def euler_jacobian(attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """(6, 6) d(x, y, z, roll, pitch, yaw) / d(x, y, z, w) for a K_E rotation vector w: R_r^-1 R^T (2.4)."""
     G = np.eye(6)
-    G[3:, 3:] = body_to_rates(attitude[0], attitude[1]) @ rotation.T
+    G[3:, 3:] = body_to_rates(attitude[0], attitude[1]) @ rotation.T.copy()
     return G
+
+
+@njit(cache=True)
+def euler_covariance(normal: np.ndarray, s2: float, attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(6, 6) covariance of (x, y, z, roll, pitch, yaw): G (s2 normal^-1) G^T, G the euler_jacobian."""
+    G = euler_jacobian(attitude, rotation)
+    return G @ (s2 * np.linalg.inv(normal)) @ G.T
 
 
 class _Instant:
@@ -217,8 +247,7 @@ class PositioningService:
             s2 = self.variance[sid] + VARIANCE_SMOOTHING * (s2 - self.variance[sid])
         self.variance[sid] = s2
         attitude = euler_from_quat(quaternion)
-        G = euler_jacobian(attitude, rotation)
-        covariance = G @ (s2 * np.linalg.inv(normal)) @ G.T
+        covariance = euler_covariance(normal, s2, attitude, rotation)
         return PoseEstimate(sid, time_ns, position, quaternion, attitude, covariance, self.seen[sid], ready_ns)
 
 

@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60); "
                             "gcs: seconds of pose counting in the browser (default 10)")
     bench.add_argument("--minutes", type=float, default=10.0, help="replay: minutes of flight log (default 10)")
-    bench.add_argument("--workers", type=int, default=2, help="positioning-service: the service's --workers (default 2)")
+    bench.add_argument("--workers", type=int, default=1, help="positioning-service: the service's --workers (default 1)")
     bench.add_argument("--log", metavar="FILE", help="replay: a flight log to seek in instead of a new one")
     bench.add_argument("--poses", type=int, default=2000, help="positioning: random poses (default 2000)")
     bench.add_argument("--noise-px", type=float, default=None,
