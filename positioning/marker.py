@@ -113,11 +113,24 @@ def ray_normal_equations(terms, weights):
 
 @njit(cache=True)
 def _solve(H, g, ok):
-    """H^-1 g per marker; NaN where not ok (fewer than two rays)."""
+    """H^-1 g per marker by Cramer's rule (H is a sum of at least two projectors on non-parallel rays: symmetric
+    positive definite); NaN where not ok (fewer than two rays)."""
     points = np.full(g.shape, np.nan)
     for m in range(len(g)):
-        if ok[m]:
-            points[m] = np.linalg.solve(H[m], g[m])
+        if not ok[m]:
+            continue
+        a = H[m]
+        c0 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]  # cofactors of the first row
+        c1 = a[1, 2] * a[2, 0] - a[1, 0] * a[2, 2]
+        c2 = a[1, 0] * a[2, 1] - a[1, 1] * a[2, 0]
+        det = a[0, 0] * c0 + a[0, 1] * c1 + a[0, 2] * c2
+        b = g[m]
+        points[m, 0] = (b[0] * c0 + b[1] * (a[0, 2] * a[2, 1] - a[0, 1] * a[2, 2])
+                        + b[2] * (a[0, 1] * a[1, 2] - a[0, 2] * a[1, 1])) / det
+        points[m, 1] = (b[0] * c1 + b[1] * (a[0, 0] * a[2, 2] - a[0, 2] * a[2, 0])
+                        + b[2] * (a[0, 2] * a[1, 0] - a[0, 0] * a[1, 2])) / det
+        points[m, 2] = (b[0] * c2 + b[1] * (a[0, 1] * a[2, 0] - a[0, 0] * a[2, 1])
+                        + b[2] * (a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0])) / det
     return points
 
 

@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from positioning.marker import Rig, distance_weights, ray_normal_equations, rays, solve_rays
+from positioning.marker import Rig, _distance_weights, ray_normal_equations, rays, solve_rays
 
 #: Section 3.6's layout (body FLU, m): a square with a 20 cm diagonal along the arms, 3 cm above the CoG.
 THESIS_MARKERS = np.array([[0.1, 0.0, 0.03], [0.0, 0.1, 0.03], [-0.1, 0.0, 0.03], [0.0, -0.1, 0.03]])
@@ -322,19 +322,34 @@ def reconstruct_markers(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layo
     if method == "independent":
         return np.where(located[:, None], points, np.nan)
     used = r.seen.any(axis=1)
-    position, q = extract_pose(points[located], sub, layout.virtual_length)
-    start = position + layout.body @ rotation_matrix(q).T  # the first pose's markers: a feasible start
-    single = used & ~located
-    if single.any():
-        if weighting == "distance":  # weigh the lone ray at the first pose's distance
-            weights[single] = distance_weights(r, np.where(r.seen, 1.0 / np.where(r.seen, area, 1.0), 0.0),
-                                               start)[single]
+    area = np.ascontiguousarray(area, dtype=float)
+    H, g, start = _structure_inputs(points, located, used, sub.triples, sub.abg, sub.base, sub.pinv,
+                                    layout.virtual_length, layout.body, r.dirs, r.seen, r.along, r.terms, weights,
+                                    area, weighting == "distance")
+    if not np.array_equal(used, located):
         sub = layout.subset(used)
-    H, g = _used_normal_equations(r.terms, r.seen, weights, used)
     solve = constrained_markers if method == "constrained" else penalty_markers
     markers = np.full((len(uv), 3), np.nan)
-    markers[used] = solve(H, g, start[used], sub)
+    markers[used] = solve(H, g, start, sub)
     return markers
+
+
+@njit(cache=True)
+def _structure_inputs(points, located, used, triples, abg, base, pinv, virtual_length, body, dirs, seen, along, terms,
+                      weights, area, reweigh_single):
+    """The structure step's H, g (3.21) and start (the used markers placed at the first pose, from the located
+    ones), with a lone ray's weight taken at that pose's distance when reweigh_single ("distance" weighting)."""
+    position, q = _extract_pose(points[located], triples, abg, base, pinv, virtual_length)
+    start = position + body @ rotation_matrix(q).T.copy()  # the first pose's markers: a feasible start
+    single = used & ~located
+    if reweigh_single and single.any():
+        inv_area = np.where(seen, 1.0 / np.where(seen, area, 1.0), 0.0)
+        lone = _distance_weights(dirs, seen, along, inv_area, start)
+        weights = weights.copy()
+        for m in np.flatnonzero(single):
+            weights[m] = lone[m]
+    H, g = _used_normal_equations(terms, seen, weights, used)
+    return H, g, start[used]
 
 
 @njit(cache=True)
