@@ -29,7 +29,7 @@ from positioning.readings_wire import MarkerReading, ReadingsFrame, WindowsFrame
 from positioning.service_link import receive_datagrams
 from quadstack.positioning_calibrate import ROOM_SEED, room_units
 from sim import dynamics
-from sim.sensor_units import SensorUnit, UnitSpec, Vehicle, _box_hit, thesis_vehicle
+from sim.sensor_units import SensorUnit, UnitSpec, Vehicle, box_hit, thesis_vehicle
 
 FRAME_PERIOD_NS = 20_000_000  # 50 Hz, the units' frame rate
 SYNC_TIMEOUT_S = 0.5  # wall time the units wait for the service's answer to a frame (lockstep)
@@ -93,7 +93,7 @@ class UnitEmitter:
         for sid, (position, rotation) in poses.items():
             half = self.vehicles[sid].body_half_extents
             if half is not None:
-                hit = _box_hit((points - position) @ rotation, rotation.T @ (unit.c - position), np.asarray(half))
+                hit = box_hit((points - position) @ rotation, rotation.T @ (unit.c - position), np.asarray(half))
                 hidden |= hit & (owners != sid)
         return {ids[i] for i in np.flatnonzero(hidden)}
 

@@ -111,7 +111,7 @@ def look_at_rotation(position, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
     return np.vstack([x, np.cross(z, x), z])
 
 
-def _box_hit(start: np.ndarray, end: np.ndarray, half: np.ndarray) -> np.ndarray:
+def box_hit(start: np.ndarray, end: np.ndarray, half: np.ndarray) -> np.ndarray:
     """Whether each segment start[i] -> end (body frame, m) passes through the box |x| <= half (slab test)."""
     d = end - start
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -160,7 +160,7 @@ class SensorUnit(NamedTuple):
         seen = (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h) & (steady <= spec.max_side_px)
         if vehicle.body_half_extents is not None:
             pinhole_body = rotation.T @ (self.c - np.asarray(position, float))
-            seen &= ~_box_hit(vehicle.markers_body, pinhole_body, np.asarray(vehicle.body_half_extents, float))
+            seen &= ~box_hit(vehicle.markers_body, pinhole_body, np.asarray(vehicle.body_half_extents, float))
         readings, new_tracks = [], {}
         for i, marker_id in enumerate(vehicle.marker_ids):
             if seen[i]:
