@@ -16,7 +16,9 @@ AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
   link with telemetry instead of queueing it behind a whole file; a request's last LOG_DATA may be shorter. A
   request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
   a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
-- LOG_ERASE deletes every *.mcap of the directory (both erase all); LOG_REQUEST_END empties the queue.
+- LOG_ERASE deletes every *.mcap of the directory (both erase all), unless `erase_refusal()` gives a reason (the
+  vehicle's: it is armed, so a flight log is being written; ArduPilot refuses too), which goes out as a warning
+  STATUSTEXT instead. LOG_REQUEST_END empties the queue.
 """
 
 import os
@@ -46,10 +48,14 @@ class _Request:
 class LogProtocol:
     """Serves the logs of `log_dir()` (a callable, so the owner may set or change the directory; None: no logs)."""
 
-    def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None]):
+    def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None],
+                 erase_refusal: Callable[[], str | None] = lambda: None,
+                 statustext: Callable[[int, str], None] = lambda severity, text: None):
         self.mav = mav
         self.send = send
         self.log_dir = log_dir
+        self.erase_refusal = erase_refusal
+        self.statustext = statustext
         self._files: list[Path] | None = None  # the last listing's snapshot, ids 1..N
         self._queue: deque[_Request] = deque()  # the requests to serve, all of one log
         self._open: tuple[int, BinaryIO] | None = None  # (id, file) of the log being read
@@ -135,6 +141,10 @@ class LogProtocol:
             self._queue.append(t)
 
     def _erase(self) -> None:
+        refusal = self.erase_refusal()
+        if refusal is not None:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Log erase refused: {refusal}")
+            return
         self._stop()
         for path in self._scan():
             path.unlink(missing_ok=True)

@@ -118,7 +118,9 @@ class VehicleEndpoint:
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
         self.missions.accepts = self._mission_item_result
         self.log_dir: Path | None = None  # whose *.mcap files LOG_REQUEST_LIST lists; set by the SITL's owner
-        self.logs = LogProtocol(self.mav, self._send, lambda: self.log_dir)
+        self.logs = LogProtocol(self.mav, self._send, lambda: self.log_dir,
+                                lambda: "armed, a flight log is being written" if self.stack.armed else None,
+                                self.statustext)
         self._intervals_ns = {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
         self._next_ns = {mid: 0 for mid in self._intervals_ns}
         self._builders = {

@@ -208,6 +208,20 @@ def test_erase_deletes_the_logs_only(files):
     assert (entry.id, entry.num_logs) == (0, 0)
 
 
+def test_erase_refused_with_a_reason_deletes_nothing(files):
+    """While the owner refuses (the vehicle is armed: its flight log is being written), LOG_ERASE deletes
+    nothing and says why in a warning."""
+    log_dir, _ = files
+    ground = Ground(log_dir)
+    said = []
+    ground.protocol.erase_refusal = lambda: "armed"
+    ground.protocol.statustext = lambda severity, text: said.append((severity, text))
+    before = sorted(p.name for p in log_dir.iterdir())
+    assert ground.ask(ground.gcs_mav.log_erase_encode(*VEHICLE))
+    assert sorted(p.name for p in log_dir.iterdir()) == before
+    assert said == [(M.MAV_SEVERITY_WARNING, "Log erase refused: armed")]
+
+
 def test_requests_for_others_are_not_ours(files):
     """Requests to another system or component are left alone; other messages are not log messages."""
     log_dir, _ = files
