@@ -3,9 +3,9 @@
 Flight side (`FlightLogger`): after each control step, `step` copies the step's arrays into the next float64
 row of a block in one compiled call (the columns are `ROW`, defined once below); events (status, log lines,
 mission, parameters) are queued as small tuples. The blocks are a ring of SLOTS in memory shared with the
-writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send (looked at every
-16 rows), its slot number, row count and the queued events go over a pipe, and the next free slot is taken
-(waiting only if the writer is SLOTS blocks behind). A crash loses at most that interval plus the writer's
+writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send, its slot number,
+row count and the queued events go over a pipe, and the next free slot is taken (waiting only if the writer
+is SLOTS blocks behind). A crash loses at most that interval plus the writer's
 own 1 s flush.
 
 Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. A block is
@@ -421,7 +421,7 @@ class FlightLogger:
         self._n = n = n + 1
         if self._registry.version != self._param_version:
             self._check_params()
-        if n == BLOCK_ROWS or (n & 15 == 0 and time.monotonic() >= self._send_due):
+        if n == BLOCK_ROWS or time.monotonic() >= self._send_due:
             self._send()
 
     # ----- events -----
