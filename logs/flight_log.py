@@ -5,8 +5,7 @@ row of a block in one compiled call (the columns are `ROW`, defined once below);
 mission, parameters) are queued as small tuples. The blocks are a ring of SLOTS in memory shared with the
 writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send, its slot number,
 row count and the queued events go over a pipe, and the next free slot is taken (waiting only if the writer
-is SLOTS blocks behind). A crash loses at most that interval plus the writer's
-own 1 s flush.
+is SLOTS blocks behind). A crash loses at most that interval plus the writer's own 1 s flush.
 
 Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. A block is
 encoded a field at a time (logs/json_batch.py): orjson formats the field's column block in one call, and a

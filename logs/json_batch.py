@@ -3,8 +3,9 @@
 A `Template` is a message's JSON with holes; a `Field` holds one hole's text for every message: one buffer
 of bytes and each message's (start, end) in it. `frame` lays the messages out as MCAP Message records (opcode,
 length, channel id, sequence 0, log time = publish time, then the JSON) in one compiled pass over the bytes.
-Per message this costs a few tens of ns, against about 1 us for `template % texts` and a writer call per
-message: the flight log makes about 400,000 messages per second of a headless flight.
+The pentagon flight's 275,583 messages take 0.25 s to format and frame this way (0.07 s of it the compiled
+pass), against 0.40 s with `template % texts` and one writer call per message; the flight log makes about
+400,000 messages per second of a headless flight.
 
 Fields come from numpy arrays (`rows_field`: orjson formats the whole array once, each row's text is found
 between its separators), from a choice among a few constant texts (`choice_field`), or from a list of texts
