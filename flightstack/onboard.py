@@ -158,12 +158,17 @@ class FlightStack:
             self.prefilter.reset(est.position, yaw)
         self.navigator = Navigator(items, home, yaw, start)
 
-    def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None) -> np.ndarray:
-        """One control period: sensor samples in (K_s for the IMU), motor voltages out (V)."""
+    def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None,
+             pose_variance=None) -> np.ndarray:
+        """One control period: sensor samples in (K_s for the IMU), motor voltages out (V). pose_variance: an
+        external pose's (6,) variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), used unless
+        EKF_EV_NOISE_MD = 1."""
         self._rebuild()
         self.last_gyro, self.last_accel = gyro, accel
         self.last_rotor_speeds = np.asarray(rotor_speeds, float)
-        ready = self.estimator.step(gyro, accel, pose_position, pose_attitude)
+        if pose_variance is not None and self.params["EKF_EV_NOISE_MD"] == 1:
+            pose_variance = None
+        ready = self.estimator.step(gyro, accel, pose_position, pose_attitude, pose_variance)
         if self.armed and self.navigator is not None and self.navigator.phase is Phase.LANDED:
             self.disarm()
         if not self.armed or not ready:

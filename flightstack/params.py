@@ -112,6 +112,7 @@ PARAMETERS: tuple[Param, ...] = (
     _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
     _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
     _p("POS_SOURCE", int, 0, 0, 1, "", "Pose source of the EKFs: 0 the built-in positioning system, 1 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP over MAVLink."),
+    _p("EKF_EV_NOISE_MD", int, 1, 0, 1, "", "Noise of the poses that come over MAVLink: 0 the message's covariance when it has one (PX4's EKF2_EV_NOISE_MD), 1 EKF1_ATT_MSD and EKF2_POS_MSD (default: quadstack's positioning service leaves its calibration's error out of its covariance; the pentagon on its poses, 3 runs each: 2.4-3.2 cm RMS / 8.1-13.4 cm max cross-track with it, 2.6-3.0 / 7.6-8.9 cm with sitl.SERVICE_PARAMS)."),
     # --- navigation and commander ---
     _p("NAV_WP_SPACING", float, 0.4, 0.05, 3.0, "m", "Mission legs are split into waypoints this far apart: sets the cruise speed."),
     _p("NAV_MAX_ALT", float, 3.5, 0.5, 20.0, "m", "Highest take-off or mission height above home accepted."),

@@ -33,8 +33,8 @@ class LockstepVehicle:
 
     def step(self, use_external: bool = False, external_pose=None) -> None:
         """One control period. With use_external, the simulated positioning system is replaced by
-        external_pose (time_ns, position, attitude in K_E: the latest pose that arrived over MAVLink, or
-        None before the first); each external pose is fed once."""
+        external_pose (time_ns, position, attitude in K_E and variance or None: the latest pose that arrived
+        over MAVLink, or None before the first); each external pose is fed once."""
         b = self.batch
         gyro = b.imu[-1].gyro if len(b.imu) == 1 else np.mean([s.gyro for s in b.imu], axis=0)
         accel = b.imu[-1].accel if len(b.imu) == 1 else np.mean([s.accel for s in b.imu], axis=0)
@@ -53,6 +53,7 @@ class LockstepVehicle:
         self.volts = self.stack.step(
             gyro, accel, b.rotors[-1].speeds,
             pose.position if pose else None, pose.attitude if pose else None,
+            pose.variance if use_external and pose is not None else None,
         )
         self.batch = self.world.advance(self.volts, CONTROL_PERIOD_NS)
 

@@ -63,7 +63,7 @@ def predict(x_bar, p, a, q):
 
 @njit(cache=True)
 def update_position_block(x, p, y, start, meas_var, wrap_last):
-    """Time update (2.59) for y = x[start:start+3] + noise of variance meas_var (per axis).
+    """Time update (2.59) for y = x[start:start+3] + noise of variances meas_var (3,), one per axis.
 
     wrap_last: wrap the third innovation component into [-pi, pi) (yaw).
     """
@@ -72,7 +72,7 @@ def update_position_block(x, p, y, start, meas_var, wrap_last):
         innovation[2] = (innovation[2] + math.pi) % (2.0 * math.pi) - math.pi
     s = p[start:start + 3, start:start + 3].copy()
     for i in range(3):
-        s[i, i] += meas_var
+        s[i, i] += meas_var[i]
     pht = p[:, start:start + 3].copy()  # M C^T
     gain = pht @ np.linalg.inv(s)
     x_new = x + gain @ innovation

@@ -101,8 +101,9 @@ def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias,
     return s
 
 
-# Layout of the sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude.
-INPUT_SIZE = 12
+# Layout of the sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude, then the
+# pose's variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), NaN where the parameters' apply.
+INPUT_SIZE = 18
 
 
 @njit(cache=True)
@@ -114,6 +115,7 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     mount_rot = config[n:n + 9].reshape((3, 3))
     mount_pos = config[n + 9:n + 12]
     gyro, accel, pose_pos, pose_att = inputs[0:3], inputs[3:6], inputs[6:9], inputs[9:12]
+    pos_var, att_var = inputs[12:15], inputs[15:18]
     s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega, s_innovation1, s_innovation2 = _views(buffer)
     x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
     if not np.isnan(s_gyro[0]):
@@ -125,8 +127,10 @@ def estimator_step(buffer, inputs, has_pose, config, out):
                                     c.vel_nsd)
         x2, p2 = predict(x2b, p2, a2, q2)
     if has_pose:
-        x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, c.att_msd**2, True)
-        x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, c.pos_msd**2, False)
+        att_var = np.where(np.isnan(att_var), c.att_msd**2, att_var)
+        pos_var = np.where(np.isnan(pos_var), c.pos_msd**2, pos_var)
+        x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, att_var, True)
+        x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, pos_var, False)
         s_innovation1[:] = innovation1
         s_innovation2[:] = innovation2
     else:
@@ -185,8 +189,9 @@ class StateEstimator:
         """A snapshot of the latest estimate (copies: safe to keep)."""
         return Estimate(*self.out.copy()) if self.state is not None else None
 
-    def step(self, gyro, accel, pose_position=None, pose_attitude=None) -> bool:
-        """Run one step; returns whether an estimate exists (after the first positioning sample)."""
+    def step(self, gyro, accel, pose_position=None, pose_attitude=None, pose_variance=None) -> bool:
+        """Run one step; returns whether an estimate exists (after the first positioning sample). pose_variance:
+        the pose's (6,) variances (INPUT_SIZE layout), NaN where unknown; None: EKF1_ATT_MSD and EKF2_POS_MSD."""
         has_pose = pose_position is not None
         if self.state is None:
             if not has_pose:
@@ -198,6 +203,7 @@ class StateEstimator:
         if has_pose:
             u[6:9] = pose_position
             u[9:12] = pose_attitude
+            u[12:18] = np.nan if pose_variance is None else pose_variance
         estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
         return True
 

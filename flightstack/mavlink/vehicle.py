@@ -32,6 +32,7 @@ from frames.ned import (
     euler_ned_to_enu,
     flu_to_frd,
     ned_to_enu,
+    pose_covariance_enu_to_ned,
     quat_enu_to_ned,
 )
 from frames.rotations import euler_from_quat, quat_from_euler
@@ -95,6 +96,21 @@ class ExternalPose:
     time_ns: int
     position: np.ndarray  # m, ENU
     attitude: np.ndarray  # roll, pitch, yaw (rad), FLU in ENU
+    variance: np.ndarray | None = None  # (6,) of x, y, z (m^2, ENU), roll, pitch, yaw (rad^2); None: not sent
+
+
+def pose_variance_from_mavlink(covariance) -> np.ndarray | None:
+    """The (6,) variances in K_E (x, y, z m^2; roll, pitch, yaw rad^2) of a pose message's covariance (the
+    upper triangle, row-major, of the 6 x 6 of NED x, y, z and FRD roll, pitch, yaw); None when its first
+    element is NaN (MAVLink: unknown) or a variance is not positive."""
+    upper = np.asarray(covariance, dtype=float)
+    if len(upper) != 21 or np.isnan(upper[0]):
+        return None
+    full = np.zeros((6, 6))
+    full[np.triu_indices(6)] = upper
+    full = full + np.triu(full, 1).T
+    variance = np.diag(pose_covariance_enu_to_ned(full)).copy()  # the map is its own inverse
+    return variance if (variance > 0).all() else None
 
 
 class VehicleEndpoint:
@@ -271,14 +287,15 @@ class VehicleEndpoint:
 
     def _on_vision_position_estimate(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw)
-        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw))
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw), msg.covariance)
 
     def _on_att_pos_mocap(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(*euler_from_quat(np.array(msg.q, dtype=float)))
-        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw))
+        self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw), msg.covariance)
 
-    def _external(self, position, attitude) -> None:
-        self.external_pose = ExternalPose(self.now_ns, np.asarray(position, float), np.asarray(attitude, float))
+    def _external(self, position, attitude, covariance) -> None:
+        self.external_pose = ExternalPose(self.now_ns, np.asarray(position, float), np.asarray(attitude, float),
+                                          pose_variance_from_mavlink(covariance))
 
     # ----- commands -----
     def _on_command_long(self, msg) -> None:

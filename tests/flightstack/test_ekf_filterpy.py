@@ -112,7 +112,7 @@ def run_ekf1_against_filterpy(psi0, yaw_rate, seed):
         _, fp.F, fp.Q = ekf1_matrices(fp.x.ravel(), gyro[k - 1], A_S, DT, CFG.gyro_nsd, CFG.gyro_bias_nsd)
         fp.predict(u=gyro[k - 1])
         if k % 2 == 0:  # 50 Hz positioning against the 100 Hz loop
-            x, p, _ = update_position_block(x, p, meas[k], 0, var, True)
+            x, p, _ = update_position_block(x, p, meas[k], 0, np.full(3, var), True)
             fp.update(meas[k].reshape(3, 1), HJacobian=lambda s: H1, Hx=lambda s: H1 @ s, R=var * np.eye(3),
                       residual=yaw_residual)
         np.testing.assert_allclose(x, fp.x.ravel(), rtol=RTOL, atol=ATOL, err_msg=f"x at step {k}")
@@ -143,10 +143,10 @@ def test_yaw_innovation_wraps_into_minus_pi_pi():
     x = np.array([0.1, -0.1, 3.0 * math.pi - 0.01, 0.0, 0.0, 0.0])
     p = np.eye(6) * 1e-4
     y = np.array([0.1 + 4.0, -0.1, -math.pi + 0.01])
-    _, _, innovation = update_position_block(x, p, y, 0, 1e-4, True)
+    _, _, innovation = update_position_block(x, p, y, 0, np.full(3, 1e-4), True)
     np.testing.assert_allclose(innovation, [4.0, 0.0, 0.02], atol=1e-12)
     y = np.array([0.1, -0.1, 3.0 * math.pi - 0.01 - 3.0])  # a negative innovation inside (-pi, pi) stays
-    _, _, innovation = update_position_block(x, p, y, 0, 1e-4, True)
+    _, _, innovation = update_position_block(x, p, y, 0, np.full(3, 1e-4), True)
     np.testing.assert_allclose(innovation, [0.0, 0.0, -3.0], atol=1e-12)
 
 
@@ -185,7 +185,7 @@ def test_ekf2_equals_filterpy_step_for_step():
         _, fp.F, fp.Q = ekf2_matrices(fp.x.ravel(), *u, A_S, DT, ACC_NSD, CFG.acc_bias_nsd, CFG.vel_nsd)
         fp.predict(u=u)
         if k % 2 == 0:
-            x, p, _ = update_position_block(x, p, meas[k], 6, var, False)
+            x, p, _ = update_position_block(x, p, meas[k], 6, np.full(3, var), False)
             fp.update(meas[k].reshape(3, 1), HJacobian=lambda s: H2, Hx=lambda s: H2 @ s, R=var * np.eye(3))
         np.testing.assert_allclose(x, fp.x.ravel(), rtol=RTOL, atol=ATOL, err_msg=f"x at step {k}")
         np.testing.assert_allclose(p, fp.P, rtol=RTOL, atol=ATOL, err_msg=f"P at step {k}")

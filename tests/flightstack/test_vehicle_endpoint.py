@@ -345,6 +345,7 @@ def test_att_pos_mocap_with_a_north_offset_is_fused(rig):
         errors.append(rig.stack.estimate.position - rig.true_pos - np.array([0.0, 0.3, 0.0]))
     assert np.max(np.abs(errors)) < 0.02
     assert rig.vehicle.endpoint.external_pose is not None
+    assert rig.vehicle.endpoint.external_pose.variance is None  # the covariance was left at zeros: unknown
     assert np.degrees(abs(rig.stack.estimate.attitude[2] - rig.true_rpy[2])) < 1.0
     local = [m for t, m in rig.log if m.get_type() == "LOCAL_POSITION_NED" and t > rig.t - 1.0]
     assert local[-1].x == pytest.approx(rig.true_pos[1] + 0.3, abs=0.02)
