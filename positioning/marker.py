@@ -168,20 +168,16 @@ def _solve_rays(dirs, seen, along, terms, area, weighting, iterations):
     if weighting == 1:  # area
         return _solve(*ray_normal_equations(terms, inv_area), ok), inv_area
     for _ in range(iterations):
-        weights = _distance_weights(dirs, seen, along, inv_area, points)
+        weights = ray_distance_weights(dirs, seen, along, inv_area, points)
         points = _solve(*ray_normal_equations(terms, weights), ok)
     return points, weights
 
 
-def distance_weights(r: Rays, inv_area: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Weights (3.19) c_i / (A_i d_pr,i^2) (1/(px^2 m^2)) at estimated points (N, 3), d_pr,i = (p - f_i) . d_i
-    (3.16); inv_area (N, S) holds c_i / A_i (zero for missing rays). NaN for markers without a point."""
-    return _distance_weights(r.dirs, r.seen, r.along, np.ascontiguousarray(inv_area, dtype=float),
-                             np.ascontiguousarray(points, dtype=float))
-
-
 @njit(cache=True)
-def _distance_weights(dirs, seen, along, inv_area, points):
+def ray_distance_weights(dirs, seen, along, inv_area, points):
+    """Weights (3.19) c_i / (A_i d_pr,i^2) (1/(px^2 m^2)) at estimated points (N, 3), d_pr,i = (p - f_i) . d_i
+    (3.16), from a Rays' dirs, seen and along; inv_area (N, S) holds c_i / A_i (zero for missing rays). NaN for
+    markers without a point (compiled; callable from other kernels)."""
     weights = np.empty(inv_area.shape)
     for m in range(inv_area.shape[0]):
         for s in range(inv_area.shape[1]):

@@ -32,7 +32,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from positioning.marker import Rig, _distance_weights, ray_normal_equations, rays, solve_rays
+from positioning.marker import Rig, ray_distance_weights, ray_normal_equations, rays, solve_rays
 
 #: Section 3.6's layout (body FLU, m): a square with a 20 cm diagonal along the arms, 3 cm above the CoG.
 THESIS_MARKERS = np.array([[0.1, 0.0, 0.03], [0.0, 0.1, 0.03], [-0.1, 0.0, 0.03], [0.0, -0.1, 0.03]])
@@ -344,7 +344,7 @@ def _structure_inputs(points, located, used, triples, abg, base, pinv, virtual_l
     single = used & ~located
     if reweigh_single and single.any():
         inv_area = np.where(seen, 1.0 / np.where(seen, area, 1.0), 0.0)
-        lone = _distance_weights(dirs, seen, along, inv_area, start)
+        lone = ray_distance_weights(dirs, seen, along, inv_area, start)
         weights = weights.copy()
         for m in np.flatnonzero(single):
             weights[m] = lone[m]
