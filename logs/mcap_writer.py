@@ -51,8 +51,9 @@ def _record(opcode: int, body: bytes) -> bytes:
 
 
 class McapWriter:
-    """Writes one MCAP file to output (a path, or a binary stream positioned at its start; a stream is
-    flushed but not closed). chunk_size in bytes of uncompressed records, flush_interval_s in clock() s."""
+    """Writes one MCAP file to output (a path, replacing any file there, or a binary stream positioned at its
+    start; a stream is flushed but not closed). chunk_size in bytes of uncompressed records, flush_interval_s in
+    clock() s."""
 
     def __init__(self, output: str | Path | BinaryIO, chunk_size: int = 1 << 20,
                  compression: Literal["zstd", "none"] = "zstd", flush_interval_s: float = 1.0,
@@ -60,6 +61,10 @@ class McapWriter:
         if compression not in ("zstd", "none"):
             raise ValueError(f"compression must be 'zstd' or 'none', not {compression!r}")
         self._owns_stream = isinstance(output, (str, Path))
+        if self._owns_stream:
+            # A new file, not the old one truncated: ext4 writes a truncated file's data back when it is
+            # closed (auto_da_alloc), 8 ms for a 20 MB log, which the flight's close would wait for.
+            Path(output).unlink(missing_ok=True)
         self._stream: BinaryIO = open(output, "wb") if self._owns_stream else output
         self._chunk_size = chunk_size
         self._compression = "zstd" if compression == "zstd" else ""
