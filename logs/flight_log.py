@@ -1,16 +1,16 @@
 """The on-board flight log: one MCAP file of logs/topics.py's messages per flight, filled from the flight loop.
 
 Flight side (`FlightLogger`): after each control step, `step` copies the step's arrays into the next float64
-row of a block in one compiled call (the columns are `ROW`, defined once below); events (status, log lines,
-mission, parameters) are queued as small tuples. The blocks are a ring of SLOTS in memory shared with the
-writer process: when a block is full, or SEND_INTERVAL_S of wall time after the last send, its slot number,
-row count and the queued events go over a pipe, and the next free slot is taken (waiting only if the writer
-is SLOTS blocks behind). A crash loses at most that interval plus the writer's own 1 s flush.
+row of a ring in memory shared with the writer process, in one compiled call (the columns are `ROW`, defined
+once below), and publishes the row by advancing the ring's written count. Nothing else happens per step: no
+system call and no wake-up of the writer, which polls the ring on its own (the flight waits only if the
+writer is RING_ROWS rows behind). Events (status, log lines, mission, parameters) are rare and go over a pipe
+at once. A flight process that dies loses no row: the writer drains the ring and completes the file.
 
-Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. A block is
-encoded a field at a time (logs/json_batch.py): orjson formats the field's column block in one call, and a
-compiled pass lays out each topic's messages as MCAP records, template parts and field texts in turn. The
-process (`_writer_main`) moves bytes: shared rows and pipe in, McapWriter out.
+Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. Rows are
+encoded in batches of up to BATCH_ROWS, a field at a time (logs/json_batch.py): orjson formats the field's
+column block in one call, and a compiled pass lays out each topic's messages as MCAP records, template parts
+and field texts in turn. The process (`_writer_main`) moves bytes: shared rows and pipe in, McapWriter out.
 
 Rows start at the first step with an estimate (the estimator starts at the first positioning sample). Every
 per-step topic then has one message per logged step, log_time = the step's simulated time (ns).
@@ -29,7 +29,9 @@ from typing import NamedTuple
 
 import numpy as np
 import orjson
+from llvmlite import ir
 from numba import carray, njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 from flightstack.estimation.estimator import Estimate
@@ -43,9 +45,9 @@ from logs.mcap_writer import McapWriter
 from sim import dynamics
 
 NS = 1_000_000_000
-BLOCK_ROWS = 256  # rows per block: 2.56 s of flight (the writer's fixed costs are per block, the close waits for one)
-SLOTS = 8  # blocks in the shared ring: 2.4 MB, 20 s of flight, which absorb the writer's stalls
-SEND_INTERVAL_S = 0.25  # s of wall time: a block is sent at least this often while rows come in
+RING_ROWS = 2048  # rows in the shared ring: 2.4 MB, 20 s of flight, which absorb the writer's stalls
+POLL_S = 0.005  # s of wall time between the writer's looks at the ring; it encodes what it finds ...
+BATCH_ROWS = 256  # ... up to this many rows at a time (its fixed costs are per batch, about 0.1 ms)
 ESTIMATE_FIELDS = ("position", "velocity", "attitude", "omega", "gyro_bias", "accel_bias")  # what ESTIMATE holds
 
 #: The row: (name, columns). First the step's scalars, then the arrays `_bind` gathers (views of the world's
@@ -102,6 +104,14 @@ def gathered_views(vehicle) -> list[np.ndarray]:
             est.inputs[6:12], stack.out, stack.memory.speed_ref, stack.prefilter.state.reshape(-1), stack.target]
 
 
+# ----- the shared ring -----
+#: The ring's layout: the written count (rows the flight has published, int64) at byte 0, the consumed count
+#: (rows the writer has encoded) at byte 64, a cache line apart so that the two processes' stores do not
+#: contend for one line; then RING_ROWS rows of ROW_SIZE float64. Row r lives in row slot r % RING_ROWS.
+WRITTEN_AT, CONSUMED_AT, ROWS_AT = 0, 64, 128
+RING_BYTES = ROWS_AT + RING_ROWS * ROW_SIZE * 8
+
+
 @intrinsic
 def _float64_pointer(typingctx, address):
     """The int64 address as a float64 pointer, for carray (addresses of arrays the caller keeps alive)."""
@@ -110,19 +120,63 @@ def _float64_pointer(typingctx, address):
     return types.CPointer(types.float64)(types.int64), codegen
 
 
-_F8_ROWS, _F8 = types.Array(types.float64, 2, "C"), types.Array(types.float64, 1, "C", readonly=True)
+@intrinsic
+def _int64_pointer(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
+    return types.CPointer(types.int64)(types.int64), codegen
 
 
-@njit(types.void(_F8_ROWS, types.int64, types.Array(types.int64, 2, "C"), _F8, _F8, *[types.float64] * 8), cache=True)
-def _fill_row(block, k, gather, tachometer, volts, time_ns, state, tag, pose_time_ns, pose_external,
-              power_time_ns, voltage, current):
-    """Row k of block <- the step's scalars, the gathered arrays, tachometer and volts (ROW_FIELDS order).
+@intrinsic
+def _load_acquire(typingctx, address):
+    """The int64 at address, read with acquire ordering (the other process's count)."""
+    def codegen(context, builder, signature, args):
+        return builder.load_atomic(builder.inttoptr(args[0], ir.IntType(64).as_pointer()), "acquire", 8)
+    return types.int64(types.int64), codegen
 
-    gather: (m, 3) int64 rows (address, size, stride in elements) of float64 arrays that the caller keeps
-    alive. One table instead of one argument per array: numba's per-argument cost (about 60 ns per array)
-    would otherwise be most of the logging's cost in the flight loop.
+
+@intrinsic
+def _store_release(typingctx, address, value):
+    """*address = value with release ordering: every store before it is visible to a process that sees it."""
+    def codegen(context, builder, signature, args):
+        builder.store_atomic(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), "release", 8)
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64), codegen
+
+
+@intrinsic
+def _prefetch_for_write(typingctx, address):
+    """Start fetching the cache line at address for writing (x86 PREFETCHW), without waiting for it."""
+    def codegen(context, builder, signature, args):
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        prefetch = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
+                                                  "llvm.prefetch.p0")
+        builder.call(prefetch, [builder.inttoptr(args[0], i8p), ir.Constant(i32, 1), ir.Constant(i32, 3),
+                                ir.Constant(i32, 1)])  # write, keep in all levels, data
+        return context.get_dummy_value()
+    return types.void(types.int64), codegen
+
+
+_F8 = types.Array(types.float64, 1, "C", readonly=True)
+_ROW_BYTES = ROW_SIZE * 8
+
+
+@njit(types.int64(types.int64, _F8, _F8, *[types.float64] * 8), cache=True)
+def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, pose_external, power_time_ns,
+                 voltage, current):
+    """Write the next row of the ring (the step's scalars, the gathered arrays, tachometer and volts, in
+    ROW_FIELDS order) and publish it; returns the rows written so far, or -1 if the ring is full.
+
+    table: the address of an int64 table that the caller keeps alive: the ring's address, the number m of
+    gathered arrays, then m triples (address, size, stride in elements) of float64 arrays. Addresses in one
+    table instead of arguments: numba converts an argument in 20-75 ns, about the cost of the whole copy.
     """
-    row = block[k]
+    head = carray(_int64_pointer(table), 2)
+    ring, gathered = head[0], head[1]
+    written = carray(_int64_pointer(ring + WRITTEN_AT), 1)[0]  # only this process writes it
+    if written - _load_acquire(ring + CONSUMED_AT) >= RING_ROWS:
+        return -1
+    row = carray(_float64_pointer(ring + ROWS_AT + (written % RING_ROWS) * _ROW_BYTES), ROW_SIZE)
     row[0] = time_ns
     row[1] = state
     row[2] = tag
@@ -131,8 +185,9 @@ def _fill_row(block, k, gather, tachometer, volts, time_ns, state, tag, pose_tim
     row[5] = power_time_ns
     row[6] = voltage
     row[7] = current
+    gather = carray(_int64_pointer(table + 16), (gathered, 3))
     i = 8
-    for g in range(gather.shape[0]):
+    for g in range(gathered):
         size, stride = gather[g, 1], gather[g, 2]
         src = carray(_float64_pointer(gather[g, 0]), (size - 1) * stride + 1)
         for j in range(size):
@@ -141,12 +196,18 @@ def _fill_row(block, k, gather, tachometer, volts, time_ns, state, tag, pose_tim
     for j in range(4):
         row[i + j] = tachometer[j]
         row[i + 4 + j] = volts[j]
+    _store_release(ring + WRITTEN_AT, written + 1)
+    # the next row's lines, to be written one step (tens of us) from now: fetched meanwhile, not then
+    next_row = ring + ROWS_AT + ((written + 1) % RING_ROWS) * _ROW_BYTES
+    for line in range(0, _ROW_BYTES, 64):
+        _prefetch_for_write(next_row + line)
+    return written + 1
 
 
-#: _fill_row's compiled entry point: the dispatcher would resolve the 13 argument types on every call
-#: (0.3 us, a quarter of a logged step's cost); the signature is declared, and `FlightLogger.step` passes
-#: exactly those types (C-contiguous float64 arrays, numbers the entry point converts to float64).
-_fill_row_compiled = _fill_row.overloads[_fill_row.signatures[0]].entry_point
+#: _publish_row's compiled entry point: the dispatcher would resolve the 11 argument types on every call
+#: (0.3 us); the signature is declared, and `FlightLogger.step` passes exactly those types (an int, C-contiguous
+#: float64 arrays, numbers the entry point converts to float64).
+_publish_row_compiled = _publish_row.overloads[_publish_row.signatures[0]].entry_point
 
 
 # ----- rows -> JSON (pure) -----
@@ -276,12 +337,19 @@ def encode_event(event: tuple) -> tuple[str, int, bytes]:
 
 
 # ----- the writer process -----
-def _writer_main(conn, sender, closed, blocks: np.ndarray, free, path: str, metadata: dict[str, str]) -> None:
-    """Write the (slot, rows, events) headers coming over conn, releasing each slot of `blocks` to `free`
-    once encoded, until None (or the flight process is gone); then say on `closed` that the file is complete."""
+def _ring_views(ring) -> tuple[np.ndarray, np.ndarray]:
+    """The ring's (2,) int64 counts view (written, consumed) and its (RING_ROWS, ROW_SIZE) rows."""
+    counts = np.ndarray((2,), np.int64, ring, WRITTEN_AT, (CONSUMED_AT - WRITTEN_AT,))
+    return counts, np.ndarray((RING_ROWS, ROW_SIZE), np.float64, ring, ROWS_AT)
+
+
+def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]) -> None:
+    """Write the flight's events as they come over conn and the ring's rows in batches, until None comes (or
+    the flight process is gone: its rows are all in the ring); then say on `closed` that the file is complete."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the flight, which then closes the log
     gc.disable()  # the writer makes no reference cycles: collections would only cost time
     sender.close()  # the flight process's end: without this copy, its death would not end the pipe
+    counts, rows = _ring_views(ring)
     writer = McapWriter(path)
     writer.start("quadstack", f"quadstack {metadata['software_version']}")
     schema_ids: dict[str, int] = {}
@@ -292,20 +360,28 @@ def _writer_main(conn, sender, closed, blocks: np.ndarray, free, path: str, meta
             schema_ids[name] = writer.register_schema(name, "jsonschema", topics.schema_bytes(topic))
         channels[topic] = writer.register_channel(topic, "json", schema_ids[name], {})
     writer.add_metadata(topics.METADATA_NAME, metadata)
-    try:
-        while (header := conn.recv()) is not None:
-            slot, n, events = header
-            for event in events:
-                topic, t, data = encode_event(event)
-                writer.add_message(channels[topic], t, data, t)
-            if n:
-                for batch in encode_rows(blocks[slot, :n]):
-                    channel = channels[batch.topic]
-                    writer.add_records(channel, batch.log_times, *batch.template.frame(batch.fields, channel,
-                                                                                       batch.log_times))
-            free.release()
-    except EOFError:
-        pass  # the flight process died: keep what arrived
+    written = consumed = 0
+    flying = True
+    while flying or consumed < written:
+        try:  # the events, waiting for the next look at the ring unless a batch of rows is waiting already
+            while flying and conn.poll(0 if int(counts[0]) - consumed >= BATCH_ROWS else POLL_S):
+                if (event := conn.recv()) is None:
+                    flying = False
+                else:
+                    topic, t, data = encode_event(event)
+                    writer.add_message(channels[topic], t, data, t)
+        except EOFError:  # the flight process died: what it wrote is in the ring
+            flying = False
+        written = int(counts[0])  # read after the end came: the flight published its last row before
+        while consumed < written:
+            start = consumed % RING_ROWS
+            n = min(written - consumed, BATCH_ROWS, RING_ROWS - start)  # not across the ring's end
+            for batch in encode_rows(rows[start:start + n]):
+                channel = channels[batch.topic]
+                writer.add_records(channel, batch.log_times, *batch.template.frame(batch.fields, channel,
+                                                                                   batch.log_times))
+            consumed += n
+            counts[1] = consumed  # the flight may now reuse those rows
     writer.finish()
     closed.send(True)
 
@@ -355,73 +431,87 @@ class FlightLogger:
         lines' source (default vehicle-{vehicle_id})."""
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.time_ns = start_ns  # events carry the time of the last logged step
-        self.rows = 0  # rows handed to the writer so far
+        self._start_ns = start_ns
         self._name = name or f"vehicle-{vehicle_id}"
         self._registry = registry
         self._params: dict[str, float] = {}
         self._param_version = -1
-        self._n = 0  # rows in the current block
-        self._events: list[tuple] = []
         self._writer_gone = False  # the pipe broke: the flight goes on unlogged, close() reports it
-        self._gather: np.ndarray | None = None  # see _bind
+        self._table: np.ndarray | None = None  # see _bind
         self._views: list[np.ndarray] = []
+        self._phase, self._phase_state = None, 0  # the navigator's last phase and its row state
         self._status: tuple | None = None  # the last status recorded
-        self._send_due = time.monotonic() + SEND_INTERVAL_S
         metadata = {"seed": str(seed), "software_version": software_version(), "vehicle_id": str(vehicle_id),
                     "parameter_file": "" if parameter_file is None else str(parameter_file),
                     "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
         _load_encoder_kernels()
         ctx = multiprocessing.get_context("fork")
         # shared with the child across fork; populated now rather than faulted in page by page in flight
-        ring = mmap.mmap(-1, SLOTS * BLOCK_ROWS * ROW_SIZE * 8, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)
-        self._blocks = np.frombuffer(ring, dtype=np.float64).reshape(SLOTS, BLOCK_ROWS, ROW_SIZE)
-        self._slot = 0  # the block being filled (taken: the semaphore counts the others that are free)
-        self._block = self._blocks[0]
-        self._free = ctx.Semaphore(SLOTS - 1)
+        self._ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)
+        self._counts, self._rows = _ring_views(self._ring)
         receiver, self._conn = ctx.Pipe(duplex=False)
         self._closed, closed = ctx.Pipe(duplex=False)
         self._process = ctx.Process(target=_writer_main, name=f"flight-log {self.path.name}", daemon=True,
-                                    args=(receiver, self._conn, closed, self._blocks, self._free, str(self.path),
-                                          metadata))
+                                    args=(receiver, self._conn, closed, self._ring, str(self.path), metadata))
         self._process.start()
         receiver.close()
         closed.close()
         self._check_params()
 
+    @property
+    def rows(self) -> int:
+        """Rows published to the writer so far."""
+        return int(self._counts[0])
+
+    @property
+    def time_ns(self) -> int:
+        """Simulated time of the last logged step (of the start before the first): the events' time."""
+        rows = self.rows
+        return int(self._rows[(rows - 1) % RING_ROWS, 0]) if rows else self._start_ns
+
     # ----- per step -----
     def _bind(self, vehicle) -> None:
-        """The gather table of the vehicle's arrays. The world and the flight stack allocate them once and
-        update them in place (their kernels write into them), so the table stays current; self._views keeps
-        them alive."""
+        """The table `_publish_row` reads: the ring, then the vehicle's arrays. The world and the flight stack
+        allocate them once and update them in place (their kernels write into them), so the table stays
+        current; self._views keeps them alive."""
         self._views = gathered_views(vehicle)
-        self._gather = np.array([(v.ctypes.data, v.size, v.strides[0] // 8) for v in self._views], dtype=np.int64)
+        self._table = np.array([self._rows.ctypes.data - ROWS_AT, len(self._views),
+                                *(x for v in self._views for x in (v.ctypes.data, v.size, v.strides[0] // 8))], np.int64)
+        self._table_address = self._table.ctypes.data
 
     def step(self, vehicle) -> None:
         """Log the control step the LockstepVehicle has just run (nothing before its estimator starts)."""
         stack = vehicle.stack
-        if self._gather is None:
-            if stack.estimator.state is None:
+        if self._table is None:
+            if stack.estimator.state is None or self._writer_gone:
                 return
             self._bind(vehicle)
         nav = stack.navigator
         if nav is None:
             state, tag = stack.armed, -1
         else:
-            state, items, index = 2 + PHASES.index(nav.phase), nav.items, nav.index  # no Enum.__hash__ (Python)
-            tag = items[index].tag if index < len(items) else -1
-        pose, power = vehicle.pose, vehicle.power
-        self.time_ns = time_ns = vehicle.world.time_ns
-        n = self._n
-        if power is None:
-            power = _NO_POWER
-        _fill_row_compiled(self._block, n, self._gather, stack.last_rotor_speeds, vehicle.volts, time_ns, state, tag,
-                           -1 if pose is None else pose.time_ns, vehicle.pose_external, power[0], power[1], power[2])
-        self._n = n = n + 1
+            phase, items, index = nav.phase, nav.items, nav.index
+            if phase is not self._phase:  # PHASES.index hashes no Enum (Python code) but costs a search
+                self._phase, self._phase_state = phase, 2 + PHASES.index(phase)
+            state, tag = self._phase_state, items[index].tag if index < len(items) else -1
+        pose, power = vehicle.pose, vehicle.power or _NO_POWER
+        while _publish_row_compiled(self._table_address, stack.last_rotor_speeds, vehicle.volts, vehicle.world.time_ns,
+                                    state, tag, -1 if pose is None else pose.time_ns, vehicle.pose_external, power[0],
+                                    power[1], power[2]) < 0:
+            if not self._await_room():
+                return
         if self._registry.version != self._param_version:
             self._check_params()
-        if n == BLOCK_ROWS or time.monotonic() >= self._send_due:
-            self._send()
+
+    def _await_room(self) -> bool:
+        """The ring is full: wait for the writer to free a row; False if it is gone (the flight goes on
+        unlogged)."""
+        while self.rows - int(self._counts[1]) >= RING_ROWS:
+            if not self._process.is_alive():
+                self._writer_gone, self._table = True, None
+                return False
+            time.sleep(POLL_S / 5)
+        return True
 
     # ----- events -----
     def status(self, mode: str, armed: bool, landed_state: str, failsafe: str | None, event: str | None = None) -> None:
@@ -433,20 +523,20 @@ class FlightLogger:
                 return
             event = status_change(self._status, now)
         self._status = now
-        self._events.append((topics.STATUS, self.time_ns, *now, event))
+        self._send((topics.STATUS, self.time_ns, *now, event))
 
     def log_line(self, level: int, text: str) -> None:
         """A foxglove.Log line: level 1 debug, 2 info, 3 warning, 4 error, 5 fatal."""
-        self._events.append((topics.LOG, self.time_ns, level, text, self._name))
+        self._send((topics.LOG, self.time_ns, level, text, self._name))
 
     def mission(self, items) -> None:
         """The mission the vehicle holds (flightstack.mission.MissionItem list, K_E)."""
-        self._events.append((topics.MISSION, self.time_ns, [
+        self._send((topics.MISSION, self.time_ns, [
             (it.kind.value, tuple(map(float, it.position)), None if it.yaw != it.yaw else float(it.yaw), int(it.tag))
             for it in items]))
 
     def params(self, values: dict[str, float], initial: bool) -> None:
-        self._events.append((topics.PARAMS, self.time_ns, dict(values), initial))
+        self._send((topics.PARAMS, self.time_ns, dict(values), initial))
 
     def _check_params(self) -> None:
         values = self._registry.values()
@@ -456,27 +546,18 @@ class FlightLogger:
         self._params, self._param_version = values, self._registry.version
 
     # ----- to the writer -----
-    def _send(self) -> None:
-        """Hand the current block and the events to the writer; take the next slot."""
+    def _send(self, message: tuple | None) -> None:
+        """An event (or None: the end) to the writer."""
         if not self._writer_gone:
             try:
-                self._conn.send((self._slot, self._n, self._events))
+                self._conn.send(message)
             except BrokenPipeError:
-                self._writer_gone = True
-            while not self._writer_gone and not self._free.acquire(timeout=1.0):
-                self._writer_gone = not self._process.is_alive()
-        self.rows += self._n
-        self._slot = (self._slot + 1) % SLOTS
-        self._block = self._blocks[self._slot]
-        self._n, self._events = 0, []
-        self._send_due = time.monotonic() + SEND_INTERVAL_S
+                self._writer_gone, self._table = True, None
 
     def close(self) -> None:
-        """Send what is left, and wait until the writer has completed the file (not for its process to exit,
-        which takes milliseconds more; multiprocessing reaps it). Raises if the writer failed."""
-        self._send()
-        if not self._writer_gone:
-            self._conn.send(None)
+        """Tell the writer the flight is over, and wait until it has completed the file (not for its process to
+        exit, which takes milliseconds more; multiprocessing reaps it). Raises if the writer failed."""
+        self._send(None)
         self._conn.close()
         try:
             self._closed.recv()

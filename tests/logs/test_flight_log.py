@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 
 from flightstack.mission import ItemKind, MissionItem
 from logs import topics
-from logs.flight_log import ROW, SEND_INTERVAL_S, FlightLogger, gathered_views
+from logs.flight_log import ROW, FlightLogger, gathered_views
 from logs.mcap_writer import MAGIC
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from quadstack.sitl import Sitl
@@ -251,9 +251,9 @@ os.kill(os.getpid(), signal.SIGKILL)
 """
 
 
-def test_a_killed_flight_process_leaves_a_complete_log_short_of_at_most_its_last_send(tmp_path):
-    """SIGKILL: the writer sees the pipe end, writes what it was sent and finishes the file; lost are the
-    rows since the last send (at most SEND_INTERVAL_S of wall time)."""
+def test_a_killed_flight_process_leaves_a_complete_log_with_every_row_it_published(tmp_path):
+    """SIGKILL: the writer sees the pipe end, drains the shared ring and finishes the file; no row the flight
+    published (each step publishes its row) is lost."""
     path = tmp_path / "killed.mcap"
     run = subprocess.run([sys.executable, "-c", CRASHING_FLIGHT, str(path)], capture_output=True, text=True)
     assert run.returncode == -signal.SIGKILL, run.stderr
@@ -262,7 +262,8 @@ def test_a_killed_flight_process_leaves_a_complete_log_short_of_at_most_its_last
     while not (path.exists() and path.read_bytes()[-len(MAGIC):] == MAGIC) and time.monotonic() < deadline:
         time.sleep(0.05)
     _, messages = read(path)
-    assert rows - (SEND_INTERVAL_S / 0.01 + 2) <= len(messages[topics.TRUTH]) <= rows
+    assert rows > 100
+    assert len(messages[topics.TRUTH]) == rows
 
 
 def test_the_gathered_views_fill_the_row_fields_between_truth_and_target():
