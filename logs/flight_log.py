@@ -40,7 +40,17 @@ from flightstack.onboard import OUT_ATT_REF, OUT_LIFT, OUT_TORQUE
 from flightstack.params import ParamRegistry
 from frames.rotations import eulers_from_quats, quats_from_eulers
 from logs import topics
-from logs.json_batch import HOLE, Field, Template, choice_field, nullable_rows_field, rows_field
+from logs.json_batch import (
+    HOLE,
+    Field,
+    FieldTable,
+    Template,
+    choice_field,
+    elements,
+    nullable_rows_field,
+    record_payloads,
+    rows_field,
+)
 from logs.mcap_writer import McapWriter
 from sim import dynamics
 
@@ -218,7 +228,7 @@ _IMU = Template({"gyro": _A, "accel": _A})
 _TACHOMETER = Template({"rotor_speeds": _A})
 _EKF = Template({"state": _A, "covariance_diagonal": _A, "innovation": _S})
 _ESTIMATE = Template(dict.fromkeys(ESTIMATE_FIELDS, _A))
-_REFERENCE = Template({"target": _A, "active_tag": _S, "phase": _S, "filtered": [_A]})
+_REFERENCE = Template({"target": _A, "active_tag": _S, "phase": _S, "filtered": [_A, _A, _A]})
 _CONTROL = Template({"lift": _S, "torque": _A, "attitude_ref": _A, "rotor_speed_ref": _A, "volts": _A})
 _STAMP = {"sec": _S, "nsec": _S}
 _XYZ, _XYZW = {k: _S for k in "xyz"}, {k: _S for k in "xyzw"}
@@ -233,83 +243,122 @@ _PHASE_JSON = [b"null", b"null"] + [orjson.dumps(p.value) for p in PHASES]  # by
 _BOOLEAN_JSON = [b"false", b"true"]
 
 
+#: The numbers the per-step topics print, as one float32 matrix per batch that orjson formats in one call
+#: (each number once, though the Foxglove poses and transforms repeat the estimate's and the truth's): the
+#: row's columns named here, then the derived ones. _F[name]: a quantity's columns in that matrix.
+_ROW_FLOATS = ("truth", "imu", "tachometer", "ekf1_state", "ekf1_covariance", "ekf2_state", "ekf2_covariance",
+               *(f"estimate_{name}" for name in ESTIMATE_FIELDS), "prefilter", "volts")
+_DERIVED_FLOATS = (("truth_attitude", 3), ("body_quaternion", 4), ("target", 4), ("control", 7), ("speed_ref", 4))
+_F, _FLOATS = _layout([(name, ROW[name].stop - ROW[name].start) for name in _ROW_FLOATS] + list(_DERIVED_FLOATS))
+_FLOAT_SOURCE = np.concatenate([np.arange(ROW[name].start, ROW[name].stop) for name in _ROW_FLOATS])
+_CONTROL_COLUMNS = slice(OUT_LIFT, OUT_ATT_REF.stop)  # lift, torque, attitude_ref (the "control" columns)
+assert (OUT_TORQUE.start, OUT_ATT_REF.start) == (OUT_LIFT + 1, OUT_LIFT + 4)
+
+
 class Batch(NamedTuple):
-    """The messages of one topic from a block of rows: template filled with fields, one message per log time."""
+    """The messages of one topic from a block of rows: the template's holes filled, message i's hole k with
+    buffer[starts[k, i]:ends[k, i]], one message per log time."""
 
     topic: str
     log_times: np.ndarray  # int64 ns
     template: Template
-    fields: list[Field]
+    buffer: np.ndarray  # uint8
+    starts: np.ndarray  # (holes, messages) int64
+    ends: np.ndarray
+
+    def records(self, channel_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """The MCAP Message records (uint8, laid end to end) and their offsets: McapWriter.add_records' input."""
+        return self.template.frame_table(self.buffer, self.starts, self.ends, channel_id, self.log_times)
 
     def payloads(self) -> list[bytes]:
-        return self.template.payloads(self.fields)
+        return record_payloads(*self.records(0))
 
 
-def _pose_fields(head: list[Field], position, quaternion) -> list[Field]:
-    """A Foxglove pose's or transform's holes: head (sec, nsec, and a transform's child frame), x, y, z, then
-    the quaternion's x, y, z, w."""
-    return head + [rows_field(position[:, k]) for k in range(3)] + [rows_field(quaternion[:, k]) for k in (1, 2, 3, 0)]
-
-
-def _interleave(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    out = np.empty((2 * len(a),) + a.shape[1:], a.dtype)
-    out[0::2], out[1::2] = a, b
-    return out
+def _fields_batch(topic: str, log_times: np.ndarray, template: Template, fields: list[Field]) -> Batch:
+    table = FieldTable()
+    holes = [table.add(f) for f in fields]
+    buffer, starts, ends = table.arrays()
+    return Batch(topic, log_times, template, buffer, starts[holes], ends[holes])
 
 
 def encode_rows(rows: np.ndarray) -> list[Batch]:
     """The messages of a block of rows (n, ROW_SIZE), a Batch per topic: the per-step topics with one message
     per row (TF two: the estimate's, then the truth's), POSITIONING and POWER one per sample fed."""
-    col = {name: rows[:, s] for name, s in ROW.items()}
-    time_ns = col["time_ns"][:, 0].astype(np.int64)
-    stamp = [rows_field(time_ns // NS), rows_field(time_ns % NS)]
-    state = col["state"][:, 0].astype(np.int64)
+    n = len(rows)
+    time_ns = rows[:, ROW["time_ns"].start].astype(np.int64)
+    state = rows[:, ROW["state"].start].astype(np.int64)
     running = (state >= 2)[:, None]  # the cascades and the navigator ran this step
+    values = np.empty((n, _FLOATS), np.float32)
+    values[:, :len(_FLOAT_SOURCE)] = rows[:, _FLOAT_SOURCE]
+    quaternion = np.ascontiguousarray(rows[:, ROW["truth"]][:, dynamics.QUAT])
+    values[:, _F["truth_attitude"]] = eulers_from_quats(quaternion)
+    values[:, _F["body_quaternion"]] = quats_from_eulers(np.ascontiguousarray(rows[:, ROW["estimate_attitude"]]))
+    hold = rows[:, ROW["prefilter"]][:, 0:4]  # the filtered reference's position and yaw: held with no navigator
+    values[:, _F["target"]] = np.where(running, rows[:, ROW["target"]], hold)
+    values[:, _F["control"]] = np.where(running, rows[:, ROW["control"]][:, _CONTROL_COLUMNS], 0.0)
+    values[:, _F["speed_ref"]] = np.where(running, rows[:, ROW["speed_ref"]], 0.0)
+    table = FieldTable()
+    numbers = table.add(elements(values))  # row of values' column 0
+    ints = table.add(elements(np.stack([time_ns // NS, time_ns % NS, rows[:, ROW["active_tag"].start].astype(np.int64)],
+                                       axis=1)))
+    sec, nsec, tag = ((ints + k, ints + k) for k in range(3))  # holes: (first row, last row)
+
+    def quantity(name: str, part: slice = slice(None)) -> tuple[int, int]:
+        """A hole of a quantity's columns (or of a part of them), "v,...,v": its first and last table rows."""
+        columns = range(_F[name].start, _F[name].stop)[part]
+        return numbers + columns[0], numbers + columns[-1]
+
+    def number(name: str, k: int) -> tuple[int, int]:
+        return quantity(name, slice(k, k + 1))
+
+    def field(f: Field) -> tuple[int, int]:
+        row = table.add(f)
+        return row, row
+
+    q = dynamics.QUAT.start
+    estimate_pose = [number("estimate_position", k) for k in range(3)] + [number("body_quaternion", k) for k in (1, 2, 3, 0)]
+    truth_pose = [number("truth", k) for k in range(3)] + [number("truth", q + k) for k in (1, 2, 3, 0)]
+    holes = {
+        topics.TRUTH: (_TRUTH, [quantity("truth", dynamics.POS), quantity("truth", dynamics.VEL),
+                                quantity("truth", dynamics.QUAT), quantity("truth_attitude"),
+                                quantity("truth", dynamics.OMEGA), quantity("truth", dynamics.ROTORS)]),
+        topics.IMU: (_IMU, [quantity("imu", slice(0, 3)), quantity("imu", slice(3, 6))]),
+        topics.TACHOMETER: (_TACHOMETER, [quantity("tachometer")]),
+        **{topic: (_EKF, [quantity(ekf + "_state"), quantity(ekf + "_covariance"),
+                          field(nullable_rows_field(rows[:, ROW[ekf + "_innovation"]]))])
+           for topic, ekf in ((topics.EKF1, "ekf1"), (topics.EKF2, "ekf2"))},
+        topics.ESTIMATE: (_ESTIMATE, [quantity(f"estimate_{name}") for name in ESTIMATE_FIELDS]),
+        topics.REFERENCE: (_REFERENCE, [quantity("target"), tag, field(choice_field(_PHASE_JSON, state)),
+                                        *(quantity("prefilter", slice(4 * k, 4 * k + 4)) for k in range(3))]),
+        topics.CONTROL: (_CONTROL, [number("control", 0), quantity("control", slice(1, 4)),
+                                    quantity("control", slice(4, 7)), quantity("speed_ref"), quantity("volts")]),
+        topics.POSE: (_POSE, [sec, nsec, *estimate_pose]),
+        topics.TRUTH_POSE: (_POSE, [sec, nsec, *truth_pose]),
+    }
+    tf = [[sec, nsec, field(choice_field(_TF_CHILDREN, np.full(n, k))), *pose]
+          for k, pose in enumerate((estimate_pose, truth_pose))]
+    buffer, starts, ends = table.arrays()
     out = []
+    for topic, (template, pairs) in holes.items():
+        first, last = zip(*pairs)
+        out.append(Batch(topic, time_ns, template, buffer, starts[list(first)], ends[list(last)]))
+    tf_starts, tf_ends = np.empty((len(tf[0]), 2 * n), np.int64), np.empty((len(tf[0]), 2 * n), np.int64)
+    for k, pairs in enumerate(tf):  # the estimate's transform, then the truth's, at each step
+        first, last = zip(*pairs)
+        tf_starts[:, k::2], tf_ends[:, k::2] = starts[list(first)], ends[list(last)]
+    out.append(Batch(topics.TF, np.repeat(time_ns, 2), _TF, buffer, tf_starts, tf_ends))
 
-    truth = col["truth"]
-    quat = np.ascontiguousarray(truth[:, dynamics.QUAT])
-    out.append(Batch(topics.TRUTH, time_ns, _TRUTH, [
-        rows_field(truth[:, dynamics.POS]), rows_field(truth[:, dynamics.VEL]), rows_field(quat),
-        rows_field(eulers_from_quats(quat)), rows_field(truth[:, dynamics.OMEGA]), rows_field(truth[:, dynamics.ROTORS])]))
-    imu = col["imu"]
-    out.append(Batch(topics.IMU, time_ns, _IMU, [rows_field(imu[:, 0:3]), rows_field(imu[:, 3:6])]))
-    out.append(Batch(topics.TACHOMETER, time_ns, _TACHOMETER, [rows_field(col["tachometer"])]))
-
-    for topic, ekf in ((topics.EKF1, "ekf1"), (topics.EKF2, "ekf2")):
-        out.append(Batch(topic, time_ns, _EKF, [rows_field(col[ekf + "_state"]), rows_field(col[ekf + "_covariance"]),
-                                                 nullable_rows_field(col[ekf + "_innovation"])]))
-    position, attitude = col["estimate_position"], col["estimate_attitude"]
-    out.append(Batch(topics.ESTIMATE, time_ns, _ESTIMATE, [rows_field(col[f"estimate_{name}"]) for name in ESTIMATE_FIELDS]))
-
-    filtered = col["prefilter"].reshape(-1, 3, 4)
-    target = np.where(running, col["target"], filtered[:, 0, :])  # no navigator: the reference holds
-    out.append(Batch(topics.REFERENCE, time_ns, _REFERENCE, [
-        rows_field(target), rows_field(col["active_tag"][:, 0].astype(np.int64)), choice_field(_PHASE_JSON, state),
-        rows_field(filtered)]))
-    control = np.where(running, col["control"], 0.0)
-    out.append(Batch(topics.CONTROL, time_ns, _CONTROL, [
-        rows_field(control[:, OUT_LIFT]), rows_field(control[:, OUT_TORQUE]), rows_field(control[:, OUT_ATT_REF]),
-        rows_field(np.where(running, col["speed_ref"], 0.0)), rows_field(col["volts"])]))
-
-    body_quat = quats_from_eulers(np.ascontiguousarray(attitude))
-    true_position = truth[:, dynamics.POS]
-    out.append(Batch(topics.POSE, time_ns, _POSE, _pose_fields(stamp, position, body_quat)))
-    out.append(Batch(topics.TRUTH_POSE, time_ns, _POSE, _pose_fields(stamp, true_position, quat)))
-    both = np.repeat(time_ns, 2)
-    out.append(Batch(topics.TF, both, _TF, _pose_fields(
-        [rows_field(both // NS), rows_field(both % NS), choice_field(_TF_CHILDREN, np.arange(len(both)) % 2)],
-        _interleave(position, true_position), _interleave(body_quat, quat))))
-    fed = col["pose_time_ns"][:, 0] >= 0
+    fed = rows[:, ROW["pose_time_ns"].start] >= 0
     if fed.any():
-        out.append(Batch(topics.POSITIONING, col["pose_time_ns"][fed, 0].astype(np.int64), _POSITIONING, [
-            rows_field(col["pose"][fed, 0:3]), rows_field(col["pose"][fed, 3:6]),
-            choice_field(_BOOLEAN_JSON, col["pose_external"][fed, 0] > 0)]))
-    fed = col["power_time_ns"][:, 0] >= 0
+        pose = rows[fed][:, ROW["pose"]]
+        out.append(_fields_batch(topics.POSITIONING, rows[fed, ROW["pose_time_ns"].start].astype(np.int64),
+                                 _POSITIONING, [rows_field(pose[:, 0:3]), rows_field(pose[:, 3:6]),
+                                                choice_field(_BOOLEAN_JSON, rows[fed, ROW["pose_external"].start] > 0)]))
+    fed = rows[:, ROW["power_time_ns"].start] >= 0
     if fed.any():
-        power = col["power"][fed]
-        out.append(Batch(topics.POWER, col["power_time_ns"][fed, 0].astype(np.int64), _POWER,
-                         [rows_field(power[:, 0]), rows_field(power[:, 1])]))
+        power = rows[fed][:, ROW["power"]]
+        out.append(_fields_batch(topics.POWER, rows[fed, ROW["power_time_ns"].start].astype(np.int64), _POWER,
+                                 [rows_field(power[:, 0]), rows_field(power[:, 1])]))
     return out
 
 
@@ -378,8 +427,7 @@ def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]
             n = min(written - consumed, BATCH_ROWS, RING_ROWS - start)  # not across the ring's end
             for batch in encode_rows(rows[start:start + n]):
                 channel = channels[batch.topic]
-                writer.add_records(channel, batch.log_times, *batch.template.frame(batch.fields, channel,
-                                                                                   batch.log_times))
+                writer.add_records(channel, batch.log_times, *batch.records(channel))
             consumed += n
             counts[1] = consumed  # the flight may now reuse those rows
     writer.finish()
