@@ -1,16 +1,18 @@
 """The on-board flight log: one MCAP file of logs/topics.py's messages per flight, filled from the flight loop.
 
 Flight side (`FlightLogger`): after each control step, `step` copies the step's arrays into the next float64
-row of a ring in memory shared with the writer process, in one compiled call (the columns are `ROW`, defined
+row of a ring in memory shared with a writer process, in one compiled call (the columns are `ROW`, defined
 once below), and publishes the row by advancing the ring's written count. Nothing else happens per step: no
-system call and no wake-up of the writer, which polls the ring on its own (the flight waits only if the
-writer is RING_ROWS rows behind). Events (status, log lines, mission, parameters) are rare and go over a pipe
-at once. A flight process that dies loses no row: the writer drains the ring and completes the file.
+system call and no wake-up of the writer, which looks at the ring every POLL_S on its own (the flight waits
+only if the writer is RING_ROWS rows behind). Events (status, log lines, mission, parameters) are rare and
+go over a pipe at once. A flight process that dies loses no row: the writer drains the ring and completes
+the file.
 
 Writer side: `encode_rows` and `encode_event` (pure) turn rows and events into JSON messages. Rows are
-encoded in batches of up to BATCH_ROWS, a field at a time (logs/json_batch.py): orjson formats the field's
-column block in one call, and a compiled pass lays out each topic's messages as MCAP records, template parts
-and field texts in turn. The process (`_writer_main`) moves bytes: shared rows and pipe in, McapWriter out.
+encoded in batches of up to BATCH_ROWS (logs/json_batch.py): orjson formats all of a batch's numbers in two
+calls, each number once, a compiled pass finds each one's text, and another lays out each topic's messages
+as MCAP records, template parts and number texts in turn. The process (`_writer_main`) moves bytes: shared
+rows and pipe in, McapWriter out. It serves one log after another (`_Writer`): a log does not fork a process.
 
 Rows start at the first step with an estimate (the estimator starts at the first positioning sample). Every
 per-step topic then has one message per logged step, log_time = the step's simulated time (ns).
@@ -21,6 +23,7 @@ import gc
 import importlib.metadata
 import mmap
 import multiprocessing
+import os
 import signal
 import time
 from datetime import datetime, timezone
@@ -392,13 +395,27 @@ def _ring_views(ring) -> tuple[np.ndarray, np.ndarray]:
     return counts, np.ndarray((RING_ROWS, ROW_SIZE), np.float64, ring, ROWS_AT)
 
 
-def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]) -> None:
-    """Write the flight's events as they come over conn and the ring's rows in batches, until None comes (or
-    the flight process is gone: its rows are all in the ring); then say on `closed` that the file is complete."""
+def _writer_main(conn, sender, done, ring) -> None:
+    """Write one log after another: each starts with its (path, metadata) over conn; say on `done` when its
+    file is complete. Ends when the flight process is gone (after completing the log in progress)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C stops the flight, which then closes the log
     gc.disable()  # the writer makes no reference cycles: collections would only cost time
     sender.close()  # the flight process's end: without this copy, its death would not end the pipe
     counts, rows = _ring_views(ring)
+    while True:
+        try:
+            path, metadata = conn.recv()
+        except EOFError:
+            return
+        flight_alive = _write_log(conn, counts, rows, path, metadata)
+        done.send(True)
+        if not flight_alive:
+            return
+
+
+def _write_log(conn, counts: np.ndarray, rows: np.ndarray, path: str, metadata: dict[str, str]) -> bool:
+    """Write the flight's events as they come over conn and the ring's rows in batches, until None comes (or
+    the flight process is gone: its rows are all in the ring); complete the file. False: the flight is gone."""
     writer = McapWriter(path)
     writer.start("quadstack", f"quadstack {metadata['software_version']}")
     schema_ids: dict[str, int] = {}
@@ -410,7 +427,7 @@ def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]
         channels[topic] = writer.register_channel(topic, "json", schema_ids[name], {})
     writer.add_metadata(topics.METADATA_NAME, metadata)
     written = consumed = 0
-    flying = True
+    flying = flight_alive = True
     while flying or consumed < written:
         try:  # the events, waiting for the next look at the ring unless a batch of rows is waiting already
             while flying and conn.poll(0 if int(counts[0]) - consumed >= BATCH_ROWS else POLL_S):
@@ -420,7 +437,7 @@ def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]
                     topic, t, data = encode_event(event)
                     writer.add_message(channels[topic], t, data, t)
         except EOFError:  # the flight process died: what it wrote is in the ring
-            flying = False
+            flying = flight_alive = False
         written = int(counts[0])  # read after the end came: the flight published its last row before
         while consumed < written:
             start = consumed % RING_ROWS
@@ -431,7 +448,45 @@ def _writer_main(conn, sender, closed, ring, path: str, metadata: dict[str, str]
             consumed += n
             counts[1] = consumed  # the flight may now reuse those rows
     writer.finish()
-    closed.send(True)
+    return flight_alive
+
+
+class _Writer:
+    """A writer process and the ring it shares with this process. It serves one log after another, so that
+    a flight's log does not fork a process (5 ms, and copy-on-write faults in the flight loop after it)."""
+
+    def __init__(self):
+        _load_encoder_kernels()  # loaded here, inherited by the child
+        ctx = multiprocessing.get_context("fork")
+        # shared with the child across fork; populated now rather than faulted in page by page in flight
+        self.ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)
+        self.counts, self.rows = _ring_views(self.ring)
+        receiver, self.conn = ctx.Pipe(duplex=False)
+        self.done, done = ctx.Pipe(duplex=False)
+        self.process = ctx.Process(target=_writer_main, name="flight-log writer", daemon=True,
+                                   args=(receiver, self.conn, done, self.ring))
+        self.process.start()
+        receiver.close()
+        done.close()
+
+
+_idle_writers: list[_Writer] = []  # writers between logs, this process's own (not inherited across fork)
+os.register_at_fork(after_in_child=_idle_writers.clear)
+
+
+def _take_writer() -> _Writer:
+    while _idle_writers:
+        writer = _idle_writers.pop()
+        if writer.process.is_alive():
+            return writer
+    return _Writer()
+
+
+def start_writer() -> None:
+    """Start a writer process now, for the next log: a flight loop that opens its log later does not pay
+    for the fork."""
+    if not _idle_writers:
+        _idle_writers.append(_Writer())
 
 
 def status_change(old: tuple | None, new: tuple) -> str:
@@ -470,8 +525,9 @@ def _load_encoder_kernels() -> None:
 
 
 class FlightLogger:
-    """Logs one flight of one vehicle to the MCAP file `path` (topics.py's contract), written by a child
-    process. Parameters: all of `registry` at the start, then every change `step` sees."""
+    """Logs one flight of one vehicle to the MCAP file `path` (topics.py's contract), written by a writer
+    process of this one (`start_writer`). Parameters: all of `registry` at the start, then every change `step`
+    sees."""
 
     def __init__(self, path: str | Path, seed: int, vehicle_id: int, parameter_file: str | Path | None,
                  registry: ParamRegistry, start_ns: int = 0, name: str | None = None):
@@ -484,7 +540,8 @@ class FlightLogger:
         self._registry = registry
         self._params: dict[str, float] = {}
         self._param_version = -1
-        self._writer_gone = False  # the pipe broke: the flight goes on unlogged, close() reports it
+        self._detached = False  # the writer died (the flight goes on unlogged; close() reports it) or the log closed
+        self._final: tuple[int, int] | None = None  # (rows, time_ns) once closed: the ring serves other logs then
         self._table: np.ndarray | None = None  # see _bind
         self._views: list[np.ndarray] = []
         self._phase, self._phase_state = None, 0  # the navigator's last phase and its row state
@@ -492,29 +549,23 @@ class FlightLogger:
         metadata = {"seed": str(seed), "software_version": software_version(), "vehicle_id": str(vehicle_id),
                     "parameter_file": "" if parameter_file is None else str(parameter_file),
                     "started_utc": datetime.now(timezone.utc).isoformat(timespec="seconds")}
-        _load_encoder_kernels()
-        ctx = multiprocessing.get_context("fork")
-        # shared with the child across fork; populated now rather than faulted in page by page in flight
-        self._ring = mmap.mmap(-1, RING_BYTES, flags=mmap.MAP_SHARED | mmap.MAP_ANONYMOUS | mmap.MAP_POPULATE)
-        self._counts, self._rows = _ring_views(self._ring)
-        receiver, self._conn = ctx.Pipe(duplex=False)
-        self._closed, closed = ctx.Pipe(duplex=False)
-        self._process = ctx.Process(target=_writer_main, name=f"flight-log {self.path.name}", daemon=True,
-                                    args=(receiver, self._conn, closed, self._ring, str(self.path), metadata))
-        self._process.start()
-        receiver.close()
-        closed.close()
+        self._writer = writer = _take_writer()
+        writer.counts[:] = 0  # the writer is between logs: nobody reads the ring
+        self._counts, self._rows, self._conn = writer.counts, writer.rows, writer.conn
+        self._send((str(self.path), metadata))
         self._check_params()
 
     @property
     def rows(self) -> int:
         """Rows published to the writer so far."""
-        return int(self._counts[0])
+        return self._final[0] if self._final else int(self._counts[0])
 
     @property
     def time_ns(self) -> int:
         """Simulated time of the last logged step (of the start before the first): the events' time."""
-        rows = self.rows
+        if self._final:
+            return self._final[1]
+        rows = int(self._counts[0])
         return int(self._rows[(rows - 1) % RING_ROWS, 0]) if rows else self._start_ns
 
     # ----- per step -----
@@ -531,7 +582,7 @@ class FlightLogger:
         """Log the control step the LockstepVehicle has just run (nothing before its estimator starts)."""
         stack = vehicle.stack
         if self._table is None:
-            if stack.estimator.state is None or self._writer_gone:
+            if stack.estimator.state is None or self._detached:
                 return
             self._bind(vehicle)
         nav = stack.navigator
@@ -555,8 +606,8 @@ class FlightLogger:
         """The ring is full: wait for the writer to free a row; False if it is gone (the flight goes on
         unlogged)."""
         while self.rows - int(self._counts[1]) >= RING_ROWS:
-            if not self._process.is_alive():
-                self._writer_gone, self._table = True, None
+            if self._writer is None or not self._writer.process.is_alive():
+                self._detached, self._table = True, None
                 return False
             time.sleep(POLL_S / 5)
         return True
@@ -596,21 +647,24 @@ class FlightLogger:
     # ----- to the writer -----
     def _send(self, message: tuple | None) -> None:
         """An event (or None: the end) to the writer."""
-        if not self._writer_gone:
+        if not self._detached:
             try:
                 self._conn.send(message)
             except BrokenPipeError:
-                self._writer_gone, self._table = True, None
+                self._detached, self._table = True, None
 
     def close(self) -> None:
-        """Tell the writer the flight is over, and wait until it has completed the file (not for its process to
-        exit, which takes milliseconds more; multiprocessing reaps it). Raises if the writer failed."""
+        """Tell the writer the flight is over, and wait until it has completed the file; the writer then
+        serves the next log. Raises if the writer failed."""
+        writer, self._writer = self._writer, None
+        if writer is None:
+            return  # closed already
+        self._final = self.rows, self.time_ns
         self._send(None)
-        self._conn.close()
+        self._detached, self._table = True, None  # later steps and events of this logger go nowhere
         try:
-            self._closed.recv()
+            writer.done.recv()
         except EOFError:  # the writer died before completing the file
-            self._process.join()
-            raise RuntimeError(f"flight log writer for {self.path} exited with status {self._process.exitcode}")
-        finally:
-            self._closed.close()
+            writer.process.join()
+            raise RuntimeError(f"flight log writer for {self.path} exited with status {writer.process.exitcode}")
+        _idle_writers.append(writer)
