@@ -17,11 +17,14 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 import orjson
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from logs.mcap_writer import MESSAGE_RECORD_HEAD, OP_MESSAGE
 
 HOLE = "\x00"  # a template value that is a hole
+WORD = 8  # bytes the frame kernel copies at a time: its sources must be readable this far past their texts' ends
 _OPT = orjson.OPT_SERIALIZE_NUMPY
 _COMMA, _OPEN, _CLOSE = ord(","), ord("["), ord("]")
 
@@ -40,7 +43,7 @@ class Template:
     def __init__(self, message: dict):
         self.parts = orjson.dumps(message).split(b'"\\u0000"')
         self.holes = len(self.parts) - 1
-        self._joined = np.frombuffer(b"".join(self.parts), np.uint8)
+        self._joined = np.frombuffer(b"".join(self.parts) + bytes(WORD), np.uint8)
         self._part_ends = np.cumsum([len(p) for p in self.parts]).astype(np.int64)
 
     def frame(self, fields: Sequence[Field], channel_id: int, log_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,13 +59,15 @@ class Template:
                     log_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`frame` with the holes' texts given as one buffer (uint8) and (holes, n) starts and ends in it."""
         n = len(log_times)
-        sizes = MESSAGE_RECORD_HEAD + len(self._joined) + (ends - starts).sum(axis=0)
+        if n and ends.max() + WORD > len(buffer):
+            raise ValueError("the buffer must reach WORD bytes past its last text (FieldTable's does)")
+        sizes = MESSAGE_RECORD_HEAD + self._part_ends[-1] + (ends - starts).sum(axis=0)
         offsets = np.zeros(n + 1, np.int64)
         np.cumsum(sizes, out=offsets[1:])
-        out = np.empty(offsets[-1], np.uint8)
+        out = np.empty(offsets[-1] + WORD, np.uint8)  # the last word copied may reach past the last record
         _frame(self._joined, self._part_ends, buffer, starts, ends, channel_id, np.asarray(log_times, np.int64),
                offsets, out)
-        return out, offsets[:-1]
+        return out[:offsets[-1]], offsets[:-1]
 
     def payloads(self, fields: Sequence[Field]) -> list[bytes]:
         """The messages' JSON texts (what `frame` puts after each record's head)."""
@@ -76,35 +81,58 @@ def record_payloads(records: np.ndarray, offsets: np.ndarray) -> list[bytes]:
     return [data[a + MESSAGE_RECORD_HEAD:b] for a, b in zip(bounds, bounds[1:])]
 
 
+@intrinsic
+def _copy_word(typingctx, destination, source):
+    """Copy the WORD bytes at address source to address destination (neither aligned)."""
+    def codegen(context, builder, signature, args):
+        word = ir.IntType(8 * WORD).as_pointer()
+        value = builder.load(builder.inttoptr(args[1], word), align=1)
+        builder.store(value, builder.inttoptr(args[0], word), align=1)
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64), codegen
+
+
+@intrinsic
+def _store_word(typingctx, destination, value):
+    """Store the int64 value at address destination (not aligned; little-endian, as MCAP's integers)."""
+    def codegen(context, builder, signature, args):
+        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=1)
+        return context.get_dummy_value()
+    return types.void(types.int64, types.int64), codegen
+
+
 @njit(cache=True)
-def _put(out, at, value, size):
-    for b in range(size):
-        out[at + b] = (value >> (8 * b)) & 0xFF
+def _copy(destination, source, size):
+    """size bytes from address source to address destination, a word at a time: up to WORD - 1 bytes past
+    both ends are read and written, which the next copy overwrites."""
+    for k in range(0, size, WORD):
+        _copy_word(destination + k, source + k)
 
 
 @njit(cache=True)
 def _frame(parts, part_ends, buffer, starts, ends, channel_id, log_times, offsets, out):
     """out[offsets[i]:offsets[i + 1]] <- record i: the Message record's head, then the template's parts and
-    the fields' texts alternately."""
+    the fields' texts alternately. Copies words (short texts: 3x faster than byte loops), so parts and
+    buffer are readable, and out writable, WORD bytes past their ends."""
+    o, s, b = out.ctypes.data, parts.ctypes.data, buffer.ctypes.data
     for i in range(log_times.shape[0]):
-        p = offsets[i]
-        out[p] = OP_MESSAGE
-        _put(out, p + 1, offsets[i + 1] - p - 9, 8)  # content length: all but the opcode and this length
-        _put(out, p + 9, channel_id, 2)
-        _put(out, p + 11, 0, 4)  # sequence
-        _put(out, p + 15, log_times[i], 8)
-        _put(out, p + 23, log_times[i], 8)  # publish time = log time
+        p = o + offsets[i]
+        _store_word(p, OP_MESSAGE | ((offsets[i + 1] - offsets[i] - 9) << 8))  # opcode, then 7 bytes of ...
+        _store_word(p + 8, channel_id << 8)  # ... the content length (all but opcode and length), channel id
+        _store_word(p + 11, 0)  # sequence 0 (and 4 bytes the log time overwrites)
+        _store_word(p + 15, log_times[i])
+        _store_word(p + 23, log_times[i])  # publish time = log time
         p += MESSAGE_RECORD_HEAD
         q = 0
-        for j in range(part_ends.shape[0]):  # byte loops: 15 % faster than slice copies of these short texts
-            for b in range(q, part_ends[j]):
-                out[p] = parts[b]
-                p += 1
+        for j in range(part_ends.shape[0]):
+            size = part_ends[j] - q
+            _copy(p, s + q, size)
+            p += size
             q = part_ends[j]
             if j < starts.shape[0]:
-                for b in range(starts[j, i], ends[j, i]):
-                    out[p] = buffer[b]
-                    p += 1
+                size = ends[j, i] - starts[j, i]
+                _copy(p, b + starts[j, i], size)
+                p += size
 
 
 def rows_field(a: np.ndarray) -> Field:
@@ -204,7 +232,7 @@ class FieldTable:
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(buffer uint8, starts (rows, n), ends (rows, n))."""
-        buffer = np.frombuffer(b"".join(self._buffers), np.uint8)
+        buffer = np.frombuffer(b"".join(self._buffers) + bytes(WORD), np.uint8)  # readable WORD bytes past its end
         return buffer, np.concatenate(self._starts), np.concatenate(self._ends)
 
 
