@@ -174,7 +174,7 @@ _F8 = types.Array(types.float64, 1, "C", readonly=True)
 _ROW_BYTES = ROW_SIZE * 8
 
 
-@njit(types.int64(types.int64, _F8, _F8, *[types.float64] * 8), cache=True)
+@njit(types.int64(types.int64, _F8, _F8, *[types.int64] * 6, types.float64, types.float64), cache=True)
 def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, pose_external, power_time_ns,
                  voltage, current):
     """Write the next row of the ring (the step's scalars, the gathered arrays, tachometer and volts, in
@@ -218,8 +218,8 @@ def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, po
 
 
 #: _publish_row's compiled entry point: the dispatcher would resolve the 11 argument types on every call
-#: (0.3 us); the signature is declared, and `FlightLogger.step` passes exactly those types (an int, C-contiguous
-#: float64 arrays, numbers the entry point converts to float64).
+#: (0.3 us); the signature is declared, and `FlightLogger.step` passes exactly those types (ints, C-contiguous
+#: float64 arrays, floats; an int converts in about 10 ns, to a float64 in 30).
 _publish_row_compiled = _publish_row.overloads[_publish_row.signatures[0]].entry_point
 
 

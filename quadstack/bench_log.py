@@ -1,6 +1,7 @@
 """`quadstack bench log`: what the on-board flight log costs. The pentagon flight (same seed, numba kernels
-loaded, no in-memory record) without and with its MCAP log, alternately, REPEATS times each; the time with
-the log runs from opening the log until the file is complete (target: at most 10 % longer).
+loaded, the log's writer process started, no in-memory record) without and with its MCAP log, alternately,
+REPEATS times each; the time with the log runs from opening the log until the file is complete (target: at
+most 10 % longer).
 
 Wall time on this shared machine only ever gains from noise (other work, the host), so each configuration's
 cost is estimated by its fastest run, as `timeit` does: `overhead_pct` compares the two minima. The median of
@@ -17,7 +18,7 @@ from quadstack.lockstep import compile_kernels
 from quadstack.pentagon import fly_pentagon
 
 TARGET_OVERHEAD_PCT = 10
-REPEATS = 9
+REPEATS = 15  # pairs: on this shared VM a pentagon flight's wall time varies by +-30 ms from run to run
 
 
 def bench_log(seed: int = 1, repeats: int = REPEATS) -> dict:

@@ -1,11 +1,13 @@
 """The on-board flight log (logs/flight_log.py) against its contract (logs/topics.py): a short take-off and
 hover logged by FlightLogger, and SITL flights logged arm to disarm, read back with mcap's reader."""
 
+import os
 import re
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections import defaultdict
 
@@ -17,7 +19,7 @@ from mcap.reader import make_reader
 
 from flightstack.mission import ItemKind, MissionItem
 from logs import topics
-from logs.flight_log import ROW, FlightLogger, gathered_views
+from logs.flight_log import RING_ROWS, ROW, FlightLogger, gathered_views
 from logs.mcap_writer import MAGIC
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from quadstack.sitl import Sitl
@@ -273,3 +275,69 @@ def test_the_gathered_views_fill_the_row_fields_between_truth_and_target():
     views = gathered_views(vehicle)
     assert all(v.ndim == 1 and v.dtype == np.float64 for v in views)
     assert sum(v.size for v in views) == ROW["target"].stop - ROW["truth"].start
+
+
+def _fly(vehicle: LockstepVehicle, log: FlightLogger, steps: int) -> None:
+    for _ in range(steps):
+        vehicle.step()
+        log.step(vehicle)
+
+
+def test_one_writer_process_writes_one_log_after_another(tmp_path):
+    """The second log reuses the first's writer process and ring; each file holds its own flight only, and a
+    closed logger's later steps and events reach neither."""
+    vehicle = LockstepVehicle(np.random.SeedSequence(5))
+    first = FlightLogger(tmp_path / "first.mcap", 5, 1, None, vehicle.stack.params, vehicle.time_ns)
+    _fly(vehicle, first, 300)
+    writer = first._writer.process
+    first.close()
+    first.close()  # closing twice is harmless
+    rows = first.rows
+    second = FlightLogger(tmp_path / "second.mcap", 5, 1, None, vehicle.stack.params, vehicle.time_ns)
+    assert second._writer.process is writer
+    start = vehicle.time_ns
+    for _ in range(200):
+        vehicle.step()
+        second.step(vehicle)
+        first.step(vehicle)  # detached: goes nowhere
+    first.log_line(2, "after close")
+    second.close()
+    assert second.rows == 200
+    _, one = read(tmp_path / "first.mcap")
+    _, two = read(tmp_path / "second.mcap")
+    assert len(one[topics.TRUTH]) == rows
+    assert len(two[topics.TRUTH]) == 200
+    assert two[topics.TRUTH][0][0] == start + CONTROL_PERIOD_NS
+    assert not any(m["message"] == "after close" for log in (one, two) for _, m in log[topics.LOG])
+
+
+def test_a_flight_waits_for_a_stalled_writer_instead_of_losing_rows(tmp_path):
+    """The writer stopped (SIGSTOP) for 0.5 s while the flight logs more rows than the ring holds: the flight
+    waits for room, and every row reaches the file."""
+    vehicle = LockstepVehicle(np.random.SeedSequence(6))
+    log = FlightLogger(tmp_path / "stalled.mcap", 6, 1, None, vehicle.stack.params, vehicle.time_ns)
+    pid = log._writer.process.pid
+    _fly(vehicle, log, 200)
+    before = log.rows
+    os.kill(pid, signal.SIGSTOP)
+    resumed = threading.Timer(0.5, os.kill, (pid, signal.SIGCONT))
+    resumed.start()
+    t = time.monotonic()
+    _fly(vehicle, log, RING_ROWS + 100)
+    waited = time.monotonic() - t
+    resumed.join()
+    log.close()
+    assert waited >= 0.4
+    _, messages = read(tmp_path / "stalled.mcap")
+    times = [t for t, _ in messages[topics.TRUTH]]
+    assert len(times) == log.rows == before + RING_ROWS + 100
+    assert np.all(np.diff(times) == CONTROL_PERIOD_NS)
+
+
+def test_quadstack_processes_run_blas_single_threaded():
+    """Importing quadstack (before numpy) keeps OpenBLAS from starting worker threads, which spun on the
+    other core after every flight stack's set-up; nothing else starts a thread either."""
+    script = ("import os, quadstack; from quadstack.lockstep import LockstepVehicle; LockstepVehicle(1); "
+              "print(os.environ['OPENBLAS_NUM_THREADS'], len(os.listdir('/proc/self/task')))")
+    run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert run.stdout.split() == ["1", "1"]

@@ -5,8 +5,20 @@ import io
 
 import numpy as np
 import orjson
+import pytest
 
-from logs.json_batch import HOLE, Template, choice_field, list_field, nullable_rows_field, rows_field
+from logs.json_batch import (
+    HOLE,
+    WORD,
+    Field,
+    FieldTable,
+    Template,
+    choice_field,
+    elements,
+    list_field,
+    nullable_rows_field,
+    rows_field,
+)
 from logs.mcap_writer import McapWriter
 
 RNG = np.random.default_rng(7)
@@ -65,3 +77,39 @@ def test_framed_records_are_the_records_add_message_writes():
         writer.finish()
         files.append(out.getvalue())
     assert files[0] == files[1]
+
+
+def test_elements_and_their_runs_are_rows_fields_texts():
+    """One orjson call for a whole matrix: each element's text, and a run of columns' text, are what
+    rows_field gives for those columns (NaN as null, ints as ints)."""
+    a = RNG.normal(size=(50, 6)) * 10.0 ** RNG.integers(-12, 12, (50, 6))
+    a[[3, 17], 2] = np.nan
+    texts = elements(a)
+    data = texts.buffer
+    for c0, c1 in ((0, 0), (2, 2), (1, 4), (0, 5)):
+        expected = rows_field(a[:, c0:c1 + 1])
+        for i in range(len(a)):
+            assert data[texts.starts[c0, i]:texts.ends[c1, i]] == expected.buffer[expected.starts[i]:expected.ends[i]]
+    integers = RNG.integers(-10**12, 10**12, (9, 3))
+    ints = elements(integers)
+    assert [int(ints.buffer[ints.starts[1, i]:ints.ends[1, i]]) for i in range(9)] == integers[:, 1].tolist()
+
+
+def test_a_field_table_holds_each_buffer_once_and_frames_as_the_fields_do():
+    n = 40
+    shared = elements(RNG.normal(size=(n, 3)))
+    choice = choice_field([b'"p"', b'"qq"'], np.arange(n) % 2)
+    table = FieldTable()
+    first, other = table.add(shared), table.add(choice)
+    assert (first, other) == (0, 3)
+    again = table.add(Field(shared.buffer, shared.starts[2], shared.ends[2]))
+    buffer, starts, ends = table.arrays()
+    assert len(buffer) == len(shared.buffer) + len(choice.buffer) + WORD  # the shared buffer once, padded
+    template = Template({"x": HOLE, "k": HOLE, "z": HOLE})
+    times = np.arange(n)
+    records, _ = template.frame_table(buffer, starts[[0, other, again]], ends[[0, other, again]], 1, times)
+    fields = [Field(shared.buffer, shared.starts[0], shared.ends[0]), choice,
+              Field(shared.buffer, shared.starts[2], shared.ends[2])]
+    assert np.array_equal(records, template.frame(fields, 1, times)[0])
+    with pytest.raises(ValueError):  # unpadded: the word copies would read past it
+        template.frame_table(buffer[:-WORD], starts[[0, other, again]], ends[[0, other, again]], 1, times)
