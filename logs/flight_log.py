@@ -544,7 +544,8 @@ class FlightLogger:
         self._final: tuple[int, int] | None = None  # (rows, time_ns) once closed: the ring serves other logs then
         self._table: np.ndarray | None = None  # see _bind
         self._views: list[np.ndarray] = []
-        self._phase, self._phase_state = None, 0  # the navigator's last phase and its row state
+        self._nav = self._index = self._phase = None  # the navigator, item and phase of the last row ...
+        self._nav_state = (0, -1)  # ... and its row state and active tag
         self._status: tuple | None = None  # the last status recorded
         metadata = {"seed": str(seed), "software_version": software_version(), "vehicle_id": str(vehicle_id),
                     "parameter_file": "" if parameter_file is None else str(parameter_file),
@@ -588,12 +589,15 @@ class FlightLogger:
         nav = stack.navigator
         if nav is None:
             state, tag = stack.armed, -1
-        else:
-            phase, items, index = nav.phase, nav.items, nav.index
-            if phase is not self._phase:  # PHASES.index hashes no Enum (Python code) but costs a search
-                self._phase, self._phase_state = phase, 2 + PHASES.index(phase)
-            state, tag = self._phase_state, items[index].tag if index < len(items) else -1
-        pose, power = vehicle.pose, vehicle.power or _NO_POWER
+        elif nav is self._nav and nav.index == self._index and nav.phase is self._phase:
+            state, tag = self._nav_state
+        else:  # the navigator moved on: what the row says of it, found once (PHASES.index searches the phases)
+            self._nav, self._index, self._phase, items = nav, nav.index, nav.phase, nav.items
+            state, tag = self._nav_state = (2 + PHASES.index(nav.phase),
+                                            items[nav.index].tag if nav.index < len(items) else -1)
+        pose, power = vehicle.pose, vehicle.power
+        if power is None:
+            power = _NO_POWER
         while _publish_row_compiled(self._table_address, stack.last_rotor_speeds, vehicle.volts, vehicle.world.time_ns,
                                     state, tag, -1 if pose is None else pose.time_ns, vehicle.pose_external, power[0],
                                     power[1], power[2]) < 0:
