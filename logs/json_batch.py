@@ -3,14 +3,17 @@
 A `Template` is a message's JSON with holes; a `Field` holds one hole's text for every message: one buffer
 of bytes and each message's (start, end) in it. `frame` lays the messages out as MCAP Message records (opcode,
 length, channel id, sequence 0, log time = publish time, then the JSON) in one compiled pass over the bytes.
-The pentagon flight's 275,583 messages take 0.25 s to format and frame this way (0.07 s of it the compiled
-pass), against 0.40 s with `template % texts` and one writer call per message; the flight log makes about
-400,000 messages per second of a headless flight.
 
 Fields come from numpy arrays (`rows_field`: orjson formats the whole array once, each row's text is found
-between its separators), from a choice among a few constant texts (`choice_field`), or from a list of texts
-(`list_field`). Floats go out at float32 precision: the shortest text that reads back as the float32 value
-(about 7 significant digits, what PX4's ulog keeps), which halves the text to format and compress.
+between its separators; `elements`: the same for a whole matrix, each element's text found, so that any
+run of its columns is a field), from a choice among a few constant texts (`choice_field`), or from a list of
+texts (`list_field`). A `FieldTable` holds a batch's fields in one buffer, for `Template.frame_table`.
+Floats go out at float32 precision: the shortest text that reads back as the float32 value (about 7
+significant digits, what PX4's ulog keeps), which halves the text to format and compress.
+
+The pentagon flight's 275,575 per-step messages take 0.18 s of CPU to format and frame this way (0.03 s of
+it the framing pass), against 0.40 s with `template % texts` and one writer call per message; the flight
+log makes about 400,000 messages per second of a headless flight.
 """
 
 from typing import NamedTuple, Sequence
