@@ -34,7 +34,6 @@ import numpy as np
 import orjson
 from llvmlite import ir
 from numba import carray, njit, types
-from numba.core import cgutils
 from numba.extending import intrinsic
 
 from flightstack.estimation.estimator import Estimate
@@ -157,19 +156,6 @@ def _store_release(typingctx, address, value):
     return types.void(types.int64, types.int64), codegen
 
 
-@intrinsic
-def _prefetch_for_write(typingctx, address):
-    """Start fetching the cache line at address for writing (x86 PREFETCHW), without waiting for it."""
-    def codegen(context, builder, signature, args):
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        prefetch = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32]),
-                                                  "llvm.prefetch.p0")
-        builder.call(prefetch, [builder.inttoptr(args[0], i8p), ir.Constant(i32, 1), ir.Constant(i32, 3),
-                                ir.Constant(i32, 1)])  # write, keep in all levels, data
-        return context.get_dummy_value()
-    return types.void(types.int64), codegen
-
-
 _F8 = types.Array(types.float64, 1, "C", readonly=True)
 _ROW_BYTES = ROW_SIZE * 8
 
@@ -210,10 +196,6 @@ def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, po
         row[i + j] = tachometer[j]
         row[i + 4 + j] = volts[j]
     _store_release(ring + WRITTEN_AT, written + 1)
-    # the next row's lines, to be written one step (tens of us) from now: fetched meanwhile, not then
-    next_row = ring + ROWS_AT + ((written + 1) % RING_ROWS) * _ROW_BYTES
-    for line in range(0, _ROW_BYTES, 64):
-        _prefetch_for_write(next_row + line)
     return written + 1
 
 
