@@ -464,10 +464,10 @@ def _take_writer() -> _Writer:
     return _Writer()
 
 
-def start_writer() -> None:
-    """Start a writer process now, for the next log: a flight loop that opens its log later does not pay
-    for the fork."""
-    if not _idle_writers:
+def start_writers(count: int = 1) -> None:
+    """Have count writer processes waiting for logs (start the missing ones now): flight loops that open
+    their logs later do not pay for the fork."""
+    while len(_idle_writers) < count:
         _idle_writers.append(_Writer())
 
 
@@ -508,7 +508,7 @@ def _load_encoder_kernels() -> None:
 
 class FlightLogger:
     """Logs one flight of one vehicle to the MCAP file `path` (topics.py's contract), written by a writer
-    process of this one (`start_writer`). Parameters: all of `registry` at the start, then every change `step`
+    process of this one (`start_writers`). Parameters: all of `registry` at the start, then every change `step`
     sees."""
 
     def __init__(self, path: str | Path, seed: int, vehicle_id: int, parameter_file: str | Path | None,

@@ -11,7 +11,7 @@ from flightstack.commander import landed_state
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
-from logs.flight_log import FlightLogger, start_writer
+from logs.flight_log import FlightLogger, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
 
@@ -35,11 +35,11 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
                  record: bool = True, log: Path | None = None) -> PentagonFlight:
     """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`, and written to the
     MCAP flight log `log` when given. The wall time excludes numba's compilation (see
-    lockstep.compile_kernels) and the start of the log's writer process (flight_log.start_writer), and, with a
+    lockstep.compile_kernels) and the start of the log's writer process (flight_log.start_writers), and, with a
     log, runs until the file is complete."""
     compile_kernels()
     if log is not None:
-        start_writer()
+        start_writers()
     vehicle = LockstepVehicle(seed, registry)
     stack = vehicle.stack
     rec = FlightRecord()

@@ -27,7 +27,7 @@ from flightstack.commander import Commander
 from flightstack.mavlink.udp import UdpLink, parse_address
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
-from logs.flight_log import FlightLogger, log_level, start_writer
+from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
@@ -70,7 +70,6 @@ class SitlVehicle:
         self.log_dir = None if log_dir is None else Path(log_dir) / f"vehicle-{system_id}"
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
-            start_writer()  # now, not when arming: a fork then would stall the real-time loop at take-off
         self.flight_log: FlightLogger | None = None  # open from arming to disarming
         self._logged_mission: list | None = None
         registry = ParamRegistry()
@@ -169,6 +168,8 @@ class Sitl:
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
         says."""
         self.speed = speed
+        if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
+            start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
         targets = [parse_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
         self.vehicles = [SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets, log_dir)
                          for k, xy in enumerate(spawn_positions(vehicles))]
