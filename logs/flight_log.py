@@ -121,22 +121,22 @@ def gathered_views(vehicle) -> list[np.ndarray]:
 #: (rows the writer has encoded) at byte 64, a cache line apart so that the two processes' stores do not
 #: contend for one line; then RING_ROWS rows of ROW_SIZE float64. Row r lives in row slot r % RING_ROWS.
 WRITTEN_AT, CONSUMED_AT, ROWS_AT = 0, 64, 128
-RING_BYTES = ROWS_AT + RING_ROWS * ROW_SIZE * 8
+_ROW_BYTES = ROW_SIZE * 8
+RING_BYTES = ROWS_AT + RING_ROWS * _ROW_BYTES
 
 
-@intrinsic
-def _float64_pointer(typingctx, address):
-    """The int64 address as a float64 pointer, for carray (addresses of arrays the caller keeps alive)."""
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
-    return types.CPointer(types.float64)(types.int64), codegen
+def _pointer(element):
+    """An intrinsic: the int64 address as a pointer to element, for carray (addresses of memory the caller
+    keeps alive)."""
+    @intrinsic
+    def pointer(typingctx, address):
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(element)))
+        return types.CPointer(element)(types.int64), codegen
+    return pointer
 
 
-@intrinsic
-def _int64_pointer(typingctx, address):
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int64)))
-    return types.CPointer(types.int64)(types.int64), codegen
+_float64_pointer, _int64_pointer = _pointer(types.float64), _pointer(types.int64)
 
 
 @intrinsic
@@ -157,7 +157,6 @@ def _store_release(typingctx, address, value):
 
 
 _F8 = types.Array(types.float64, 1, "C", readonly=True)
-_ROW_BYTES = ROW_SIZE * 8
 
 
 @njit(types.int64(types.int64, _F8, _F8, *[types.int64] * 6, types.float64, types.float64), cache=True)
@@ -260,10 +259,7 @@ class Batch(NamedTuple):
 
 
 def _fields_batch(topic: str, log_times: np.ndarray, template: Template, fields: list[Field]) -> Batch:
-    table = FieldTable()
-    holes = [table.add(f) for f in fields]
-    buffer, starts, ends = table.arrays()
-    return Batch(topic, log_times, template, buffer, starts[holes], ends[holes])
+    return Batch(topic, log_times, template, *FieldTable.of(fields))
 
 
 def encode_rows(rows: np.ndarray) -> list[Batch]:

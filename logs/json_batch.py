@@ -53,10 +53,7 @@ class Template:
         """The messages' MCAP Message records laid end to end (uint8) and each record's offset in them."""
         if len(fields) != self.holes:
             raise ValueError(f"{len(fields)} fields for {self.holes} holes")
-        table = FieldTable()
-        rows = [table.add(f) for f in fields]
-        buffer, starts, ends = table.arrays()
-        return self.frame_table(buffer, starts[rows], ends[rows], channel_id, log_times)
+        return self.frame_table(*FieldTable.of(fields), channel_id, log_times)
 
     def frame_table(self, buffer: np.ndarray, starts: np.ndarray, ends: np.ndarray, channel_id: int,
                     log_times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -232,6 +229,14 @@ class FieldTable:
         self._ends.append(np.atleast_2d(texts.ends) + offset)
         row, self._rows = self._rows, self._rows + len(starts)
         return row
+
+    @classmethod
+    def of(cls, fields: Sequence[Field]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The arrays of a table of these fields, row k field k."""
+        table = cls()
+        for f in fields:
+            table.add(f)
+        return table.arrays()
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(buffer uint8, starts (rows, n), ends (rows, n))."""
