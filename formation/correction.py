@@ -47,12 +47,14 @@ class ChainBuilder:
     def route(self, start: int, goal: int, avoid: np.ndarray) -> list[int] | None:
         """GenCorrRoute(S, T, S_a, T_a, ds) with S_a and T_a the rows marked in avoid: the chain of rows, or None.
 
-        The chain must not repeat a row, and each of its points must be closer to T than the one before.
+        The chain must not repeat a row, and each of its real points (where a vehicle hands over) must be closer
+        to T than the one before (4.4.1); virtual points, which only bend a vehicle's path, are exempt.
         """
         chain = self._generate(start, goal, avoid.copy(), 0)
         if chain is None or len(set(chain)) != len(chain):
             return None
-        to_goal = np.linalg.norm(self.points[chain] - self.points[goal], axis=1)
+        real = [row for row in chain if not self.is_virtual[row]]
+        to_goal = np.linalg.norm(self.points[real] - self.points[goal], axis=1)
         if np.any(np.diff(to_goal) >= 0.0):
             return None
         return chain
@@ -68,19 +70,21 @@ class ChainBuilder:
                                                                              (avoid[s] and self.is_start[s]))
         if trapped > 1:
             return None
-        # Line 5, with (4.35): a virtual point nearer T than |ST| / sqrt(2) is ignored in this call.
+        # Line 5. Virtual points hold no vehicle: they count only where the segment comes within ds of a fixed
+        # point, as the detour around it; then (4.35) ignores those nearer T than |ST| / sqrt(2).
         candidates = avoid.copy()
         candidates[s] = candidates[t] = False
-        if np.any(self.is_virtual):
+        blocked = len(self.fixed) > 0 and float(np.min(_segment_distances(self.fixed, ps, pt))) < ds
+        if blocked:
             too_near = np.sum((self.points - pt) ** 2, axis=1) < 0.5 * float(np.sum((ps - pt) ** 2))
             candidates &= ~(self.is_virtual & too_near)
+        else:
+            candidates &= ~self.is_virtual
         rows = np.flatnonzero(candidates)
         dist = _segment_distances(self.points[rows], ps, pt)
         conflicting = dist < ds
         if not np.any(conflicting):
-            if len(self.fixed) and np.min(_segment_distances(self.fixed, ps, pt)) < ds:
-                return None
-            return [s, t]
+            return None if blocked else [s, t]
         # Line 9: the conflicting point nearest the segment; lines 10-12: a start there means EMPTY.
         nearest = rows[conflicting][int(np.argmin(dist[conflicting]))]
         if self.is_start[nearest]:

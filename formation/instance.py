@@ -132,28 +132,44 @@ def scattered_instance(vehicles: int, seed: int, ds: float = THESIS_DS, c: float
 
 def obstacle_instance(vehicles: int, malfunctioning: int, seed: int, ds: float = THESIS_DS,
                       c: float = PREMISE_C) -> Instance:
-    """The thesis's second example (4.6.2): K of N vehicles malfunction, the rest go to two planes above them.
+    """The thesis's second example (4.6.2): K of N vehicles malfunction, the others go to two planes above them.
 
-    Starts as in `scattered_instance`; the K malfunctioning vehicles are the K highest starts, so that the
-    others must get past them. The targets lie in two horizontal planes 0.8 m and 0.8 m + c ds above the
-    highest start (so that the malfunctioning vehicles can land below), spread over the starts' square.
+    The K malfunctioning vehicles hover in a row 1.5 m apart at the top of the starts' box (as in
+    `scattered_instance`), each with a working vehicle 0.8 m below it; the other starts are random below them.
+    The targets lie in two horizontal planes 1.7 m and 1.7 m + 1.05 c ds above the row, all where the first
+    malfunctioning vehicle shades them from the vehicle below it (within 0.9 ds of its straight route), so that
+    this vehicle cannot fly straight to any target: the plan must route it around (4.35).
     """
     rng = np.random.default_rng(seed)
     side = _box_side(vehicles, ds)
     height = max(2.0, side / 2)
+    top = 1.0 + height
+    row = np.array([[1.5 * (k - (malfunctioning - 1) / 2), 0.0, top] for k in range(malfunctioning)])
+    below = row - np.array([0.0, 0.0, 0.8])
     low = np.array([-side / 2, -side / 2, 1.0])
-    high = np.array([side / 2, side / 2, 1.0 + height])
-    starts = _spaced_points(rng, vehicles, low, high, c * ds)
-    broken = tuple(int(i) for i in np.argsort(-starts[:, 2])[:malfunctioning])
+    high = np.array([side / 2, side / 2, top - 0.8])
+    others = _spaced_points(rng, vehicles - 2 * malfunctioning, low, high, c * ds, keep_from=np.vstack([row, below]))
+    starts = np.vstack([row, below, others])
+    shade_from, shade = below[0], row[0]
     count = vehicles - malfunctioning
-    lower = high[2] + 0.8
-    upper = lower + 1.05 * c * ds
-    in_lower = count // 2
-    plane_low = _spaced_points(rng, in_lower, np.array([low[0], low[1], lower]),
-                               np.array([high[0], high[1], lower]), c * ds)
-    plane_high = _spaced_points(rng, count - in_lower, np.array([low[0], low[1], upper]),
-                                np.array([high[0], high[1], upper]), c * ds, keep_from=plane_low)
-    return Instance(starts=starts, targets=np.vstack([plane_low, plane_high]), ds=ds, malfunctioning=broken)
+    planes = (top + 1.7, top + 1.7 + 1.05 * c * ds)
+    targets = np.empty((0, 3))
+    for plane, wanted in zip(planes, (count // 2, count - count // 2)):
+        reach = 1.2 * (plane - shade_from[2]) * math.tan(math.asin(0.9 * ds / (shade[2] - shade_from[2])))
+        placed = np.empty((0, 3))
+        for _ in range(200000):
+            if len(placed) == wanted:
+                break
+            p = np.array([*(shade[:2] + rng.uniform(-reach, reach, 2)), plane])
+            direction = p - shade_from
+            along = np.clip((shade - shade_from) @ direction / (direction @ direction), 0.0, 1.0)
+            shaded = np.linalg.norm(shade_from + along * direction - shade) < 0.9 * ds
+            if shaded and (len(placed) == 0 or np.min(np.linalg.norm(placed - p, axis=1)) > c * ds):
+                placed = np.vstack([placed, p])
+        if len(placed) < wanted:
+            raise ValueError(f"could not place {wanted} shaded targets {c * ds} m apart at z = {plane} m")
+        targets = np.vstack([targets, placed])
+    return Instance(starts=starts, targets=targets, ds=ds, malfunctioning=tuple(range(malfunctioning)))
 
 
 def sphere_points(centre: np.ndarray, radius: float, spacing: float) -> np.ndarray:
