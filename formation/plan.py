@@ -97,6 +97,27 @@ class Plan:
                 row.append(np.array([end, *row[-1][1:]]))
         return [np.array(r) for r in rows]
 
+    @property
+    def squared_path_length(self) -> float:
+        """Sum over vehicles of the squared distance from start to final position (m^2), CAPT's objective."""
+        paths = self.paths()
+        return float(sum(np.sum((p[-1, 1:] - p[0, 1:]) ** 2) for p in paths))
+
+    def summary(self) -> dict:
+        """The plan's one JSON line: Table 4.4's rows, makespan, path length, the validator's minimum distance."""
+        report = self.validation
+        return {"planner": self.planner, "vehicles": len(self.instance.starts),
+                "malfunctioning": len(self.instance.malfunctioning), "ds_m": self.instance.ds,
+                "steps": [s.row() for s in self.steps], "step_count": len(self.steps),
+                "makespan_s": self.makespan, "path_length_m": self.path_length,
+                "squared_path_length_m2": self.squared_path_length,
+                "min_distance_m": None if report is None else report.min_distance_m,
+                "min_distance_pair": None if report is None else report.pair,
+                "max_speed_mps": None if report is None else report.max_speed_mps,
+                "all_reached": None if report is None else report.all_reached,
+                "safe": None if report is None else report.ok,
+                "planning_s": self.planning_s}
+
     def to_json(self) -> dict:
         """The plan itself: the instance, the assignment, the steps and every vehicle's path (t, x, y, z)."""
         return {"planner": self.planner, "instance": self.instance.to_json(),

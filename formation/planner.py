@@ -246,3 +246,11 @@ class ThesisPlanner:
 def plan_formation(instance: Instance, options: PlannerOptions = PlannerOptions()) -> Plan:
     """The thesis's plan for instance, validated; raises `PlanRefused` when none can be proven safe."""
     return ThesisPlanner(instance, options).plan()
+
+
+def warm_up() -> float:
+    """Load (or compile) every compiled kernel the planner uses, on a three-vehicle detour; returns seconds."""
+    started = time.perf_counter()
+    plan_formation(Instance(starts=[[0.0, 0.0, 1.0], [0.0, 0.0, 2.0], [1.5, 0.0, 1.0]],
+                            targets=[[0.0, 0.0, 3.0], [1.5, 0.0, 3.0]], malfunctioning=(1,)))
+    return time.perf_counter() - started

@@ -45,7 +45,25 @@ def _fly(args) -> int:
     return 0 if result["waypoints_reached"] == result["waypoints_total"] and result["landed"] else 1
 
 
+def _vehicle_counts(text: str) -> int | tuple[int, ...]:
+    """--vehicles: one count, or several separated by commas (bench formation)."""
+    counts = tuple(int(part) for part in text.split(","))
+    return counts[0] if len(counts) == 1 else counts
+
+
+def _formation_plan(args) -> int:
+    from quadstack.formation_plan import run
+
+    return run(args)
+
+
 def _bench(args) -> int:
+    if args.target == "formation":
+        from quadstack.bench_formation import bench_size
+
+        for vehicles in args.vehicles if isinstance(args.vehicles, tuple) else (args.vehicles or 25,):
+            print(json.dumps(bench_size(vehicles)), flush=True)
+        return 0
     if args.target == "gcs":
         from quadstack.bench_gcs import run as bench_gcs
 
@@ -262,8 +280,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
     bench.add_argument("target", choices=["sim", "mavlink", "gcs", "log", "replay", "positioning",
-                                          "positioning-service"])
-    bench.add_argument("--vehicles", type=int, default=0, help="vehicles (default: sim 1, mavlink 25, gcs 10)")
+                                          "positioning-service", "formation"])
+    bench.add_argument("--vehicles", type=_vehicle_counts, default=0,
+                       help="vehicles (default: sim 1, mavlink 25, gcs 10; formation: a list, e.g. 25,50,100)")
     bench.add_argument("--seconds", type=float, default=None,
                        help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60); "
                             "gcs: seconds of pose counting in the browser (default 10)")
@@ -344,6 +363,26 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--host", default="127.0.0.1")
     replay.add_argument("--port", type=int, default=8080)
     replay.set_defaults(run=_replay)
+
+    formation = sub.add_parser("formation", help="formation change planning (chapter 4.4-4.6)")
+    formation_sub = formation.add_subparsers(dest="action", required=True)
+    fplan = formation_sub.add_parser("plan", help="plan a formation change, validate it, print one JSON line")
+    source = fplan.add_mutually_exclusive_group(required=True)
+    source.add_argument("--vehicles", type=int, help="vehicles of a seeded instance (4.6.1; with --malfunctioning 4.6.2)")
+    source.add_argument("--instance", metavar="FILE", help="an instance file (JSON, see formation/instance.py)")
+    fplan.add_argument("--seed", type=int, default=0, help="seed of the instance (default 0)")
+    fplan.add_argument("--malfunctioning", type=int, default=0, help="malfunctioning vehicles (default 0)")
+    fplan.add_argument("--planner", choices=["thesis", "capt"], default="thesis")
+    fplan.add_argument("--json", metavar="FILE", help="write the plan (steps, every vehicle's (t, x, y, z) path)")
+    fplan.add_argument("--plot", metavar="DIR", help="write Figs. 4.14-4.19 as PNG files to DIR")
+    fplan.add_argument("--routes-per-start", type=int, default=5, help="preselected routes per start (default 5)")
+    fplan.add_argument("--node-budget", type=int, default=5000, help="clique search nodes per step (default 5000)")
+    fplan.add_argument("--clique-total", type=float, metavar="S", help="clique time limit after the first candidate")
+    fplan.add_argument("--clique-idle", type=float, metavar="S", help="clique time limit without a better candidate")
+    fplan.add_argument("--virtual-radius", type=float, default=2.0,
+                       help="virtual-target sphere radius around fixed points, in ds (default 2, as 4.6.2)")
+    fplan.add_argument("--no-virtual-targets", action="store_true", help="plan without virtual targets")
+    fplan.set_defaults(run=_formation_plan)
 
     positioning = sub.add_parser("positioning", help="the indoor positioning system (chapter 3)")
     positioning_sub = positioning.add_subparsers(dest="action", required=True)

@@ -1,0 +1,112 @@
+"""`quadstack bench formation`: the planner and CAPT on seeded instances of the thesis's first example.
+
+One JSON line per group size: medians over the seeds of the planning time (and of each phase's adjacency and
+clique times, as Table 4.4), the validator's worst minimum distance, whether every seed reached its targets,
+the step counts, and the same for CAPT; for 25 vehicles, the clique search against networkx's
+`max_weight_clique` on the first step's dual graphs (networkx is a test dependency; without it, None).
+"""
+
+import multiprocessing
+import statistics
+import time
+
+import numpy as np
+
+from formation.capt import plan_capt
+from formation.clique import bitset_from_dense, max_clique
+from formation.instance import scattered_instance
+from formation.planner import plan_formation, warm_up
+
+#: Seeds per group size.
+SEEDS = {25: range(10), 50: range(10), 100: range(5)}
+#: Graphs compared with networkx, and how long networkx may take on one (s).
+NETWORKX_SEEDS = range(3)
+NETWORKX_TIMEOUT_S = 300.0
+
+
+def _networkx_clique_size(adjacency: np.ndarray, queue) -> None:
+    import networkx as nx
+
+    graph = nx.from_numpy_array(adjacency.astype(np.uint8))
+    started = time.perf_counter()
+    clique, _ = nx.max_weight_clique(graph, weight=None)
+    queue.put((len(clique), time.perf_counter() - started))
+
+
+def _networkx_time(adjacency: np.ndarray) -> tuple[int | None, float]:
+    """networkx's clique size and time (s) on the graph; (None, timeout) when it does not finish in time."""
+    context = multiprocessing.get_context("fork")
+    queue = context.Queue()
+    worker = context.Process(target=_networkx_clique_size, args=(adjacency, queue))
+    worker.start()
+    worker.join(NETWORKX_TIMEOUT_S)
+    if worker.is_alive():
+        worker.kill()
+        worker.join()
+        return None, NETWORKX_TIMEOUT_S
+    return queue.get()
+
+
+def _clique_comparison() -> dict | None:
+    """The first step's dual graphs of N = 25: this search (unlimited) against networkx, same graphs."""
+    try:
+        import networkx  # noqa: F401
+    except ImportError:
+        return None
+    rows = []
+    for seed in NETWORKX_SEEDS:
+        step = plan_formation(scattered_instance(25, seed)).steps[0]
+        graph = step.graph
+        bits = bitset_from_dense(graph)
+        lengths = np.ones(len(graph))
+        best = []
+        for _ in range(3):
+            started = time.perf_counter()
+            ours = max_clique(bits, lengths)
+            best.append(time.perf_counter() - started)
+        size, nx_s = _networkx_time(graph)
+        rows.append({"seed": seed, "routes": len(graph), "ours_s": min(best), "ours_size": len(ours.vertices),
+                     "networkx_s": nx_s, "networkx_size": size, "networkx_finished": size is not None})
+    speedups = [r["networkx_s"] / r["ours_s"] for r in rows]
+    return {"median": statistics.median(speedups), "min": min(speedups),
+            "same_size": all(r["ours_size"] == r["networkx_size"] for r in rows if r["networkx_finished"]),
+            "graphs": rows}
+
+
+def _phase_times(plans, phase: str, field: str) -> float:
+    return statistics.median(sum(getattr(s, field) for s in p.steps if s.phase == phase) for p in plans)
+
+
+def bench_size(vehicles: int) -> dict:
+    """The line for one group size."""
+    seeds = SEEDS.get(vehicles, range(5))
+    instances = [scattered_instance(vehicles, seed) for seed in seeds]
+    warm_up()
+    plans = [plan_formation(inst) for inst in instances]
+    capts = [plan_capt(inst) for inst in instances]
+    phases = {phase: {"adjacency_s": _phase_times(plans, phase, "adjacency_s"),
+                      "clique_s": _phase_times(plans, phase, "clique_s"),
+                      "seeds_with_phase": sum(any(s.phase == phase for s in p.steps) for p in plans)}
+              for phase in ("direct", "correction", "trapped")}
+    return {
+        "vehicles": vehicles, "ds_m": instances[0].ds, "seeds": len(plans),
+        "planning_s": statistics.median(p.planning_s for p in plans),
+        "planning_max_s": max(p.planning_s for p in plans),
+        "first_step_s": statistics.median(p.steps[0].adjacency_s + p.steps[0].clique_s for p in plans),
+        "phases": phases,
+        "min_distance_m": min(p.validation.min_distance_m for p in plans),
+        "all_reached": all(p.validation.all_reached for p in plans),
+        "safe": all(p.validation.ok for p in plans),
+        "steps": [len(p.steps) for p in plans],
+        "first_clique": [p.steps[0].clique_size for p in plans],
+        "makespan_s": statistics.median(p.makespan for p in plans),
+        "path_length_m": statistics.median(p.path_length for p in plans),
+        "clique_speedup_vs_networkx": _clique_comparison() if vehicles == 25 else None,
+        "capt": {"planning_s": statistics.median(c.planning_s for c in capts),
+                 "min_distance_m": min(c.validation.min_distance_m for c in capts),
+                 "all_reached": all(c.validation.all_reached for c in capts),
+                 "safe": all(c.validation.ok for c in capts),
+                 "steps": [len(c.steps) for c in capts],
+                 "makespan_s": statistics.median(c.makespan for c in capts),
+                 "path_length_m": statistics.median(c.path_length for c in capts)},
+    }
