@@ -47,6 +47,8 @@ class Step:
     clique_nodes: int
     clique_limited: bool
     graph: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0), dtype=bool))
+    lengths: np.ndarray = field(repr=False, default_factory=lambda: np.zeros(0))  # each candidate's length (m)
+    groups: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0), dtype=np.int64))  # start, target
 
     @property
     def clique_size(self) -> int:

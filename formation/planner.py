@@ -127,9 +127,8 @@ class ThesisPlanner:
 
     def _search(self, adjacency: np.ndarray, lengths: np.ndarray, groups: np.ndarray, budget: int):
         started = time.perf_counter()
-        labels = np.array([np.unique(g, return_inverse=True)[1] for g in groups]).reshape(len(groups), -1)
-        result = max_clique(bitset_from_dense(adjacency), lengths, labels, budget, self.options.clique_total_s,
-                            self.options.clique_idle_s)
+        result = max_clique(bitset_from_dense(adjacency), lengths, route_labels(groups), budget,
+                            self.options.clique_total_s, self.options.clique_idle_s)
         return result, time.perf_counter() - started
 
     def _direct_step(self, phase: str) -> bool:
@@ -168,7 +167,7 @@ class ThesisPlanner:
         chosen = result.vertices
         motions = [Motion(int(start_id[r]), np.array([0.0, 1.0]), np.vstack([p0[r], p1[r]])) for r in chosen]
         self._record(phase, motions, [np.vstack([p0[r], p1[r]]) for r in chosen], len(start_id), adjacency_s,
-                     clique_s, result, adjacency)
+                     clique_s, result, adjacency, lengths, np.vstack([start_id, target_id]))
         for r in chosen:
             state.move(int(start_id[r]), int(target_id[r]))
         return True
@@ -220,27 +219,32 @@ class ThesisPlanner:
                                      np.array([k for k, _ in motions]), excluded, ds)
         lengths = np.array([sum(m.length for m in r.motions) for r in routes])
         adjacency_s = time.perf_counter() - started
-        starts_of = np.array([r.real_rows[0] for r in routes])
-        goals_of = np.array([r.real_rows[-1] for r in routes])
-        result, clique_s = self._search(adjacency, lengths, np.vstack([starts_of, goals_of]), self.options.node_budget)
+        groups = np.array([[r.real_rows[0] for r in routes], [r.real_rows[-1] for r in routes]])
+        result, clique_s = self._search(adjacency, lengths, groups, self.options.node_budget)
         chosen = [routes[k] for k in result.vertices]
         self._record("correction", [m for r in chosen for m in r.motions], [r.chain for r in chosen], count,
-                     adjacency_s, clique_s, result, adjacency)
+                     adjacency_s, clique_s, result, adjacency, lengths, groups)
         for route in chosen:
             for row, nxt in zip(route.real_rows[:-1], route.real_rows[1:]):
                 state.move(int(occupant[row]), int(target_at[nxt]))
         return True
 
     def _record(self, phase: str, motions: list[Motion], routes: list[np.ndarray], candidates: int,
-                adjacency_s: float, clique_s: float, result, adjacency: np.ndarray) -> None:
+                adjacency_s: float, clique_s: float, result, adjacency: np.ndarray, lengths: np.ndarray,
+                groups: np.ndarray) -> None:
         v_max = self.instance.v_max
         duration = max(m.length / (m.moving_fraction * v_max) for m in motions)
         index = 1 + sum(1 for s in self.steps if s.phase == phase)
         if self.steps:
             self.clock += self.options.settle_s
         self.steps.append(Step(phase, index, self.clock, duration, motions, routes, candidates, adjacency_s,
-                               clique_s, result.nodes, result.limited, adjacency))
+                               clique_s, result.nodes, result.limited, adjacency, lengths, groups))
         self.clock += duration
+
+
+def route_labels(groups: np.ndarray) -> np.ndarray:
+    """Each row of groups (e.g. every route's start and target) relabelled 0..k-1 for the clique search."""
+    return np.array([np.unique(g, return_inverse=True)[1] for g in groups]).reshape(len(groups), -1)
 
 
 def plan_formation(instance: Instance, options: PlannerOptions = PlannerOptions()) -> Plan:

@@ -6,6 +6,7 @@ the step counts, and the same for CAPT; for 25 vehicles, the clique search again
 `max_weight_clique` on the first step's dual graphs (networkx is a test dependency; without it, None).
 """
 
+import math
 import multiprocessing
 import statistics
 import time
@@ -15,7 +16,7 @@ import numpy as np
 from formation.capt import plan_capt
 from formation.clique import bitset_from_dense, max_clique
 from formation.instance import scattered_instance
-from formation.planner import plan_formation, warm_up
+from formation.planner import plan_formation, route_labels, warm_up
 
 #: Seeds per group size.
 SEEDS = {25: range(10), 50: range(10), 100: range(5)}
@@ -48,7 +49,8 @@ def _networkx_time(adjacency: np.ndarray) -> tuple[int | None, float]:
 
 
 def _clique_comparison() -> dict | None:
-    """The first step's dual graphs of N = 25: this search (unlimited) against networkx, same graphs."""
+    """The first step's dual graphs of N = 25, no limits: networkx against this search as the planner runs it
+    (route lengths, one route per start and per target as a bound) and as plain MaxCliqueDyn (no groups)."""
     try:
         import networkx  # noqa: F401
     except ImportError:
@@ -56,20 +58,26 @@ def _clique_comparison() -> dict | None:
     rows = []
     for seed in NETWORKX_SEEDS:
         step = plan_formation(scattered_instance(25, seed)).steps[0]
-        graph = step.graph
-        bits = bitset_from_dense(graph)
-        lengths = np.ones(len(graph))
-        best = []
-        for _ in range(3):
-            started = time.perf_counter()
-            ours = max_clique(bits, lengths)
-            best.append(time.perf_counter() - started)
-        size, nx_s = _networkx_time(graph)
-        rows.append({"seed": seed, "routes": len(graph), "ours_s": min(best), "ours_size": len(ours.vertices),
+        bits = bitset_from_dense(step.graph)
+        times = {}
+        for name, lengths, groups in (("planner", step.lengths, route_labels(step.groups)),
+                                      ("plain", np.ones(len(step.graph)), None)):
+            best = math.inf
+            for _ in range(3):
+                started = time.perf_counter()
+                found = max_clique(bits, lengths, groups)
+                best = min(best, time.perf_counter() - started)
+            times[name] = (best, len(found.vertices), found.nodes)
+        size, nx_s = _networkx_time(step.graph)
+        rows.append({"seed": seed, "routes": len(step.graph), "planner_s": times["planner"][0],
+                     "planner_size": times["planner"][1], "planner_nodes": times["planner"][2],
+                     "plain_s": times["plain"][0], "plain_size": times["plain"][1], "plain_nodes": times["plain"][2],
                      "networkx_s": nx_s, "networkx_size": size, "networkx_finished": size is not None})
-    speedups = [r["networkx_s"] / r["ours_s"] for r in rows]
-    return {"median": statistics.median(speedups), "min": min(speedups),
-            "same_size": all(r["ours_size"] == r["networkx_size"] for r in rows if r["networkx_finished"]),
+    finished = [r for r in rows if r["networkx_finished"]]
+    return {"median": statistics.median(r["networkx_s"] / r["planner_s"] for r in rows),
+            "min": min(r["networkx_s"] / r["planner_s"] for r in rows),
+            "plain_median": statistics.median(r["networkx_s"] / r["plain_s"] for r in rows),
+            "same_size": all(r["planner_size"] == r["plain_size"] == r["networkx_size"] for r in finished),
             "graphs": rows}
 
 
