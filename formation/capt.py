@@ -31,5 +31,7 @@ def plan_capt(instance: Instance) -> Plan:
     elapsed = time.perf_counter() - started
     step = Step("capt", 1, 0.0, duration, motions, [m.points for m in motions], len(motions), 0.0, elapsed, 0, False)
     plan = Plan(instance, [step], assignment, "capt", planning_s=elapsed)
+    checked = time.perf_counter()
     plan.validation = validate(instance, plan.paths(), assignment)
+    plan.validation_s = time.perf_counter() - checked
     return plan

@@ -70,8 +70,9 @@ class Plan:
     steps: list[Step]
     assignment: np.ndarray
     planner: str
-    planning_s: float = 0.0
+    planning_s: float = 0.0         # the phases, validation excluded
     validation: object = None       # the validator's report (`formation.validate.Report`)
+    validation_s: float = 0.0
 
     @property
     def makespan(self) -> float:
@@ -118,7 +119,7 @@ class Plan:
                 "max_speed_mps": None if report is None else report.max_speed_mps,
                 "all_reached": None if report is None else report.all_reached,
                 "safe": None if report is None else report.ok,
-                "planning_s": self.planning_s}
+                "planning_s": self.planning_s, "validation_s": self.validation_s}
 
     def to_json(self) -> dict:
         """The plan itself: the instance, the assignment, the steps and every vehicle's path (t, x, y, z)."""

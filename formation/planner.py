@@ -106,8 +106,10 @@ class ThesisPlanner:
                                   "targets (Theorem 4.4.2 needs the premise (4.10))")
         plan = Plan(self.instance, self.steps, self.state.target_of.copy(), "thesis",
                     planning_s=time.perf_counter() - started)
+        checked = time.perf_counter()
         report = validate(self.instance, plan.paths(), plan.assignment)
         plan.validation = report
+        plan.validation_s = time.perf_counter() - checked
         if not report.ok:
             raise PlanRefused(f"validator: {report.reason}", report.pair)
         return plan

@@ -100,6 +100,8 @@ def bench_size(vehicles: int) -> dict:
         "vehicles": vehicles, "ds_m": instances[0].ds, "seeds": len(plans),
         "planning_s": statistics.median(p.planning_s for p in plans),
         "planning_max_s": max(p.planning_s for p in plans),
+        "validation_s": statistics.median(p.validation_s for p in plans),
+        "clique_limited_steps": sum(s.clique_limited for p in plans for s in p.steps),
         "first_step_s": statistics.median(p.steps[0].adjacency_s + p.steps[0].clique_s for p in plans),
         "phases": phases,
         "min_distance_m": min(p.validation.min_distance_m for p in plans),
