@@ -131,7 +131,8 @@ def schedule_route(chain: list[int], builder: ChainBuilder, occupant: np.ndarray
     occupant[row] is the vehicle at a START or TARGET row. standing (m) are the positions of every vehicle and
     fixed point that might stand still during the step, standing_vehicle their vehicles (-1 for fixed points):
     every motion keeps ds from those not in this route. The chain vehicles' motions must keep ds from each
-    other; the start vehicle's delay is the least of BETA_GRID that keeps it ds from all of them. None if none.
+    other; the start vehicle's delay is the least that keeps it ds from all of them: `one_step_fraction`'s when
+    the first two legs are straight, else the least of BETA_GRID. None if none.
     """
     ds = builder.ds
     real = [k for k, row in enumerate(chain) if builder.kinds[row] != VIRTUAL]
@@ -152,7 +153,14 @@ def schedule_route(chain: list[int], builder: ChainBuilder, occupant: np.ndarray
     first_points = points[a:b + 1]
     if any(point_path_distance(p, first_points) < ds for p in standing[others]):
         return None
-    for beta in BETA_GRID if chain_motions else BETA_GRID[:1]:
+    delays = list(BETA_GRID) if chain_motions else [0.0]
+    if chain_motions and len(first_points) == 2 and len(chain_motions[0].points) == 2:
+        # Both legs straight: (4.25)-(4.29)'s least delay for the first two vehicles goes first.
+        least = one_step_fraction(first_points[0], first_points[1], chain_motions[0].points[1], ds)
+        if least is None:
+            return None
+        delays = [least] + [d for d in delays if d > least]
+    for beta in delays:
         first = _arc_motion(movers[0], first_points, float(beta))
         if all(_motions_apart(first, m, ds) for m in chain_motions):
             return CorrectionRoute(points, tuple(chain[k] for k in real), [first, *chain_motions], float(beta))
