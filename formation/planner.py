@@ -121,11 +121,15 @@ class ThesisPlanner:
         d = np.linalg.norm(self.instance.targets[targets][:, None, :] - self.state.position[starts][None], axis=2)
         return np.min(d, axis=1) <= self.excluding_distance
 
-    def _ranked(self, start_pos: np.ndarray, targets: np.ndarray, all_of_them: bool) -> np.ndarray:
-        """The preselected targets for one start, shortest first (4.4.4)."""
-        lengths = np.linalg.norm(self.instance.targets[targets] - start_pos, axis=1)
-        order = targets[np.argsort(lengths, kind="stable")]
-        return order if all_of_them else order[spread_ranks(len(order), self.options.routes_per_start)]
+    def _preselect(self, starts: np.ndarray, targets: np.ndarray, allowed: np.ndarray, all_of_them: bool
+                   ) -> list[np.ndarray]:
+        """Per start (vehicle), its preselected targets among the allowed ones, shortest first (4.4.4)."""
+        lengths = np.linalg.norm(self.instance.targets[targets][None] - self.state.position[starts][:, None], axis=2)
+        order = np.argsort(np.where(allowed, lengths, np.inf), axis=1, kind="stable")
+        counts = allowed.sum(axis=1)
+        keep = self.options.routes_per_start
+        return [targets[order[i, :counts[i]]] if all_of_them else targets[order[i, spread_ranks(counts[i], keep)]]
+                for i in range(len(starts))]
 
     def _search(self, adjacency: np.ndarray, lengths: np.ndarray, groups: np.ndarray, budget: int):
         started = time.perf_counter()
@@ -150,16 +154,11 @@ class ThesisPlanner:
         if len(empty) == 0:
             return False
         feasible = feasible_routes(state.position[waiting], inst.targets[empty], obstacles, own.astype(np.int64), ds)
-        start_id, target_id = [], []
-        for i, vehicle in enumerate(waiting):
-            allowed = empty[feasible[i]]
-            if len(allowed):
-                chosen = self._ranked(state.position[vehicle], allowed, trapped)
-                start_id.extend([vehicle] * len(chosen))
-                target_id.extend(chosen.tolist())
-        if not start_id:
+        chosen = self._preselect(waiting, empty, feasible, trapped)
+        if not any(len(c) for c in chosen):
             return False
-        start_id, target_id = np.array(start_id), np.array(target_id)
+        start_id = np.repeat(waiting, [len(c) for c in chosen])
+        target_id = np.concatenate(chosen)
         p0, p1 = state.position[start_id], inst.targets[target_id]
         lengths = np.linalg.norm(p1 - p0, axis=1)
         adjacency = direct_adjacency(p0, p1, start_id, target_id, ds, self.options.synchronised)
@@ -196,8 +195,9 @@ class ThesisPlanner:
         avoid = (kinds == START) | (kinds == TARGET) | (kinds == VIRTUAL)
         goal_row = {int(t): len(points) - len(empty) + k for k, t in enumerate(empty)}
         routes = []
-        for row, vehicle in enumerate(waiting):
-            for target in self._ranked(state.position[vehicle], empty, False):
+        preselected = self._preselect(waiting, empty, np.ones((len(waiting), len(empty)), dtype=bool), False)
+        for row, targets in enumerate(preselected):
+            for target in targets:
                 mask = avoid.copy()
                 mask[row] = False
                 chain = builder.route(row, goal_row[int(target)], mask)
