@@ -25,6 +25,9 @@ Readings record (kind 1, 12 bytes): one marker the unit tracks in this frame
 | 6      | 4    | f32  | v, window centre, px: row, downwards                          |
 | 10     | 2    | u16  | window area, px^2, >= 1                                       |
 
+A frame reports each marker at most once. Window centres (u, v) of both kinds lie on the 320 x 240 panel:
+0 <= u <= 320, 0 <= v <= 240.
+
 Predicted window record (kind 2, 10 bytes): where the central unit expects a marker the unit does not report
 (back-projection of the reconstructed pose, 3.5.1); the unit applies it at its next frame. The central unit
 answers every readings frame with one kind 2 frame, n = 0 when it predicts nothing.
@@ -41,6 +44,8 @@ A datagram is at most 18 + 255 x 12 = 3078 bytes. UDP's checksum stands in for t
 import math
 import struct
 from typing import NamedTuple
+
+from positioning.camera import IMAGE_SIZE_PX
 
 MAGIC = b"QU"
 VERSION = 1
@@ -113,7 +118,7 @@ def encode(msg: ReadingsFrame | WindowsFrame) -> bytes:
 
 def decode(data: bytes) -> ReadingsFrame | WindowsFrame:
     """The frame in a datagram; WireError if it is short, long, of another format or version, or holds a
-    non-finite pixel coordinate or an empty window."""
+    window centre off the panel (or not finite), an empty window or a marker twice."""
     if len(data) < HEADER.size:
         raise WireError(f"{len(data)} bytes: shorter than the {HEADER.size}-byte header")
     magic, version, kind, unit_id, n, frame, time_ns = HEADER.unpack_from(data)
@@ -129,6 +134,12 @@ def decode(data: bytes) -> ReadingsFrame | WindowsFrame:
     rows = list(record.iter_unpack(memoryview(data)[HEADER.size:])) if n else []
     if not all(math.isfinite(row[1]) and math.isfinite(row[2]) for row in rows):
         raise WireError("a window centre is not finite")
+    width, height = IMAGE_SIZE_PX  # the panel's columns x rows
+    off = next((row for row in rows if not (0.0 <= row[1] <= width and 0.0 <= row[2] <= height)), None)
+    if off is not None:
+        raise WireError(f"window centre ({off[1]:g}, {off[2]:g}) px is off the {width:g} x {height:g} panel")
+    if len({row[0] for row in rows}) < n:
+        raise WireError("a marker id appears twice in one frame")
     if kind == KIND_READINGS:
         if any(row[3] < 1 for row in rows):
             raise WireError("a window's area is 0")

@@ -5,6 +5,11 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
   clock. Frames are grouped by their time_ns; an instant is solved as soon as every unit's frame for it is in,
   or `deadline_ns` (caller's clock) after its first frame arrived, or when a later instant is complete.
   Frames of an instant already solved are late and dropped.
+- Implausible times. A frame stamped beyond int64 ns, more than MAX_AHEAD_NS (plus MAX_CLOCK_RATE x the
+  caller's time since) ahead of the newest frame taken, or more than MAX_BEHIND_NS behind it, is counted and
+  dropped: one bad time_ns cannot make every later frame late. A frame it would drop (implausible or late)
+  when no frame has been taken for RESYNC_NS of the caller's clock means the units' clock restarted: the
+  service forgets its instants and takes that frame as the new time base (a `resync`).
 - Vehicles. A marker's PWM frequency names its vehicle and its place in the vehicle's layout (`vehicles`:
   system id -> the frequencies in layout order). Each vehicle with three markers seen by two units or more
   gets its pose from positioning.pose.estimate_pose (method "penalty" by default, Table 3.3's faster one).
@@ -15,6 +20,11 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
   residuals' sum of squares over its 2k - 6 degrees of freedom, averaged per vehicle over the last frames
   (exponentially, VARIANCE_SMOOTHING). The rotation part is mapped to roll, pitch, yaw of (2.1) by
   R_r^-1 R^T. It does not hold the calibration's own error, which is the same in every frame.
+- Inconsistent readings. A pose whose own factor exceeds MAX_VARIANCE_FACTOR, or OUTLIER_RATIO times the
+  vehicle's average (readings no rigid pose of the layout explains, e.g. absurd pixels), is counted
+  `inconsistent` and neither sent nor averaged in; so is one that is not finite. After OUTLIER_RESET of them
+  in a row the average is forgotten, and a factor OUTLIER_RATIO below the average replaces it, so that a
+  changed noise level is taken up again.
 - Predicted windows. For every located vehicle, each marker (the layout placed at the pose) that a unit did
   not report but whose back-projection (3.5.1) falls on that unit's panel goes back to the unit as a
   predicted window for its next frame: a unit that lost a marker locks it again at once. Every frame is
@@ -24,6 +34,7 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 Frames: K_E z up, m; bodies FLU; quaternions (w, x, y, z) body -> K_E; angles rad.
 """
 
+import math
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -37,6 +48,14 @@ from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, Wind
 
 DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
 VARIANCE_SMOOTHING = 1.0 / 25.0  # weight of a new frame in the variance factor: about 0.5 s at 50 Hz
+MAX_VARIANCE_FACTOR = 1.0  # px^2 per px^2 of area: 400x the simulated units' worst, a quarter-window error 4x over
+OUTLIER_RATIO = 50.0  # a frame's factor this far from the average (chi-square, 6+ degrees of freedom: p < 1e-6)
+OUTLIER_RESET = 25  # inconsistent poses of a vehicle in a row (0.5 s at 50 Hz) that make it forget its average
+MAX_TIME_NS = 2**63 - 1  # the newest plausible instant: int64 ns (292 years of clock)
+MAX_AHEAD_NS = 200_000_000  # units' clock: ten 50 Hz frames ahead of the newest frame taken ...
+MAX_CLOCK_RATE = 100.0  # ... plus this many times the caller's time since (a SITL faster than real time)
+MAX_BEHIND_NS = 1_000_000_000  # units' clock: further behind the newest frame taken than this is implausible
+RESYNC_NS = 1_000_000_000  # caller's clock: no frame taken for this long, the next one sets a new time base
 
 
 class PoseEstimate(NamedTuple):
@@ -140,11 +159,15 @@ class PositioningService:
         self._frequencies = {sid: tuple(vehicles[sid]) for sid in self.system_ids}
         self._pending: dict[int, _Instant] = {}
         self._solved_ns = -1  # newest instant solved
+        self._newest: tuple[int, int] | None = None  # (time_ns, receive_ns) of the newest frame taken
+        self._taken_ns: int | None = None  # caller's clock: the last frame taken
         self.variance: dict[int, float] = {}  # per vehicle: s^2, the variance factor
+        self._outliers: dict[int, int] = {}  # per vehicle: inconsistent poses in a row
         self.seen: dict[int, int] = {sid: 0 for sid in self.system_ids}  # the last instant's bitmask per vehicle
         self.windows: list[WindowsFrame] = []  # predicted windows to send; the caller empties it
-        self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "instants",
-                                    "partial_instants", "poses", "unresolved"), 0)
+        self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "bad_times",
+                                    "resyncs", "instants", "partial_instants", "poses", "unresolved",
+                                    "inconsistent"), 0)
 
     def warm_up(self) -> None:
         """Pay the first-use costs (numba's loading, the layout's marker subsets) before serving: a throwaway
@@ -166,15 +189,41 @@ class PositioningService:
         if not 0 <= frame.unit_id < self.units:
             self.stats["unknown_units"] += 1
             return
+        refused = not self._plausible(frame.time_ns, receive_ns) or frame.time_ns <= self._solved_ns
+        if refused and self._taken_ns is not None and receive_ns - self._taken_ns > RESYNC_NS:
+            self._restart_clock()
+        if not self._plausible(frame.time_ns, receive_ns):
+            self.stats["bad_times"] += 1
+            return
         if frame.time_ns <= self._solved_ns:  # answered all the same: the unit waits for it in lockstep
             self.stats["late_frames"] += 1
             self.windows.append(WindowsFrame(frame.unit_id, frame.frame, frame.time_ns, ()))
             return
+        self._taken_ns = receive_ns
+        if self._newest is None or frame.time_ns > self._newest[0]:
+            self._newest = (frame.time_ns, receive_ns)
         instant = self._pending.get(frame.time_ns)
         if instant is None:
             instant = self._pending[frame.time_ns] = _Instant(receive_ns)
         instant.frames[frame.unit_id] = frame
         instant.last_ns = receive_ns
+
+    def _plausible(self, time_ns: int, receive_ns: int) -> bool:
+        """Whether a frame's instant (units' clock) fits the newest frame taken, received at receive_ns."""
+        if not 0 <= time_ns <= MAX_TIME_NS:
+            return False
+        if self._newest is None:
+            return True
+        newest_ns, newest_receive_ns = self._newest
+        ahead_ns = MAX_AHEAD_NS + MAX_CLOCK_RATE * max(receive_ns - newest_receive_ns, 0)
+        return newest_ns - MAX_BEHIND_NS <= time_ns <= newest_ns + ahead_ns
+
+    def _restart_clock(self) -> None:
+        """Forget the units' time base: the pending instants, the newest solved and taken."""
+        self.stats["resyncs"] += 1
+        self._pending.clear()
+        self._solved_ns = -1
+        self._newest = self._taken_ns = None
 
     def next_deadline_ns(self) -> int | None:
         """When the oldest incomplete instant falls due (caller's clock), None if nothing is pending."""
@@ -221,11 +270,15 @@ class PositioningService:
             self.seen[sid] = int(seen_bits[seen].sum())
             if not seen.any():
                 continue
-            pose = estimate_pose(self.rig, uv[k], area[k], self.layout, self.method)
-            if pose is None:
-                self.stats["unresolved"] += 1
+            try:
+                pose = estimate_pose(self.rig, uv[k], area[k], self.layout, self.method)
+                estimate = None if pose is None else self._estimate(sid, time_ns, pose.position, pose.quaternion,
+                                                                    uv[k], area[k], instant.last_ns)
+            except (np.linalg.LinAlgError, ZeroDivisionError):  # readings no rigid pose explains
+                estimate = None
+            if estimate is None:
+                self.stats["unresolved"] += 1  # inconsistent ones included
                 continue
-            estimate = self._estimate(sid, time_ns, pose.position, pose.quaternion, uv[k], area[k], instant.last_ns)
             self.stats["poses"] += 1
             out.append(estimate)
             if on_pose is not None:
@@ -239,15 +292,30 @@ class PositioningService:
             self.windows.append(WindowsFrame(s, frame.frame, time_ns, tuple(windows.get(s, ()))))
         return out
 
-    def _estimate(self, sid: int, time_ns: int, position, quaternion, uv, area, ready_ns: int) -> PoseEstimate:
+    def _estimate(self, sid: int, time_ns: int, position, quaternion, uv, area, ready_ns: int) -> PoseEstimate | None:
+        """The pose with its covariance; None (the variance factor untouched) if any of it is not finite."""
+        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
+            return None
         rotation = rotation_matrix(quaternion)
         normal, residual, dof = pose_covariance(self.rig, uv, area, self.layout, position, rotation)
         s2 = residual / dof
-        if sid in self.variance:
-            s2 = self.variance[sid] + VARIANCE_SMOOTHING * (s2 - self.variance[sid])
-        self.variance[sid] = s2
+        average = self.variance.get(sid)
+        if not s2 <= min(MAX_VARIANCE_FACTOR, math.inf if average is None else OUTLIER_RATIO * average):  # NaN too
+            self.stats["inconsistent"] += 1
+            self._outliers[sid] = self._outliers.get(sid, 0) + 1
+            if self._outliers[sid] >= OUTLIER_RESET:
+                self.variance.pop(sid, None)
+            return None
+        if average is not None and s2 * OUTLIER_RATIO >= average:
+            s2 = average + VARIANCE_SMOOTHING * (s2 - average)
+        if not np.all(np.isfinite(normal)):
+            return None
         attitude = euler_from_quat(quaternion)
         covariance = euler_covariance(normal, s2, attitude, rotation)
+        if not np.all(np.isfinite(covariance)):
+            return None
+        self.variance[sid] = s2
+        self._outliers[sid] = 0
         return PoseEstimate(sid, time_ns, position, quaternion, attitude, covariance, self.seen[sid], ready_ns)
 
 

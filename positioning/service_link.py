@@ -13,8 +13,11 @@ and the service's MAVLink edge (frames.ned converts K_E to NED here only).
   readings time over the last second) and POS_LAT_MS (the worst vehicle's median latency, ms, from the arrival
   of an instant's last frame to its pose leaving), and per vehicle K HZ_K and LAT_MS_K; at 10 Hz
   NAMED_VALUE_INT SEEN_K, bit 4 s + m set when unit s reported vehicle K's marker m at the last instant
-  (int32: units 0..7).
+  (int32: units 0..7); at 1 Hz NAMED_VALUE_INT of the frames rejected since the start: REJ_WIRE (malformed
+  datagrams, positioning/readings_wire.py), REJ_TIME (implausible instants), REJ_UNIT (unknown unit ids) and
+  LATE (frames of an instant already solved).
   time_boot_ms is the service's uptime.
+- Console: a line, at most once a second, whenever frames were rejected since the last one (`console`).
 """
 
 import errno
@@ -23,6 +26,7 @@ import math
 import select
 import socket
 import time
+from typing import Callable
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
@@ -68,11 +72,12 @@ def receive_datagrams(sock: socket.socket):
 
 class ServiceLink:
     """The service's loop: frames from the units on `listen`, poses to `vehicles` (system id -> address),
-    answers to the units, health to `gcs`; clock: ns, monotonic."""
+    answers to the units, health to `gcs`, rejected frames to `console` (one line); clock: ns, monotonic."""
 
     def __init__(self, core: PositioningService, listen: tuple[str, int], vehicles: dict[int, tuple[str, int]],
-                 gcs: list[tuple[str, int]], clock=time.monotonic_ns):
+                 gcs: list[tuple[str, int]], clock=time.monotonic_ns, console: Callable[[str], None] | None = None):
         self.core, self.vehicles, self.gcs, self.clock = core, dict(vehicles), list(gcs), clock
+        self.console = console
         self.units_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.units_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.units_sock.bind(listen)
@@ -85,6 +90,8 @@ class ServiceLink:
         self.health = Health(core.system_ids)
         self.unit_addresses: dict[int, tuple] = {}
         self.bad_datagrams = 0
+        self.last_wire_error = ""  # why the last malformed datagram was refused
+        self._rejected_told: dict[str, int] = {}
         self.poses_sent = 0
         self.running = False
         self._start_ns = clock()
@@ -118,11 +125,11 @@ class ServiceLink:
             now = self.clock()
             try:
                 frame = decode(data)
-            except WireError:
+                if not isinstance(frame, ReadingsFrame):
+                    raise WireError("a predicted-windows frame sent to the central unit")
+            except WireError as err:
                 self.bad_datagrams += 1
-                continue
-            if not isinstance(frame, ReadingsFrame):
-                self.bad_datagrams += 1
+                self.last_wire_error = str(err)
                 continue
             self.unit_addresses[frame.unit_id] = address
             self.core.on_frame(frame, now)
@@ -171,6 +178,21 @@ class ServiceLink:
         self._send(self.mav.named_value_float_encode(boot_ms, b"POS_HZ", min(rates, default=0.0)), self.gcs)
         self._send(self.mav.named_value_float_encode(boot_ms, b"POS_LAT_MS", max(latencies, default=math.nan)),
                    self.gcs)
+        rejected = self.rejected()
+        for name, count in rejected.items():
+            self._send(self.mav.named_value_int_encode(boot_ms, name.encode(), min(count, 2**31 - 1)), self.gcs)
+        refused = {name: n for name, n in rejected.items() if name != "LATE"}  # late frames are no fault
+        if self.console is not None and refused != self._rejected_told and any(refused.values()):
+            self._rejected_told = refused
+            wire = f" (last: {self.last_wire_error})" if self.last_wire_error else ""
+            self.console(f"rejected frames so far: {rejected['REJ_WIRE']} malformed{wire}, {rejected['REJ_TIME']} "
+                         f"with an implausible time, {rejected['REJ_UNIT']} from unknown units, {rejected['LATE']} late")
+
+    def rejected(self) -> dict[str, int]:
+        """The health report's counts of rejected frames since the start, by their NAMED_VALUE_INT names."""
+        stats = self.core.stats
+        return {"REJ_WIRE": self.bad_datagrams, "REJ_TIME": stats["bad_times"], "REJ_UNIT": stats["unknown_units"],
+                "LATE": stats["late_frames"]}
 
     # ----- loop -----
     def step(self, max_wait_s: float = 0.1) -> None:

@@ -38,10 +38,11 @@ def test_round_trips():
     assert decode(encode(empty)) == empty
     rng = np.random.default_rng(1)
     full = ReadingsFrame(255, 1, 2**64 - 1, tuple(MarkerReading(int(f), float(u), float(v), int(a)) for f, u, v, a in
-                                                  zip(rng.integers(0, 65536, 255), rng.integers(0, 640, 255) / 2,
+                                                  zip(rng.choice(65536, 255, replace=False),
+                                                      rng.integers(0, 640, 255) / 2,
                                                       rng.integers(0, 480, 255) / 2, rng.integers(1, 1025, 255))))
     assert decode(encode(full)) == full
-    windows = WindowsFrame(3, 41, 980_000_000, (Window(2300, 12.345678, 200.0001), Window(5900, 0.0, 319.99)))
+    windows = WindowsFrame(3, 41, 980_000_000, (Window(2300, 12.345678, 200.0001), Window(5900, 319.99, 0.0)))
     back = decode(encode(windows))
     assert isinstance(back, WindowsFrame) and back[:3] == windows[:3]
     for got, sent in zip(back.windows, windows.windows, strict=True):
@@ -63,6 +64,13 @@ def test_round_trips():
     (encode(FRAME)[:20] + struct.pack("<f", math.nan) + encode(FRAME)[24:], "finite"),
     (encode(FRAME)[:24] + struct.pack("<f", math.inf) + encode(FRAME)[28:], "finite"),
     (encode(FRAME)[:28] + b"\x00\x00" + encode(FRAME)[30:], "area"),
+    (encode(FRAME)[:20] + struct.pack("<f", -0.5) + encode(FRAME)[24:], "off the 320 x 240 panel"),
+    (encode(FRAME)[:20] + struct.pack("<f", 320.5) + encode(FRAME)[24:], "off the 320 x 240 panel"),
+    (encode(FRAME)[:24] + struct.pack("<f", 240.5) + encode(FRAME)[28:], "off the 320 x 240 panel"),
+    (encode(FRAME)[:24] + struct.pack("<f", 3e38) + encode(FRAME)[28:], "off the 320 x 240 panel"),
+    (encode(FRAME)[:30] + encode(FRAME)[18:20] + encode(FRAME)[32:], "twice"),  # reading 2 has reading 1's id
+    (encode(WindowsFrame(0, 0, 0, (Window(7, 1.0, 1.0),)))[:20] + struct.pack("<f", -1e9) +
+     encode(WindowsFrame(0, 0, 0, (Window(7, 1.0, 1.0),)))[24:], "off the 320 x 240 panel"),
 ])
 def test_malformed_datagrams_are_refused(data, reason):
     with pytest.raises(WireError, match=reason):

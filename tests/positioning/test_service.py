@@ -152,3 +152,73 @@ def test_health_rate_and_latency():
     report = health.report(100 * 1_000_000)
     assert report[1] == pytest.approx((50.0, 2.0)) and report[2][0] == 0.0 and math.isnan(report[2][1])
     assert health.report(2_200 * 1_000_000)[1][0] == 0.0
+
+
+def _instant(svc, n: int, rng, receive_ns: int, time_ns: int | None = None) -> list[PoseEstimate]:
+    """Every unit's frame of instant n (stamped time_ns, default n periods) received at receive_ns, solved."""
+    for unit in UNITS:
+        f = frame(unit, n, rng)[0]
+        svc.on_frame(f if time_ns is None else f._replace(time_ns=time_ns), receive_ns)
+    return svc.tick(receive_ns)
+
+
+def test_an_implausible_time_is_dropped_and_cannot_stop_the_poses():
+    """A first frame stamped 2^64 - 1, then frames an hour ahead, 2^63 and 10 s behind the newest, each among
+    good instants: every one is counted and dropped, and the good instant right after it gets both poses."""
+    svc, rng = service(), np.random.default_rng(5)
+    bad = frame(UNITS[0], 0, rng)[0]
+    svc.on_frame(bad._replace(time_ns=2**64 - 1), receive_ns=0)
+    assert svc.tick(0) == [] and svc.stats["bad_times"] == 1
+    n = 500  # the units' clock at 10 s
+    for k, time_ns in enumerate([n * PERIOD_NS + 3_600 * 10**9, 2**63, (n - 500) * PERIOD_NS]):
+        assert len(_instant(svc, n, rng, receive_ns=n * 1_000_000)) == 2
+        svc.on_frame(bad._replace(time_ns=time_ns), receive_ns=n * 1_000_000)
+        assert svc.tick(n * 1_000_000) == [] and svc.stats["bad_times"] == 2 + k
+        n += 1
+        poses = _instant(svc, n, rng, receive_ns=n * 1_000_000)
+        assert [e.time_ns for e in poses] == [n * PERIOD_NS] * 2
+        assert all(np.linalg.norm(errors(e)[:3]) < 0.015 for e in poses)
+        n += 1
+    assert svc.stats["late_frames"] == 0 and svc.stats["resyncs"] == 0
+
+
+def test_a_pause_and_a_restart_of_the_units_clock():
+    """The units pause 5 s (caller's clock) and go on where their clock is: poses at once. Their clock then
+    restarts from 0: those frames are late until a second of the caller's clock has passed without a frame
+    taken, then the service takes the new time base (one resync) and the poses come again."""
+    svc, rng = service(), np.random.default_rng(6)
+    ms = 1_000_000
+    for n in range(100, 110):
+        assert len(_instant(svc, n, rng, receive_ns=n * 20 * ms)) == 2
+    taken_ns = (109 * 20 + 5_000) * ms
+    assert len(_instant(svc, 360, rng, receive_ns=taken_ns)) == 2  # 5 s later on both clocks
+    for k in range(50):  # 20 ms apart, the last one second after the last frame taken
+        assert _instant(svc, k, rng, receive_ns=taken_ns + (k + 1) * 20 * ms) == []
+    assert svc.stats["resyncs"] == 0 and svc.stats["late_frames"] + svc.stats["bad_times"] == 4 * 50
+    poses = _instant(svc, 50, rng, receive_ns=taken_ns + 1_001 * ms)
+    assert [e.time_ns for e in poses] == [50 * PERIOD_NS] * 2 and svc.stats["resyncs"] == 1
+
+
+def test_absurd_pixels_are_no_pose_and_do_not_poison_the_next():
+    """300 instants of on-panel nonsense (random centres, every marker at one pixel, the panel's corners, areas
+    1 and 65535): no exception, no pose sent from them (each counted inconsistent or unresolved); then real
+    frames: both poses at once, within their noise, with the covariance of before."""
+    svc, rng = service(), np.random.default_rng(7)
+    before = _instant(svc, 0, rng, receive_ns=0)
+    ids = [m for sid in VEHICLES for m in VEHICLES[sid].marker_ids]
+    for n in range(1, 301):
+        for unit in UNITS:
+            kind = n % 3
+            uv = (rng.uniform([0, 0], [320, 240], (8, 2)) if kind == 0 else np.full((8, 2), 100.0) if kind == 1
+                  else rng.choice([0.0, 320.0], (8, 2)) * [1.0, 0.75])
+            areas = rng.choice([1, 65535], 8)
+            svc.on_frame(ReadingsFrame(unit.unit_id, n, n * PERIOD_NS, tuple(
+                MarkerReading(m, float(u), float(v), int(a)) for m, (u, v), a in zip(ids, uv, areas))), n)
+        svc.tick(n)
+    assert svc.stats["poses"] - len(before) <= 3  # chance fits of 8 random markers, if any
+    assert svc.stats["inconsistent"] > 0 and svc.stats["unresolved"] > 0
+    poses = _instant(svc, 301, rng, receive_ns=301)
+    assert [e.time_ns for e in poses] == [301 * PERIOD_NS] * 2
+    assert all(np.linalg.norm(errors(e)[:3]) < 0.015 for e in poses)
+    for a, b in zip(sorted(before, key=lambda e: e.system_id), sorted(poses, key=lambda e: e.system_id)):
+        assert np.sqrt(np.diag(b.covariance)) == pytest.approx(np.sqrt(np.diag(a.covariance)), rel=0.5)

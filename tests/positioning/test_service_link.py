@@ -2,7 +2,9 @@
 service's own identity, an answer to every unit frame, health to the ground station; and two workers behind
 a Relay answering each frame once, with both workers' windows."""
 
+import math
 import socket
+import struct
 import time
 
 import numpy as np
@@ -118,5 +120,77 @@ def test_two_workers_behind_a_relay():
         relay.close()
         for w in workers:
             w.close()
+        for s in [unit, gcs, *cars.values()]:
+            s.close()
+
+
+def _garbage(good: bytes) -> tuple[list[bytes], list[bytes], list[bytes]]:
+    """From one unit's good datagram: (malformed ones, well-formed ones with an implausible time, one from an
+    unknown unit), every header and record field broken in turn."""
+    header, record = good[:18], good[18:30]
+    body = good[18:]
+
+    def with_header(**fields) -> bytes:
+        values = dict(zip(("magic", "version", "kind", "unit", "n", "frame", "time"), struct.unpack("<2sBBBBIQ", header)))
+        values.update(fields)
+        return struct.pack("<2sBBBBIQ", *values.values()) + body
+
+    def with_reading(u=None, v=None, area=None) -> bytes:
+        marker, u0, v0, area0 = struct.unpack("<HffH", record)
+        return header + struct.pack("<HffH", marker, u0 if u is None else u, v0 if v is None else v,
+                                    area0 if area is None else area) + good[30:]
+    malformed = [b"", good[:1], good[:17], header, good[:-1], good + b"\0", good + bytes(65000), bytes(len(good)),
+                 with_header(magic=b"UQ"), with_header(version=0), with_header(version=255), with_header(kind=0),
+                 with_header(kind=2), with_header(kind=255), with_header(n=0), with_header(n=255),
+                 with_header(n=(len(body) // 12) + 1)]
+    for value in (math.nan, math.inf, -math.inf, -1.0, -1e30, 1e30, 3.4e38, 320.001 * 2):
+        malformed += [with_reading(u=value), with_reading(v=value)]
+    malformed += [with_reading(area=0), header + record + record + good[42:]]  # an empty window, a marker twice
+    bad_times = [with_header(time=2**64 - 1), with_header(time=2**63), with_header(time=2**62),
+                 with_header(time=struct.unpack("<Q", header[10:18])[0] + 3_600 * 10**9)]
+    return malformed, bad_times, [with_header(unit=255)]
+
+
+def test_garbage_in_every_field_is_counted_and_the_poses_go_on():
+    """Three good instants; then every field of the units' datagram broken in turn (sizes, magic, version,
+    kind, counts, NaN, inf, huge, negative and off-panel centres, an empty window, a duplicate marker, the times
+    2^64 - 1, 2^63, 2^62 and an hour ahead, an unknown unit); then good frames: each pose of the next instant
+    arrives at once, the health report counts every rejected frame by kind (REJ_WIRE, REJ_TIME, REJ_UNIT) and
+    the console says so in one line."""
+    cars, gcs, unit = {1: _socket(), 2: _socket()}, _socket(), _socket()
+    now = [0]
+    console = []
+    core = PositioningService(default_units(), {sid: thesis_vehicle(sid - 1).marker_ids for sid in cars})
+    link = ServiceLink(core, ("127.0.0.1", 0), {sid: s.getsockname() for sid, s in cars.items()},
+                       [gcs.getsockname()], clock=lambda: now[0], console=console.append)
+    mav = M.MAVLink(None)
+
+    def instant(n: int, extra=()) -> list:
+        for data in [*extra, *_frames(n)]:
+            unit.sendto(data, link.address)
+        deadline = time.monotonic() + 10.0
+        poses = []
+        while len(poses) < 2 and time.monotonic() < deadline:  # a busy machine: wait for the datagrams
+            link.step(max_wait_s=0.05)
+            poses += [m for car in cars.values() for d in _drain(car) for m in mav.parse_buffer(d) or []
+                      if m.get_type() == "VISION_POSITION_ESTIMATE"]
+        now[0] += 20_000_000
+        return poses
+    try:
+        for n in range(3):
+            assert len(instant(n)) == 2
+        malformed, bad_times, unknown = _garbage(_frames(3)[0])
+        for n, data in enumerate([*malformed, *bad_times, *unknown]):
+            poses = instant(3 + n, extra=[data])
+            assert [m.usec for m in poses] == [(3 + n) * 20_000] * 2, n
+        now[0] += 1_000_000_000  # the next health report
+        link.step(max_wait_s=0.01)
+        health = {m.name: m.value for d in _drain(gcs) for m in mav.parse_buffer(d) or []
+                  if m.get_type() == "NAMED_VALUE_INT"}
+        assert link.rejected() == {"REJ_WIRE": len(malformed), "REJ_TIME": len(bad_times), "REJ_UNIT": 1, "LATE": 0}
+        assert {k: health[k] for k in link.rejected()} == link.rejected()
+        assert len(console) >= 1 and f"{len(malformed)} malformed" in console[-1] and "\n" not in console[-1]
+    finally:
+        link.close()
         for s in [unit, gcs, *cars.values()]:
             s.close()
