@@ -51,6 +51,11 @@ class GroundStationApp:
         self._running = False
         self._build_gui({m["name"]: m for m in metadata})
 
+    @property
+    def url(self) -> str:
+        """The page's address: the port viser serves on (the next free one when the asked one was taken)."""
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
+
     def selected_vehicle(self) -> Vehicle | None:
         return self.link.vehicles.get(self.selected) if self.selected is not None else None
 

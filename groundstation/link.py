@@ -42,10 +42,12 @@ class Vehicle:
 class GroundLink:
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
                  on_status: Callable[[int, StatusLine], None] | None = None, recorder=None,
-                 on_component: Callable[[object, float], None] | None = None):
+                 on_component: Callable[[object, float], None] | None = None, target: tuple[str, int] | None = None):
         """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None.
         on_component(message, now_s) takes the messages of components other than an autopilot (component 1),
-        e.g. the positioning service's (system 200, component 197): they are not vehicles."""
+        e.g. the positioning service's (system 200, component 197): they are not vehicles.
+        target: where to send first (udpout:), bind being then an ephemeral port: our heartbeat goes there
+        until a vehicle answers from it; None listens on bind for vehicles to call (udpin:)."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -57,6 +59,7 @@ class GroundLink:
         self.on_status = on_status
         self.on_component = on_component
         self.recorder = recorder
+        self.target = target
         self._next_heartbeat_s = 0.0
 
     def vehicle(self, system_id: int) -> Vehicle:
@@ -98,6 +101,12 @@ class GroundLink:
             hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
             for sid in self.vehicles:
                 self.send(sid, hb)
+            if self.target is not None and all(v.state.address != self.target for v in self.vehicles.values()):
+                try:
+                    self.sock.sendto(hb.pack(self.mav), self.target)
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass
+                self.mav.seq = (self.mav.seq + 1) % 256
         return n
 
     def _dispatch(self, msg, addr, now_s: float) -> None:

@@ -12,7 +12,7 @@ from groundstation.replay_track import ReplayTrack
 from groundstation.scene import VehicleModel, add_room
 from groundstation.tuning import QUANTITIES
 from groundstation.tuning_panel import add_tracking_plot
-from logs.reader import FlightLog
+from logs.reader import FlightLog, LogError
 
 SPEEDS = ("0.1x", "0.25x", "0.5x", "1x", "2x", "5x", "10x")
 PLAY_HZ = 30.0
@@ -23,8 +23,14 @@ TRUTH_COLOR = (120, 120, 120)
 
 class ReplayApp:
     def __init__(self, paths: list, host: str = "127.0.0.1", port: int = 8080):
+        """LogError (logs.reader) if a file cannot be read or has no estimated pose; `damage` lists what damaged
+        files let be read (one line each)."""
         logs = [FlightLog(p) for p in paths]
         self.tracks = [ReplayTrack(log, f"#{k + 1} {log.path.name}") for k, log in enumerate(logs)]
+        for log, track in zip(logs, self.tracks):
+            if not len(track.t):
+                raise LogError(f"{log.damage or log.path}; no estimated pose to replay")
+        self.damage = [log.damage for log in logs if log.damage]
         self.start_s = min(t.start_s for t in self.tracks)
         self.end_s = max(t.end_s for t in self.tracks)
         self.server = viser.ViserServer(host=host, port=port, label="quadstack replay")
@@ -42,6 +48,11 @@ class ReplayApp:
         self._running = False
         self._build_gui()
         self.seek(self.start_s)
+
+    @property
+    def url(self) -> str:
+        """The page's address: the port viser serves on (the next free one when the asked one was taken)."""
+        return f"http://{self.server.get_host()}:{self.server.get_port()}"
 
     def _build_gui(self) -> None:
         gui = self.server.gui

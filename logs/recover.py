@@ -4,10 +4,13 @@ no summary or footer. recover() reads the records in order, keeps every message 
 whose CRC32 holds (a complete chunk that fails it is dropped and counted), the schemas, channels and
 metadata, stops at the first incomplete or malformed record, and writes it all with McapWriter. A complete
 file comes out with the same messages, schemas, channels and metadata. Schema and channel ids are
-renumbered in order of appearance; attachments are not carried over (McapWriter writes none).
+renumbered in order of appearance; attachments are not carried over (McapWriter writes none). An input with
+no whole message to salvage (empty, cut inside its first chunk, not MCAP) is refused: NothingToSalvage, and
+no file is written (the output is written beside dst and renamed onto it only when it holds a message).
 """
 
 import math
+import os
 import struct
 import zlib
 from dataclasses import dataclass
@@ -32,6 +35,10 @@ _RECORD = struct.Struct("<BQ")
 _DECODE_ERRORS = (struct.error, ValueError, zstandard.ZstdError)  # ValueError includes UnicodeDecodeError
 
 
+class NothingToSalvage(ValueError):
+    """An input of which not one whole message can be recovered."""
+
+
 @dataclass(frozen=True)
 class RecoveryReport:
     messages: int  # messages written to dst
@@ -44,31 +51,41 @@ class RecoveryReport:
 
 
 def recover(src: Path, dst: Path) -> RecoveryReport:
-    """Write the recoverable content of the MCAP file src to dst as a complete, indexed MCAP file."""
+    """Write the recoverable content of the MCAP file src to dst as a complete, indexed MCAP file;
+    NothingToSalvage (dst untouched) if it holds no whole message, ValueError if it is not MCAP."""
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
         raise ValueError("recover() needs a destination other than its source")
     total = src.stat().st_size
+    partial = dst.with_name(dst.name + ".partial")
     with open(src, "rb") as f:
         magic = f.read(len(MAGIC))
         if not MAGIC.startswith(magic):
-            raise ValueError(f"{src} is not an MCAP file")
+            raise ValueError(f"{src}: not an MCAP file (it does not start with the MCAP magic)")
         records = _records(f, total) if magic == MAGIC else iter(())
         bytes_read = len(magic) if magic == MAGIC else 0
         first = next(records, None)  # the Header, if it is whole; without it nothing else counts
         header = _header(first[1]) if first is not None and first[0] == OP_HEADER else None
-        copier = _Copier(McapWriter(dst, flush_interval_s=math.inf), *(header or ("", "quadstack")))
-        if header:
-            bytes_read = first[2]
-            for opcode, body, end in records:
-                if not copier.take(opcode, body):
-                    break
-                bytes_read = end
-                if opcode == OP_FOOTER:
-                    if f.read(len(MAGIC)) == MAGIC:
-                        bytes_read += len(MAGIC)
-                    break
-    copier.writer.finish()
+        copier = _Copier(McapWriter(partial, flush_interval_s=math.inf), *(header or ("", "quadstack")))
+        try:
+            if header:
+                bytes_read = first[2]
+                for opcode, body, end in records:
+                    if not copier.take(opcode, body):
+                        break
+                    bytes_read = end
+                    if opcode == OP_FOOTER:
+                        if f.read(len(MAGIC)) == MAGIC:
+                            bytes_read += len(MAGIC)
+                        break
+        finally:
+            copier.writer.finish()
+            if not copier.messages:
+                partial.unlink()
+    if not copier.messages:
+        raise NothingToSalvage(f"{src}: nothing to salvage: no whole message in {bytes_read} readable of {total} "
+                               f"bytes{f' ({copier.chunks_dropped} damaged chunks)' if copier.chunks_dropped else ''}")
+    os.replace(partial, dst)
     return RecoveryReport(messages=copier.messages, chunks_kept=copier.chunks_kept,
                           chunks_dropped=copier.chunks_dropped, bytes_read=bytes_read, bytes_total=total,
                           last_log_time_ns=copier.last_log_time_ns, messages_orphaned=copier.orphaned)

@@ -13,7 +13,7 @@ import numpy as np
 from frames.rotations import euler_from_quat
 from logs import topics
 from logs.figures import write_figures
-from logs.reader import FlightLog
+from logs.reader import FlightLog, LogError
 
 GRAVITY = 9.81  # m/s^2, for the hover line of the lift figure
 
@@ -44,20 +44,40 @@ def info(log: FlightLog) -> dict:
             "parameter_changes": sum(1 for e in log.events() if e.kind == "param"), "summary": summary}
 
 
+STEP_TOPICS = (topics.TRUTH, topics.ESTIMATE, topics.EKF1, topics.EKF2, topics.REFERENCE, topics.CONTROL)
+
+
+def _common_steps(log: FlightLog) -> dict[str, np.ndarray]:
+    """Per step topic, the indices of its messages at the control steps every step topic has (all of them in a
+    whole log; a damaged one may lack some topics' messages at a chunk's edge)."""
+    times = [log.messages(topic)[0] for topic in STEP_TOPICS]
+    common = times[0]
+    for t in times[1:]:
+        common = np.intersect1d(common, t)
+    return {topic: np.searchsorted(t, common) for topic, t in zip(STEP_TOPICS, times)}
+
+
 def record_from_log(log: FlightLog) -> dict:
     """The per-step arrays of quadstack.recorder.FlightRecord.arrays(), rebuilt from a log, plus the EKFs'
-    innovations: what logs.figures draws."""
-    log.load([topics.TRUTH, topics.ESTIMATE, topics.EKF1, topics.EKF2, topics.REFERENCE, topics.CONTROL,
-              topics.STATUS, topics.POSITIONING])
-    t, true_pos = log.column(topics.TRUTH, "position")
-    _, est_pos = log.column(topics.ESTIMATE, "position")
-    _, ekf1_cov = log.column(topics.EKF1, "covariance_diagonal")
-    _, ekf2_cov = log.column(topics.EKF2, "covariance_diagonal")
-    _, filtered = log.column(topics.REFERENCE, "filtered")
-    filtered = filtered.reshape(-1, 3, 4)
-    _, target = log.column(topics.REFERENCE, "target")
-    _, tags = log.column(topics.REFERENCE, "active_tag")
-    flying = np.array([m["phase"] is not None for m in log.messages(topics.REFERENCE)[1]], dtype=bool)
+    innovations: what logs.figures draws. LogError if the log has no control step."""
+    log.load([*STEP_TOPICS, topics.STATUS, topics.POSITIONING])
+    steps = _common_steps(log)
+    if not len(steps[topics.TRUTH]):
+        raise LogError(f"{log.damage or log.path}; no control step (truth, estimate, filters, reference and "
+                       f"control) to draw")
+
+    def column(topic: str, field: str) -> np.ndarray:
+        return log.column(topic, field)[1][steps[topic]]
+    t = log.messages(topics.TRUTH)[0][steps[topics.TRUTH]]
+    true_pos = column(topics.TRUTH, "position")
+    est_pos = column(topics.ESTIMATE, "position")
+    ekf1_cov = column(topics.EKF1, "covariance_diagonal")
+    ekf2_cov = column(topics.EKF2, "covariance_diagonal")
+    filtered = column(topics.REFERENCE, "filtered").reshape(-1, 3, 4)
+    target = column(topics.REFERENCE, "target")
+    tags = column(topics.REFERENCE, "active_tag")
+    references = log.messages(topics.REFERENCE)[1]
+    flying = np.array([references[k]["phase"] is not None for k in steps[topics.REFERENCE]], dtype=bool)
     filtered[~flying], target[~flying] = np.nan, np.nan  # no navigator, no reference (as the recorder has it)
     status_t, status = log.messages(topics.STATUS)
     armed_at = np.searchsorted(status_t, t, side="right") - 1
@@ -65,36 +85,32 @@ def record_from_log(log: FlightLog) -> dict:
     meas_t, meas_pos = log.column(topics.POSITIONING, "position")
     r = {
         "time": t, "true_pos": true_pos,
-        "true_vel": log.column(topics.TRUTH, "velocity")[1],
-        "true_att": log.column(topics.TRUTH, "attitude")[1],
+        "true_vel": column(topics.TRUTH, "velocity"),
+        "true_att": column(topics.TRUTH, "attitude"),
         "est_pos": est_pos,
-        "est_vel": log.column(topics.ESTIMATE, "velocity")[1],
-        "est_att": log.column(topics.ESTIMATE, "attitude")[1],
+        "est_vel": column(topics.ESTIMATE, "velocity"),
+        "est_att": column(topics.ESTIMATE, "attitude"),
         "est_pos_std": np.sqrt(ekf2_cov[:, 6:9]), "est_att_std": np.sqrt(ekf1_cov[:, 0:3]),
-        "est_gyro_bias": log.column(topics.ESTIMATE, "gyro_bias")[1],
-        "est_accel_bias": log.column(topics.ESTIMATE, "accel_bias")[1],
+        "est_gyro_bias": column(topics.ESTIMATE, "gyro_bias"),
+        "est_accel_bias": column(topics.ESTIMATE, "accel_bias"),
         "ref_pos": filtered[:, 0, :3], "ref_yaw": filtered[:, 0, 3], "target_pos": target[:, :3],
-        "lift": log.column(topics.CONTROL, "lift")[1],
-        "torque": log.column(topics.CONTROL, "torque")[1],
-        "volts": log.column(topics.CONTROL, "volts")[1],
-        "rotor_speed": log.column(topics.TRUTH, "rotor_speeds")[1],
+        "lift": column(topics.CONTROL, "lift"),
+        "torque": column(topics.CONTROL, "torque"),
+        "volts": column(topics.CONTROL, "volts"),
+        "rotor_speed": column(topics.TRUTH, "rotor_speeds"),
         "armed": armed, "active_waypoint": tags.astype(int),
         "meas_time": meas_t, "meas_pos": meas_pos, "meas_att": log.column(topics.POSITIONING, "attitude")[1],
         "true_gyro_bias": np.full(3, np.nan), "true_accel_bias": np.full(3, np.nan),  # not in the log
     }
     r["meas_true_pos"] = np.stack([np.interp(meas_t, t, true_pos[:, k]) for k in range(3)], axis=1)
-    r["meas_true_att"] = np.array([euler_from_quat(q) for q in _interp_quats(meas_t, t, log)]).reshape(-1, 3)
-    _, inn_pos = log.column(topics.EKF2, "innovation")
-    _, inn_att = log.column(topics.EKF1, "innovation")
+    quats = column(topics.TRUTH, "quaternion")
+    nearest = quats[np.clip(np.searchsorted(t, meas_t, side="right") - 1, 0, len(t) - 1)]  # the step before each
+    r["meas_true_att"] = np.array([euler_from_quat(q) for q in nearest]).reshape(-1, 3)
+    inn_pos = column(topics.EKF2, "innovation")
+    inn_att = column(topics.EKF1, "innovation")
     updated = np.all(np.isfinite(inn_pos), axis=1)
     r["innovation_time"], r["innovation_pos"], r["innovation_att"] = t[updated], inn_pos[updated], inn_att[updated]
     return r
-
-
-def _interp_quats(at: np.ndarray, t: np.ndarray, log: FlightLog) -> np.ndarray:
-    """Truth quaternions at the step nearest before each time in `at`."""
-    _, q = log.column(topics.TRUTH, "quaternion")
-    return q[np.clip(np.searchsorted(t, at, side="right") - 1, 0, len(t) - 1)]
 
 
 def plot(log: FlightLog, out_dir: Path) -> list[Path]:

@@ -8,10 +8,43 @@ import sys
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
+from quadstack.addresses import listen_address, send_address, vehicle_address
+from quadstack.addresses import parse as parse_address
 
 # The flight stack's matrices are 3x3 to 9x9: a BLAS worker thread only spins, on the core that the flight
 # log's writer (and the other vehicles of a SITL) need. Set before numpy loads; the environment may override.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, its errors in one line: 'quadstack sitl: error: argument --gcs: ...', exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _refuse(command: str, message: str) -> int:
+    """A bad argument or input file found after parsing: one line on stderr, exit status 2 (argparse's)."""
+    print(f"quadstack {command}: {message}", file=sys.stderr, flush=True)
+    return 2
+
+
+def _checked(parse):
+    """An argparse type: the argument's text, once `parse` (e.g. a quadstack.addresses parser) accepts it."""
+    def check(text: str) -> str:
+        try:
+            parse(text)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+        return text
+    return check
+
+
+def _port(text: str) -> int:
+    """An argparse type: a TCP or UDP port, 0..65535 (0: any free one)."""
+    if not (text.isascii() and text.isdigit()) or not 0 <= int(text) <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a port number 0..65535")
+    return int(text)
 
 
 def _registry(assignments: list[str]) -> ParamRegistry:
@@ -102,17 +135,40 @@ def param_metadata() -> list[dict]:
 
 
 def _log(args) -> int:
+    """Exit status: 0 done; 1 done with what a damaged file let be read (one line on stderr says what was
+    skipped); 2 a file that cannot be read (one line)."""
+    from logs.reader import LogError
+
+    command = f"log {args.action}"
+    try:
+        status = _log_action(args)
+    except LogError as err:
+        return _refuse(command, str(err))
+    except OSError as err:
+        return _refuse(command, f"{err.filename or ''}: {err.strerror or err}")
+    if isinstance(status, str):
+        print(f"quadstack {command}: {status}", file=sys.stderr, flush=True)
+        return 1
+    return status
+
+
+def _log_action(args) -> int | str:
+    """0, or the damage of a file read in part (the log's or --against's, one line)."""
     from logs import tools
-    from logs.reader import FlightLog
+    from logs.reader import FlightLog, LogError
 
     if args.action == "recover":
         from logs.recover import recover
 
         out = Path(args.out) if args.out else Path(args.file).with_suffix(".recovered.mcap")
-        report = recover(Path(args.file), out)
+        try:
+            report = recover(Path(args.file), out)
+        except ValueError as err:  # not MCAP, nothing to salvage, or the input as its own output
+            raise LogError(str(err)) from None
         print(json.dumps({"recovered": str(out), **dataclasses.asdict(report)}))
         return 0
     log = FlightLog(args.file)
+    other = None
     if args.action == "info":
         print(json.dumps(tools.info(log), indent=1))
     elif args.action == "plot":
@@ -125,39 +181,52 @@ def _log(args) -> int:
         paths = tools.export_csv(log, Path(args.csv), progress)
         print(f"\n{len(paths)} CSV files in {Path(args.csv).resolve()}", file=sys.stderr)
     elif args.action == "params":
-        print(json.dumps([d._asdict() for d in tools.param_differences(log.params_final(), _param_values(args.against))],
-                         indent=1))
-    return 0
+        values, other = _param_values(args.against)
+        print(json.dumps([d._asdict() for d in tools.param_differences(log.params_final(), values)], indent=1))
+    return log.damage or (other.damage if other is not None else None) or 0
 
 
-def _param_values(source: str) -> dict[str, float]:
-    """Parameter values of 'defaults' (the registry), another flight log (.mcap: its final values) or a
-    parameter file (QGroundControl, MAVProxy or the SITL's JSON)."""
+def _param_values(source: str):
+    """(parameter values, the FlightLog they come from or None) of 'defaults' (the registry), another flight log
+    (.mcap: its final values) or a parameter file (QGroundControl, MAVProxy or the SITL's JSON); LogError if
+    it cannot be read."""
+    from logs.reader import FlightLog, LogError
+
     if source == "defaults":
-        return ParamRegistry().values()
+        return ParamRegistry().values(), None
     if source.endswith(".mcap"):
-        from logs.reader import FlightLog
-
-        return FlightLog(source).params_final()
+        log = FlightLog(source)
+        return log.params_final(), log
     from groundstation.param_file import parse
 
-    return parse(Path(source).read_text())
+    try:
+        return parse(Path(source).read_text()), None
+    except OSError as err:
+        raise LogError(f"--against {source}: {err.strerror or err}") from None
+    except (UnicodeDecodeError, ValueError) as err:
+        raise LogError(f"--against {source}: not a parameter file ({err})") from None
 
 
 def _replay(args) -> int:
     import signal
 
     from groundstation.replay import ReplayApp
+    from logs.reader import LogError
 
-    app = ReplayApp(args.files, args.host, args.port)
+    try:
+        app = ReplayApp(args.files, args.host, args.port)
+    except LogError as err:
+        return _refuse("replay", str(err))
     signal.signal(signal.SIGINT, app.stop)
     signal.signal(signal.SIGTERM, app.stop)
-    print(f"quadstack replay: open http://{args.host}:{args.port}", flush=True)
+    for damage in app.damage:
+        print(f"quadstack replay: {damage}", file=sys.stderr, flush=True)
+    print(f"quadstack replay: open {app.url}", flush=True)
     try:
         app.run()
     finally:
         app.close()
-    return 0
+    return 1 if app.damage else 0
 
 
 def _positioning_calibrate(args) -> int:
@@ -181,22 +250,38 @@ def _params(args) -> int:
 
 def _gcs(args) -> int:
     import signal
+    import socket
 
-    from flightstack.mavlink.udp import parse_address
     from groundstation.app import GroundStationApp
     from groundstation.link import GroundLink
     from groundstation.telemetry_log import TelemetryRecorder, default_path
 
-    host, port = parse_address(args.connect.replace("udpin:", "udp:"))
+    command = args.command
+    address = parse_address(args.connect)
+    try:
+        web = socket.create_server((args.host, 0))  # the web server's address exists here (viser would retry)
+        web.close()
+        if address.direction == "listen":
+            link = GroundLink(address.endpoint)
+            where = f"listening for MAVLink on udp {link.address[0]}:{link.address[1]}"
+        else:
+            target = (socket.gethostbyname(address.host), address.port)
+            link = GroundLink(("127.0.0.1" if target[0].startswith("127.") else "0.0.0.0", 0), target=target)
+            where = f"sending MAVLink to udp {target[0]}:{target[1]} from udp {link.address[0]}:{link.address[1]}"
+    except OSError as err:
+        return _refuse(command, f"--connect {args.connect}, --host {args.host}: {err.strerror or err}")
     data_dir = Path(getattr(args, "data_dir", "var"))
-    recorder = None if args.no_telemetry_log else TelemetryRecorder(args.telemetry_log or default_path(data_dir),
-                                                                     args.connect)
-    app = GroundStationApp(GroundLink((host, port), recorder=recorder), param_metadata(), args.host, args.port,
-                           data_dir)
+    try:
+        recorder = None if args.no_telemetry_log else TelemetryRecorder(args.telemetry_log or default_path(data_dir),
+                                                                         args.connect)
+    except OSError as err:
+        link.close()
+        return _refuse(command, f"telemetry log: {err.strerror or err}: {err.filename or ''}")
+    link.recorder = recorder
+    app = GroundStationApp(link, param_metadata(), args.host, args.port, data_dir)
     signal.signal(signal.SIGINT, app.stop)
     signal.signal(signal.SIGTERM, app.stop)
-    print(f"quadstack gcs: open http://{args.host}:{args.port} (listening for MAVLink on udp {host}:{port})",
-          flush=True)
+    print(f"quadstack gcs: open {app.url} ({where})", flush=True)
     if recorder is not None:
         print(f"quadstack gcs: telemetry log {recorder.path}", flush=True)
     try:
@@ -247,7 +332,7 @@ def _up(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="quadstack", description="Indoor quadrotor SITL flight stack.")
+    parser = _Parser(prog="quadstack", description="Indoor quadrotor SITL flight stack.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     fly = sub.add_parser("fly", help="fly a mission headless and print its metrics as one JSON line")
@@ -279,7 +364,7 @@ def build_parser() -> argparse.ArgumentParser:
     sitl = sub.add_parser("sitl", help="run simulated vehicles that speak MAVLink 2 over UDP")
     sitl.add_argument("--vehicles", type=int, default=1, help="vehicles, system ids 1..N (default 1)")
     sitl.add_argument("--speed", type=float, default=1.0, help="times real time; 0 = as fast as possible")
-    sitl.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+    sitl.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT", type=_checked(send_address),
                       help="where to send (repeatable; default udp:127.0.0.1:14550)")
     sitl.add_argument("--seed", type=int, default=1)
     sitl.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
@@ -287,15 +372,18 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     sitl.add_argument("--log-dir", default=None, metavar="DIR",
                       help="write one MCAP flight log per flight (arm to disarm) to DIR/vehicle-K/")
-    sitl.add_argument("--positioning", default=None, metavar="udp:HOST:PORT",
+    sitl.add_argument("--positioning", default=None, metavar="udp:HOST:PORT", type=_checked(send_address),
                       help="simulate the sensor units and send their readings to the positioning service there; "
                            "the vehicles fuse its poses (POS_SOURCE = 1)")
     sitl.set_defaults(run=_sitl)
 
     gcs = sub.add_parser("gcs", help="serve the browser ground station (viser)")
-    gcs.add_argument("--connect", default="udpin:127.0.0.1:14550", help="where to listen for MAVLink")
+    gcs.add_argument("--connect", default="udpin:127.0.0.1:14550", type=_checked(parse_address),
+                     help="udpin:HOST:PORT listens for MAVLink there (default udpin:127.0.0.1:14550); "
+                          "udpout:HOST:PORT or udp:HOST:PORT sends to a vehicle there")
     gcs.add_argument("--host", default="127.0.0.1", help="web server address (default: localhost only)")
-    gcs.add_argument("--port", type=int, default=8080)
+    gcs.add_argument("--port", type=_port, default=8080, help="web server port (default 8080; the next free one "
+                                                              "if taken)")
     gcs.add_argument("--telemetry-log", metavar="FILE", default=None,
                      help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
     gcs.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
@@ -305,10 +393,10 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--vehicles", type=int, default=1)
     up.add_argument("--speed", type=float, default=1.0)
     up.add_argument("--host", default="127.0.0.1")
-    up.add_argument("--port", type=int, default=8080)
-    up.add_argument("--mavlink-port", type=int, default=14550, help="the ground station's MAVLink port")
-    up.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
-    up.add_argument("--positioning-port", type=int, default=14590,
+    up.add_argument("--port", type=_port, default=8080)
+    up.add_argument("--mavlink-port", type=_port, default=14550, help="the ground station's MAVLink port")
+    up.add_argument("--base-port", type=_port, default=14600, help="vehicle K binds base-port + K (default 14600)")
+    up.add_argument("--positioning-port", type=_port, default=14590,
                     help="where the positioning service hears the sensor units (default 14590)")
     up.add_argument("--data-dir", default="var")
     up.add_argument("--telemetry-log", metavar="FILE", default=None,
@@ -342,7 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
                                            "is overlaid)")
     replay.add_argument("files", nargs="+", metavar="FILE")
     replay.add_argument("--host", default="127.0.0.1")
-    replay.add_argument("--port", type=int, default=8080)
+    replay.add_argument("--port", type=_port, default=8080)
     replay.set_defaults(run=_replay)
 
     positioning = sub.add_parser("positioning", help="the indoor positioning system (chapter 3)")
@@ -357,10 +445,11 @@ def build_parser() -> argparse.ArgumentParser:
     serve = positioning_sub.add_parser("serve", help="the positioning service: the units' readings in, each vehicle's "
                                                      "pose out (VISION_POSITION_ESTIMATE) at the units' 50 Hz")
     serve.add_argument("--listen", default="udp:127.0.0.1:14590", metavar="udp:HOST:PORT",
+                       type=_checked(listen_address),
                        help="where the units' readings arrive (default udp:127.0.0.1:14590)")
-    serve.add_argument("--vehicle", action="append", default=[], metavar="K=udp:HOST:PORT",
+    serve.add_argument("--vehicle", action="append", default=[], metavar="K=udp:HOST:PORT", type=_checked(vehicle_address),
                        help="vehicle K's MAVLink address (repeatable; default 1=udp:127.0.0.1:14601)")
-    serve.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT",
+    serve.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT", type=_checked(send_address),
                        help="where the service's health goes (repeatable; default udp:127.0.0.1:14550)")
     serve.add_argument("--calibration", metavar="FILE", help="calibration file (default DATA_DIR/positioning/"
                                                             "calibration.json; simulated and written if missing)")

@@ -17,22 +17,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-from flightstack.mavlink.udp import parse_address
 from positioning.calibration_file import default_path, load_calibration
 from positioning.service import PositioningService
 from positioning.service_link import Relay, ServiceLink
+from quadstack.addresses import listen_address, send_address, vehicle_address
 from quadstack.positioning_calibrate import ROOM_SEED, run_calibration
 from quadstack.unit_emitter import marker_frequencies
 
 DEFAULT_VEHICLE = "1=udp:127.0.0.1:14601"
-
-
-def parse_vehicle(text: str) -> tuple[int, tuple[str, int]]:
-    """'K=udp:HOST:PORT' -> (K, (host, port))."""
-    system_id, sep, address = text.partition("=")
-    if not sep or not system_id.strip().isdigit():
-        raise ValueError(f"--vehicle wants K=udp:HOST:PORT, got {text!r}")
-    return int(system_id), parse_address(address)
 
 
 def calibration(path: Path) -> Path:
@@ -49,18 +41,22 @@ def calibration(path: Path) -> Path:
 
 
 def main(args) -> int:
+    vehicles = dict(vehicle_address(text) for text in (args.vehicle or [DEFAULT_VEHICLE]))
+    path = Path(args.calibration) if args.calibration else default_path(args.data_dir)
     try:
-        vehicles = dict(parse_vehicle(text) for text in (args.vehicle or [DEFAULT_VEHICLE]))
-    except ValueError as err:
-        raise SystemExit(str(err))
-    path = calibration(Path(args.calibration) if args.calibration else default_path(args.data_dir))
+        cameras = load_calibration(calibration(path))
+    except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError) as err:
+        return _refuse(f"{path}: not a readable calibration file ({type(err).__name__}: {err})")
     gcs = args.gcs or ["udp:127.0.0.1:14550"]
     if args.workers > 1 and len(vehicles) > 1:
         return _serve_with_workers(args, vehicles, path, gcs)
-    core = PositioningService(load_calibration(path), {k: marker_frequencies(k) for k in vehicles},
-                              method=args.method)
+    core = PositioningService(cameras, {k: marker_frequencies(k) for k in vehicles}, method=args.method)
     core.warm_up()
-    link = ServiceLink(core, parse_address(args.listen), vehicles, [parse_address(a) for a in gcs])
+    try:
+        link = ServiceLink(core, listen_address(args.listen), vehicles, [send_address(a) for a in gcs],
+                           console=lambda line: print(f"quadstack positioning: {line}", flush=True))
+    except OSError as err:
+        return _refuse(f"--listen {args.listen}: {err.strerror or err}")
     signal.signal(signal.SIGINT, link.stop)
     signal.signal(signal.SIGTERM, link.stop)
     print(f"quadstack positioning: serving {_vehicles(vehicles)}; units on udp {link.address[0]}:{link.address[1]}; "
@@ -71,9 +67,15 @@ def main(args) -> int:
         link.close()
     s = core.stats
     print(f"quadstack positioning: stopped after {link.poses_sent} poses from {s['instants']} instants "
-          f"({s['partial_instants']} partial, {s['late_frames']} late frames, {link.bad_datagrams} bad datagrams)",
-          flush=True)
+          f"({s['partial_instants']} partial, {s['late_frames']} late frames, {link.bad_datagrams} bad datagrams, "
+          f"{s['bad_times']} implausible times, {s['unknown_units']} unknown units)", flush=True)
     return 0
+
+
+def _refuse(message: str) -> int:
+    """A bad argument or input file: one line on stderr, exit status 2 (argparse's)."""
+    print(f"quadstack positioning serve: {message}", file=sys.stderr, flush=True)
+    return 2
 
 
 def _vehicles(vehicles: dict) -> str:
@@ -82,7 +84,7 @@ def _vehicles(vehicles: dict) -> str:
 
 def _serve_with_workers(args, vehicles: dict, path: Path, gcs: list[str]) -> int:
     """W worker processes (this command, one each), vehicles dealt round-robin, behind a Relay on --listen."""
-    host = parse_address(args.listen)[0]
+    host = listen_address(args.listen)[0]
     items = sorted(vehicles.items())
     workers = []
     for j in range(min(args.workers, len(items))):
@@ -99,7 +101,7 @@ def _serve_with_workers(args, vehicles: dict, path: Path, gcs: list[str]) -> int
             if found is None:
                 raise SystemExit(f"quadstack positioning: a worker did not start: {line!r}")
             ports.append(int(found.group(1)))
-        relay = Relay(parse_address(args.listen), [(host, port) for port in ports], len(load_calibration(path)))
+        relay = Relay(listen_address(args.listen), [(host, port) for port in ports], len(load_calibration(path)))
         signal.signal(signal.SIGINT, relay.stop)
         signal.signal(signal.SIGTERM, relay.stop)
         print(f"quadstack positioning: serving {_vehicles(vehicles)}; units on udp {relay.address[0]}:"

@@ -5,14 +5,7 @@ import errno
 import socket
 
 from flightstack.mavlink.vehicle import VehicleEndpoint
-
-
-def parse_address(text: str) -> tuple[str, int]:
-    """'udp:HOST:PORT' or 'HOST:PORT' -> (host, port)."""
-    if text.startswith("udp:") or text.startswith("udpout:"):
-        text = text.split(":", 1)[1]
-    host, _, port = text.rpartition(":")
-    return host or "127.0.0.1", int(port)
+from quadstack.addresses import send_address as parse_address  # noqa: F401 (where the SITL's callers import it)
 
 
 class UdpLink:

@@ -17,7 +17,7 @@ from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from logs.mcap_writer import MAGIC, McapWriter
-from logs.recover import recover
+from logs.recover import NothingToSalvage, recover
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -88,15 +88,20 @@ def test_every_cut_recovers_the_complete_chunks_before_it(tmp_path):
     cut_file, out = tmp_path / "cut.mcap", tmp_path / "recovered.mcap"
     for cut in [*range(0, len(data), 97), len(data) - 1, len(data)]:
         cut_file.write_bytes(data[:cut])
-        report = recover(cut_file, out)
         kept = [m for _, end, ms in chunks if end <= cut for m in ms]
+        if not kept:  # cut inside the first chunk (cuts grow: no file has been written yet)
+            with pytest.raises(NothingToSalvage, match="nothing to salvage"):
+                recover(cut_file, out)
+            assert not out.exists() and not list(tmp_path.glob("*.partial")), cut
+            continue
+        report = recover(cut_file, out)
         assert messages(out) == kept, cut
         assert report.messages == len(kept)
         assert report.chunks_kept == sum(end <= cut for _, end, _ in chunks)
         assert report.chunks_dropped == report.messages_orphaned == 0
         assert report.bytes_total == cut
         assert report.bytes_read == max((e for e in ends if e <= cut), default=0), cut
-        assert report.last_log_time_ns == (max(m[1] for m in kept) if kept else None)
+        assert report.last_log_time_ns == max(m[1] for m in kept)
         with open(out, "rb") as f:
             reader = make_reader(f, validate_crcs=True)
             summary = reader.get_summary()
