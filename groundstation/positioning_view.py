@@ -3,8 +3,8 @@
 rays to the markers it reported.
 
 The service reports, per vehicle K: HZ_K (poses per second of readings time), LAT_MS_K (median ms from the
-readings' arrival to the pose leaving), SEEN_K (bit 4 s + m: unit s reported marker m); and POS_HZ, POS_LAT_MS
-for its slowest vehicle. A ray joins unit s's pinhole to marker m of vehicle K placed at the vehicle's own
+readings' arrival to the pose leaving), SEEN_K (bit 4 s + m: unit s reported marker m); POS_HZ, POS_LAT_MS
+for its slowest vehicle; and the frames it rejected since it started, REJ_WIRE, REJ_TIME, REJ_UNIT and LATE. A ray joins unit s's pinhole to marker m of vehicle K placed at the vehicle's own
 pose (LOCAL_POSITION_NED, ATTITUDE_QUATERNION), K_E, m.
 """
 
@@ -22,6 +22,8 @@ from groundstation.vehicle_state import mavlink_text
 MARKERS_BODY = np.array([[0.1, 0.0, 0.03], [0.0, 0.1, 0.03], [-0.1, 0.0, 0.03], [0.0, -0.1, 0.03]])
 RAYS_REDRAW_S = 0.1  # the rays are one line-segment node, resent whole at most 10 times a second
 STALE_S = 2.0  # a vehicle's SEEN older than this draws no rays
+#: The service's counts of rejected frames (positioning/service_link.py), as the panel names them.
+REJECTED = {"REJ_WIRE": "malformed", "REJ_TIME": "implausible time", "REJ_UNIT": "unknown unit", "LATE": "late"}
 
 
 @dataclass
@@ -48,6 +50,7 @@ class PositioningHealth:
         self.rate_hz = math.nan  # the slowest vehicle's
         self.latency_ms = math.nan  # the worst vehicle's
         self.vehicles: dict[int, VehicleHealth] = {}
+        self.rejected: dict[str, int] = {}  # REJ_WIRE, REJ_TIME, REJ_UNIT, LATE: frames since the service started
 
     def handle(self, msg, now_s: float) -> bool:
         """Take one message; False if it is not the service's."""
@@ -63,6 +66,8 @@ class PositioningHealth:
                 self.rate_hz = msg.value
             elif name == "POS_LAT_MS":
                 self.latency_ms = msg.value
+            elif name in REJECTED:
+                self.rejected[name] = int(msg.value)
             else:
                 field, _, sid = name.rpartition("_")
                 if sid.isdigit():
@@ -84,6 +89,9 @@ class PositioningHealth:
         for sid, v in sorted(self.vehicles.items()):
             lines.append(f"| {sid} | {v.rate_hz:.1f} Hz | {v.latency_ms:.2f} ms | {v.markers_seen()}/{len(MARKERS_BODY)} | "
                          f"{bin(v.seen).count('1')} |")
+        if any(self.rejected.values()):
+            lines += ["", "frames rejected: " + ", ".join(f"{self.rejected.get(name, 0)} {label}"
+                                                          for name, label in REJECTED.items())]
         return "\n".join(lines)
 
 

@@ -60,6 +60,12 @@ def test_health_from_the_service_messages():
     assert (v.rate_hz, v.latency_ms, v.seen, v.seen_s) == (50.0, 1.5, 0b1_0000_0011, 10.0)
     assert v.markers_seen() == 2  # markers 0 and 1; unit 2 sees marker 0 again
     assert "| 3 | 50.0 Hz | 1.50 ms | 2/4 | 3 |" in health.markdown(11.0)
+    assert "rejected" not in health.markdown(11.0)
+    for msg in _service(SERVICE.named_value_int_encode(0, b"REJ_WIRE", 7), SERVICE.named_value_int_encode(0, b"LATE", 2),
+                        SERVICE.named_value_int_encode(0, b"REJ_TIME", 1)):
+        assert health.handle(msg, 12.0)
+    assert list(health.vehicles) == [3]  # no vehicle "WIRE" or "TIME"
+    assert "frames rejected: 7 malformed, 1 implausible time, 0 unknown unit, 2 late" in health.markdown(12.0)
 
 
 def test_rays_join_the_units_to_the_markers_they_see():
