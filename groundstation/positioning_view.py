@@ -4,8 +4,9 @@ rays to the markers it reported.
 
 The service reports, per vehicle K: HZ_K (poses per second of readings time), LAT_MS_K (median ms from the
 readings' arrival to the pose leaving), SEEN_K (bit 4 s + m: unit s reported marker m); POS_HZ, POS_LAT_MS
-for its slowest vehicle; and the frames it rejected since it started, REJ_WIRE, REJ_TIME, REJ_UNIT and LATE. A ray joins unit s's pinhole to marker m of vehicle K placed at the vehicle's own
-pose (LOCAL_POSITION_NED, ATTITUDE_QUATERNION), K_E, m.
+for its slowest vehicle; and the frames it rejected since it started, REJ_WIRE, REJ_TIME, REJ_UNIT and LATE.
+A ray joins unit s's pinhole to marker m of vehicle K placed at the vehicle's own pose (LOCAL_POSITION_NED,
+ATTITUDE_QUATERNION), K_E, m.
 """
 
 import math

@@ -186,7 +186,8 @@ class ServiceLink:
             self._rejected_told = refused
             wire = f" (last: {self.last_wire_error})" if self.last_wire_error else ""
             self.console(f"rejected frames so far: {rejected['REJ_WIRE']} malformed{wire}, {rejected['REJ_TIME']} "
-                         f"with an implausible time, {rejected['REJ_UNIT']} from unknown units, {rejected['LATE']} late")
+                         f"with an implausible time, {rejected['REJ_UNIT']} from unknown units, "
+                         f"{rejected['LATE']} late")
 
     def rejected(self) -> dict[str, int]:
         """The health report's counts of rejected frames since the start, by their NAMED_VALUE_INT names."""

@@ -4,7 +4,8 @@ with pymavlink's mavutil and MAVSDK's meaning of the schemes:
 - `udpin:HOST:PORT` listens: bind HOST:PORT and answer whoever sends (mavutil's input=True, MAVSDK's udpin://);
 - `udpout:HOST:PORT` sends to HOST:PORT from an ephemeral port (mavutil's input=False, MAVSDK's udpout://);
 - `udp:HOST:PORT` and a bare `HOST:PORT` take the direction the argument gives them (mavutil's legacy `udp:`,
-  which lets the caller choose; MAVProxy's --out udp: sends): sending, except for a --listen address.
+  which lets the caller choose; MAVProxy's --out udp: sends; MAVSDK's deprecated udp:// listens): sending,
+  except for a --listen address.
 
 HOST is a dotted IPv4 address or a host name; PORT 0..65535 (0: any free port, only to listen). IPv4 only: the
 project's sockets are AF_INET. Every malformed address raises AddressError with a one-line reason.

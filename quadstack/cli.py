@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
-from quadstack.addresses import listen_address, send_address, vehicle_address
+from quadstack.addresses import LISTEN, listen_address, send_address, vehicle_address
 from quadstack.addresses import parse as parse_address
 
 # The flight stack's matrices are 3x3 to 9x9: a BLAS worker thread only spins, on the core that the flight
@@ -47,16 +47,21 @@ def _port(text: str) -> int:
     return int(text)
 
 
+def _set_param(registry: ParamRegistry, text: str) -> None:
+    """Apply one --param NAME=VALUE; ValueError (one line) if it is malformed or the registry refuses it."""
+    name, sep, value = text.partition("=")
+    if not sep:
+        raise ValueError(f"wants NAME=VALUE, got {text!r}")
+    try:
+        registry.set(name.strip().upper(), float(value))
+    except (ParamError, ValueError) as err:
+        raise ValueError(f"{text}: {err}") from None
+
+
 def _registry(assignments: list[str]) -> ParamRegistry:
     registry = ParamRegistry()
     for text in assignments:
-        name, sep, value = text.partition("=")
-        if not sep:
-            raise SystemExit(f"--param wants NAME=VALUE, got {text!r}")
-        try:
-            registry.set(name.strip().upper(), float(value))
-        except (ParamError, ValueError) as err:
-            raise SystemExit(f"--param {text}: {err}")
+        _set_param(registry, text)
     return registry
 
 
@@ -141,19 +146,19 @@ def _log(args) -> int:
 
     command = f"log {args.action}"
     try:
-        status = _log_action(args)
+        damage = _log_action(args)
     except LogError as err:
         return _refuse(command, str(err))
     except OSError as err:
         return _refuse(command, f"{err.filename or ''}: {err.strerror or err}")
-    if isinstance(status, str):
-        print(f"quadstack {command}: {status}", file=sys.stderr, flush=True)
+    if damage is not None:
+        print(f"quadstack {command}: {damage}", file=sys.stderr, flush=True)
         return 1
-    return status
+    return 0
 
 
-def _log_action(args) -> int | str:
-    """0, or the damage of a file read in part (the log's or --against's, one line)."""
+def _log_action(args) -> str | None:
+    """Run the log tool; the damage of a file it read in part (the log's or --against's, one line) or None."""
     from logs import tools
     from logs.reader import FlightLog, LogError
 
@@ -166,7 +171,7 @@ def _log_action(args) -> int | str:
         except ValueError as err:  # not MCAP, nothing to salvage, or the input as its own output
             raise LogError(str(err)) from None
         print(json.dumps({"recovered": str(out), **dataclasses.asdict(report)}))
-        return 0
+        return None
     log = FlightLog(args.file)
     other = None
     if args.action == "info":
@@ -183,7 +188,7 @@ def _log_action(args) -> int | str:
     elif args.action == "params":
         values, other = _param_values(args.against)
         print(json.dumps([d._asdict() for d in tools.param_differences(log.params_final(), values)], indent=1))
-    return log.damage or (other.damage if other is not None else None) or 0
+    return log.damage or (other.damage if other is not None else None)
 
 
 def _param_values(source: str):
@@ -249,6 +254,7 @@ def _params(args) -> int:
 
 
 def _gcs(args) -> int:
+    import ipaddress
     import signal
     import socket
 
@@ -261,12 +267,13 @@ def _gcs(args) -> int:
     try:
         web = socket.create_server((args.host, 0))  # the web server's address exists here (viser would retry)
         web.close()
-        if address.direction == "listen":
+        if address.direction == LISTEN:
             link = GroundLink(address.endpoint)
             where = f"listening for MAVLink on udp {link.address[0]}:{link.address[1]}"
         else:
             target = (socket.gethostbyname(address.host), address.port)
-            link = GroundLink(("127.0.0.1" if target[0].startswith("127.") else "0.0.0.0", 0), target=target)
+            loopback = ipaddress.ip_address(target[0]).is_loopback
+            link = GroundLink(("127.0.0.1" if loopback else "0.0.0.0", 0), target=target)  # answers come here
             where = f"sending MAVLink to udp {target[0]}:{target[1]} from udp {link.address[0]}:{link.address[1]}"
     except OSError as err:
         return _refuse(command, f"--connect {args.connect}, --host {args.host}: {err.strerror or err}")
@@ -342,6 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     fly.add_argument("--plot", metavar="DIR", help="write PNG figures (Figs. 2.10-2.13 and estimates) to DIR")
     fly.add_argument("--log", metavar="FILE", help="write the on-board flight log (MCAP, logs/topics.py) to FILE")
     fly.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                     type=_checked(lambda text: _set_param(ParamRegistry(), text)),
                      help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
     fly.set_defaults(run=_fly)
 
@@ -367,7 +375,7 @@ def build_parser() -> argparse.ArgumentParser:
     sitl.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT", type=_checked(send_address),
                       help="where to send (repeatable; default udp:127.0.0.1:14550)")
     sitl.add_argument("--seed", type=int, default=1)
-    sitl.add_argument("--base-port", type=int, default=14600, help="vehicle K binds base-port + K (default 14600)")
+    sitl.add_argument("--base-port", type=_port, default=14600, help="vehicle K binds base-port + K (default 14600)")
     sitl.add_argument("--data-dir", default="var", help="parameter files go to DATA_DIR/params (default ./var)")
     sitl.add_argument("--duration", type=float, default=None, help="stop after this many simulated seconds")
     sitl.add_argument("--log-dir", default=None, metavar="DIR",
@@ -447,7 +455,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--listen", default="udp:127.0.0.1:14590", metavar="udp:HOST:PORT",
                        type=_checked(listen_address),
                        help="where the units' readings arrive (default udp:127.0.0.1:14590)")
-    serve.add_argument("--vehicle", action="append", default=[], metavar="K=udp:HOST:PORT", type=_checked(vehicle_address),
+    serve.add_argument("--vehicle", action="append", default=[], metavar="K=udp:HOST:PORT",
+                       type=_checked(vehicle_address),
                        help="vehicle K's MAVLink address (repeatable; default 1=udp:127.0.0.1:14601)")
     serve.add_argument("--gcs", action="append", default=[], metavar="udp:HOST:PORT", type=_checked(send_address),
                        help="where the service's health goes (repeatable; default udp:127.0.0.1:14550)")

@@ -61,7 +61,8 @@ def test_health_from_the_service_messages():
     assert v.markers_seen() == 2  # markers 0 and 1; unit 2 sees marker 0 again
     assert "| 3 | 50.0 Hz | 1.50 ms | 2/4 | 3 |" in health.markdown(11.0)
     assert "rejected" not in health.markdown(11.0)
-    for msg in _service(SERVICE.named_value_int_encode(0, b"REJ_WIRE", 7), SERVICE.named_value_int_encode(0, b"LATE", 2),
+    for msg in _service(SERVICE.named_value_int_encode(0, b"REJ_WIRE", 7),
+                        SERVICE.named_value_int_encode(0, b"LATE", 2),
                         SERVICE.named_value_int_encode(0, b"REJ_TIME", 1)):
         assert health.handle(msg, 12.0)
     assert list(health.vehicles) == [3]  # no vehicle "WIRE" or "TIME"

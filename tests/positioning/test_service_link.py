@@ -131,7 +131,8 @@ def _garbage(good: bytes) -> tuple[list[bytes], list[bytes], list[bytes]]:
     body = good[18:]
 
     def with_header(**fields) -> bytes:
-        values = dict(zip(("magic", "version", "kind", "unit", "n", "frame", "time"), struct.unpack("<2sBBBBIQ", header)))
+        names = ("magic", "version", "kind", "unit", "n", "frame", "time")
+        values = dict(zip(names, struct.unpack("<2sBBBBIQ", header)))
         values.update(fields)
         return struct.pack("<2sBBBBIQ", *values.values()) + body
 

@@ -3,7 +3,16 @@ the argument's direction (as pymavlink's mavutil has them); every malformed addr
 
 import pytest
 
-from quadstack.addresses import LISTEN, SEND, Address, AddressError, listen_address, parse, send_address, vehicle_address
+from quadstack.addresses import (
+    LISTEN,
+    SEND,
+    Address,
+    AddressError,
+    listen_address,
+    parse,
+    send_address,
+    vehicle_address,
+)
 
 
 @pytest.mark.parametrize("text, legacy, expected", [

@@ -3,6 +3,8 @@
 
 import json
 
+import pytest
+
 from quadstack.cli import main
 
 TARGET_FIELDS = ("waypoints_reached", "waypoints_total", "rms_cross_track_m", "max_cross_track_m", "est_pos_rms_m",
@@ -30,12 +32,11 @@ def test_fly_accepts_parameter_overrides_and_refuses_bad_ones(capsys):
     assert main(["fly", "pentagon", "--param", "BS_MOT_A1=0.4", "--param", "BS_MOT_A2=0.016"]) == 0
     slow = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert slow["rms_cross_track_m"] > 0.03  # Table 2.8's slow motor loop tracks visibly worse
-    try:
-        main(["fly", "pentagon", "--param", "BS_POS_A1=1000"])
-    except SystemExit as err:
-        assert "outside" in str(err)
-    else:
-        raise AssertionError("an out-of-range --param was accepted")
+    for bad, says in (("BS_POS_A1=1000", "outside"), ("BS_POS_A1", "NAME=VALUE"), ("NO_SUCH=1", "NO_SUCH")):
+        with pytest.raises(SystemExit) as exit_:
+            main(["fly", "pentagon", "--param", bad])
+        err = capsys.readouterr().err
+        assert exit_.value.code == 2 and len(err.splitlines()) == 1 and says in err, err
 
 
 def test_bench_prints_a_json_line(capsys):

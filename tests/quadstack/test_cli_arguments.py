@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from e2e.sitl_helpers import free_udp_port
 
+from e2e.sitl_helpers import free_udp_port
 from positioning.calibration_file import FORMAT, VERSION
 from positioning.camera import default_units
 from quadstack.cli import main
