@@ -293,7 +293,8 @@ class PositioningService:
         return out
 
     def _estimate(self, sid: int, time_ns: int, position, quaternion, uv, area, ready_ns: int) -> PoseEstimate | None:
-        """The pose with its covariance; None (the variance factor untouched) if any of it is not finite."""
+        """The pose with its covariance; None (the variance factor untouched) if it is inconsistent or any of it
+        is not finite."""
         if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
             return None
         rotation = rotation_matrix(quaternion)

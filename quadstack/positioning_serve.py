@@ -68,7 +68,8 @@ def main(args) -> int:
     s = core.stats
     print(f"quadstack positioning: stopped after {link.poses_sent} poses from {s['instants']} instants "
           f"({s['partial_instants']} partial, {s['late_frames']} late frames, {link.bad_datagrams} bad datagrams, "
-          f"{s['bad_times']} implausible times, {s['unknown_units']} unknown units)", flush=True)
+          f"{s['bad_times']} implausible times, {s['unknown_units']} unknown units, {s['inconsistent']} inconsistent "
+          f"poses)", flush=True)
     return 0
 
 
