@@ -78,11 +78,12 @@ def recover(src: Path, dst: Path) -> RecoveryReport:
                         if f.read(len(MAGIC)) == MAGIC:
                             bytes_read += len(MAGIC)
                         break
-        finally:
             copier.writer.finish()
-            if not copier.messages:
-                partial.unlink()
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            raise
     if not copier.messages:
+        partial.unlink()
         raise NothingToSalvage(f"{src}: nothing to salvage: no whole message in {bytes_read} readable of {total} "
                                f"bytes{f' ({copier.chunks_dropped} damaged chunks)' if copier.chunks_dropped else ''}")
     os.replace(partial, dst)

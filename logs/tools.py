@@ -19,7 +19,8 @@ GRAVITY = 9.81  # m/s^2, for the hover line of the lift figure
 
 
 def info(log: FlightLog) -> dict:
-    """Duration, topics with message counts and rates, metadata, parameters, and the flight's summary."""
+    """Duration, topics with message counts and rates, metadata, parameters, the flight's summary, and what a
+    damaged file's reading skipped (`damage`: one line, or None)."""
     duration = log.duration_s
     log.load([topics.TRUTH, topics.ESTIMATE, topics.STATUS, topics.PARAMS, topics.LOG])
     per_topic = {topic: {"messages": n, "rate_hz": round(n / duration, 2) if duration > 0 else None}
@@ -39,7 +40,8 @@ def info(log: FlightLog) -> dict:
         "failsafes": sorted({s["failsafe"] for s in status if s.get("failsafe")}),
         "events": len(log.events()),
     }
-    return {"file": str(log.path), "duration_s": round(duration, 3), "bytes": log.path.stat().st_size,
+    return {"file": str(log.path), "damage": log.damage, "duration_s": round(duration, 3),
+            "bytes": log.path.stat().st_size,
             "metadata": log.metadata, "topics": per_topic, "parameters": len(log.params_initial()),
             "parameter_changes": sum(1 for e in log.events() if e.kind == "param"), "summary": summary}
 

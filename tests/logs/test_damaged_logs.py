@@ -83,8 +83,9 @@ def test_each_tool_on_each_damage(logs, tmp_path, capsys, tool, kind):
     assert ("no readable summary" if kind == "truncated" else "chunks skipped") in err[-1]
     if tool == "info":
         whole = FlightLog(logs["whole"]).counts
-        got = json.loads(out)["topics"]
-        assert 0 < sum(t["messages"] for t in got.values()) < sum(whole.values())
+        got = json.loads(out)
+        assert 0 < sum(t["messages"] for t in got["topics"].values()) < sum(whole.values())
+        assert err[-1] == f"quadstack log info: {got['damage']}"
     elif tool == "plot":
         assert len(list(tmp_path.glob("*.png"))) == 9
 
