@@ -5,6 +5,7 @@ nothing to read is one stderr line (exit status 2); never a traceback. `log reco
 nothing to salvage and writes no file."""
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -18,6 +19,7 @@ from flightstack.mission import ItemKind, MissionItem
 from groundstation.replay import ReplayApp
 from logs import topics
 from logs.flight_log import FlightLogger
+from logs.mcap_writer import McapWriter
 from logs.reader import FlightLog, LogError
 from quadstack.cli import main
 from quadstack.lockstep import LockstepVehicle
@@ -27,13 +29,34 @@ READABLE = ("truncated", "flipped", "zeroed")
 UNREADABLE = {"empty": "empty file", "text": "not an MCAP file", "missing": "No such file or directory"}
 
 
+def _rechunk(src: Path, dst: Path) -> None:
+    """src rewritten in 128 KiB chunks: the flight log's writer also cuts one every second of wall time, so
+    how many it writes depends on the machine's load."""
+    writer = McapWriter(dst, chunk_size=1 << 17, flush_interval_s=math.inf)
+    writer.start("x-quadstack")
+    schemas, channels = {}, {}
+    with open(src, "rb") as f:
+        reader = make_reader(f)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, dict(record.metadata))
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                if schema.id not in schemas:
+                    schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
+                channels[channel.id] = writer.register_channel(channel.topic, channel.message_encoding,
+                                                               schemas[schema.id], dict(channel.metadata))
+            writer.add_message(channels[channel.id], message.log_time, message.data, message.publish_time,
+                               message.sequence)
+    writer.finish()
+
+
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> dict[str, Path]:
-    """A 12 s flight's log (several chunks) and its damaged copies, by kind."""
+    """A 12 s flight's log (in 128 KiB chunks) and its damaged copies, by kind."""
     folder = tmp_path_factory.mktemp("damaged")
-    whole = folder / "whole.mcap"
+    flown, whole = folder / "flown.mcap", folder / "whole.mcap"
     vehicle = LockstepVehicle(np.random.SeedSequence(3))
-    logger = FlightLogger(whole, 3, 1, None, vehicle.stack.params, vehicle.time_ns)
+    logger = FlightLogger(flown, 3, 1, None, vehicle.stack.params, vehicle.time_ns)
     logger.status("HOLD", False, "ON_GROUND", None)
     items = [MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, 1.2), 0.0), MissionItem.waypoint(0.5, 0.0, 1.2, 0.0, 1)]
     for k in range(1200):
@@ -44,10 +67,11 @@ def logs(tmp_path_factory) -> dict[str, Path]:
         vehicle.step()
         logger.step(vehicle)
     logger.close()
+    _rechunk(flown, whole)
     data = whole.read_bytes()
     with open(whole, "rb") as f:
         chunks = sorted(make_reader(f).get_summary().chunk_indexes, key=lambda c: c.chunk_start_offset)
-    assert len(chunks) >= 5
+    assert len(chunks) >= 10
     paths = {kind: folder / f"{kind}.mcap" for kind in (*READABLE, *UNREADABLE)}
     paths["truncated"].write_bytes(data[:len(data) * 6 // 10])
     flipped = bytearray(data)
@@ -99,11 +123,11 @@ def test_the_damage_is_what_was_skipped(logs):
     assert "no readable summary" in cut.damage and 0.3 * n < len(cut.messages(topics.ESTIMATE)[1]) < 0.7 * n
     flipped = FlightLog(logs["flipped"])
     assert flipped.damage is None  # its summary is whole: nothing is known to be skipped until read
-    assert 0.4 * n < len(flipped.messages(topics.ESTIMATE)[1]) < 0.8 * n
+    assert 0.6 * n < len(flipped.messages(topics.ESTIMATE)[1]) < n
     assert flipped.damage.endswith(f"2 of {len(whole.summary.chunk_indexes)} chunks skipped (not where the index "
                                    f"says, failing their CRC32 or not decoding)")
     zeroed = FlightLog(logs["zeroed"])
-    assert 0.5 * n < len(zeroed.messages(topics.ESTIMATE)[1]) < n and "chunks skipped" in zeroed.damage
+    assert 0.6 * n < len(zeroed.messages(topics.ESTIMATE)[1]) < n and "chunks skipped" in zeroed.damage
     for kind, reason in UNREADABLE.items():
         with pytest.raises(LogError, match=reason):
             FlightLog(logs[kind])
@@ -114,6 +138,7 @@ def test_replay_of_damaged_logs(logs, capsys):
     app = ReplayApp([logs["truncated"], logs["flipped"]], port=0)
     try:
         assert len(app.damage) == 2 and all(len(track.t) > 100 for track in app.tracks)
+        assert app.url.startswith("http://127.0.0.1:") and not app.url.endswith(":0")  # the port viser took
     finally:
         app.close()
     for kind, reason in UNREADABLE.items():
