@@ -238,7 +238,11 @@ def _positioning_calibrate(args) -> int:
     from positioning.calibration_file import default_path
     from quadstack.positioning_calibrate import run_calibration
 
-    run_calibration(Path(args.out) if args.out else default_path(args.data_dir), seed=args.seed)
+    path = Path(args.out) if args.out else default_path(args.data_dir)
+    try:
+        run_calibration(path, seed=args.seed)
+    except OSError as err:
+        return _refuse("positioning calibrate", f"{path}: {err.strerror or err}")
     return 0
 
 

@@ -175,3 +175,14 @@ def test_the_real_command_line(logs, tmp_path, argv, status, says):
     err = run.stderr.splitlines()
     assert run.returncode == status and len(err) == 1 and says in err[0] and "Traceback" not in run.stderr
     assert not (tmp_path / "out.mcap").exists()
+
+
+def test_params_against_a_bad_file(logs, tmp_path, capsys):
+    bad = tmp_path / "bad.params"
+    bad.write_text("MPC_XY_P 1 2\n")
+    for against, says in ((tmp_path / "nothing.params", "--against {}: No such file or directory"),
+                          (bad, "--against {}: not a parameter file (line 1: expected 2"),
+                          (logs["text"], "{}: not an MCAP file")):
+        status, out, err = _run(capsys, "log", "params", str(logs["whole"]), "--against", str(against))
+        assert status == 2 and out == "" and len(err) == 1, err
+        assert err[0].startswith(f"quadstack log params: {says.format(against)}")
