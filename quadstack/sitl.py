@@ -24,10 +24,11 @@ from typing import Callable
 import numpy as np
 
 from flightstack.commander import Commander
-from flightstack.mavlink.udp import UdpLink, parse_address
+from flightstack.mavlink.udp import UdpLink
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
 from logs.flight_log import FlightLogger, log_level, start_writers
+from quadstack.addresses import send_address
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
@@ -170,10 +171,10 @@ class Sitl:
         self.speed = speed
         if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
-        targets = [parse_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
+        targets = [send_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
         self.vehicles = [SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets, log_dir)
                          for k, xy in enumerate(spawn_positions(vehicles))]
-        self.units = None if positioning is None else sitl_units(parse_address(positioning),
+        self.units = None if positioning is None else sitl_units(send_address(positioning),
                                                                  [v.system_id for v in self.vehicles], seed)
         for v in self.vehicles:
             if positioning is not None:

@@ -5,7 +5,6 @@ import errno
 import socket
 
 from flightstack.mavlink.vehicle import VehicleEndpoint
-from quadstack.addresses import send_address as parse_address  # noqa: F401 (where the SITL's callers import it)
 
 
 class UdpLink:
