@@ -7,6 +7,10 @@ for refusals, a STATUSTEXT. Events (mode changes, failsafes) are queued as `Noti
 Modes: HOLD (stay where the reference is), TAKEOFF (climb, then HOLD), MISSION, LAND (then disarm),
 RTL (back over home at the present height, then LAND), OFFBOARD (external position/velocity setpoints;
 back to HOLD when they stop).
+
+Every target it is given (take-off, reposition, mission, offboard setpoint) must be finite and inside the
+geofence (flightstack.geofence), or it is refused with the reason; in flight a breach of the fence is met
+per GF_ACTION.
 """
 
 import math
@@ -15,6 +19,8 @@ from enum import Enum
 
 import numpy as np
 
+from flightstack import geofence
+from flightstack.geofence import Geofence
 from flightstack.mission import ItemKind, MissionItem, unwrap_toward
 from flightstack.navigator import Phase
 from flightstack.onboard import FlightStack
@@ -48,11 +54,19 @@ class Notice:
     text: str
 
 
+def airborne(stack: FlightStack) -> bool:
+    """Whether the estimate puts the vehicle off the floor (more than AIRBORNE_HEIGHT above it), whatever
+    the navigator thinks: a vehicle in the air is never landed."""
+    est = stack.estimate
+    return est is not None and float(est.position[2]) > geofence.AIRBORNE_HEIGHT
+
+
 def landed_state(stack: FlightStack) -> LandedState:
-    """On the ground, taking off, in the air or landing, from the flight stack's navigator."""
+    """On the ground, taking off, in the air or landing, from the flight stack's navigator and, when it has
+    no flight (disarmed, idling, landed), from the estimate's height."""
     nav = stack.navigator
     if not stack.armed or nav is None or nav.phase is Phase.LANDED:
-        return LandedState.ON_GROUND
+        return LandedState.IN_AIR if airborne(stack) else LandedState.ON_GROUND
     if nav.phase is Phase.TAKEOFF:
         return LandedState.TAKEOFF
     if nav.phase is Phase.LANDING:
@@ -66,6 +80,17 @@ NS = 1_000_000_000
 #: 4 m leg: 0.86 1/s for spacings of 0.2-0.8 m; above 0.7 m/s the position loop saturates (0.76 m/s at 1.2 m).
 SPEED_PER_SPACING = 0.86
 MAX_CRUISE_SPEED = 0.7  # m/s
+#: Fastest offboard velocity setpoint accepted (m/s): the position loop saturates at about 0.76 m/s, and a
+#: faster target would run into the fence before the vehicle could follow it.
+MAX_OFFBOARD_SPEED = 2.0
+#: A guard on the leg planner: no leg inside the room needs more waypoints (9.4 m at 0.05 m spacing is 188).
+MAX_LEG_WAYPOINTS = 1000
+REFUSAL_NOTICE_NS = NS  # repeated refusals of streamed inputs are noticed at most once a second
+
+
+def min_cruise_speed(params) -> float:
+    """Slowest cruise speed (m/s): the smallest NAV_WP_SPACING times SPEED_PER_SPACING."""
+    return params.declaration("NAV_WP_SPACING").min * SPEED_PER_SPACING
 
 
 class Commander:
@@ -90,6 +115,8 @@ class Commander:
         self._battery_filtered: float | None = None  # V, 1 s low-pass for the failsafe
         self._was_armed = False
         self._hold_since_link_loss_ns: int | None = None
+        self._fence_breached = False
+        self._refusal_noticed_ns: dict[str, int] = {}
         self.now_ns = 0
 
     # ----- state the MAVLink layer reports -----
@@ -106,6 +133,17 @@ class Commander:
 
     def _notify(self, severity: int, text: str) -> None:
         self.notices.append(Notice(severity, text))
+
+    def refusal_notice(self, kind: str, text: str) -> None:
+        """A warning for a refused input that streams (setpoints, poses): at most one per kind a second."""
+        last = self._refusal_noticed_ns.get(kind)
+        if last is None or self.now_ns - last >= REFUSAL_NOTICE_NS:
+            self._refusal_noticed_ns[kind] = self.now_ns
+            self._notify(4, text)
+
+    def fence(self, home=None) -> Geofence:
+        """The geofence now; its distance limits count from `home` (default: the home of this flight)."""
+        return Geofence.from_params(self.stack.params, self.home if home is None else home)
 
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self.mode:
@@ -125,6 +163,8 @@ class Commander:
         est, st = self.stack.estimate, self.stack.estimator.state
         if est is None or st is None:
             return "estimator not running: no positioning received"
+        if airborne(self.stack):
+            return f"in the air ({float(est.position[2]):.2f} m above the floor)"
         if self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
             return "positioning lost"
         pos_std = float(np.sqrt(np.max(np.diag(st.p2)[6:9])))
@@ -168,13 +208,19 @@ class Commander:
 
     def takeoff(self, height: float | None = None) -> Verdict:
         """Climb by `height` (m above home; default MIS_TAKEOFF_ALT), then HOLD."""
+        h = self._param("MIS_TAKEOFF_ALT") if height is None else height
+        if not 0.2 <= h <= self._param("NAV_MAX_ALT"):  # NaN and inf too
+            return Verdict(False, f"take-off height {h:.2f} m outside [0.2, {self._param('NAV_MAX_ALT')}]")
+        est = self.stack.estimate
+        if est is not None:
+            base = self.home if self.armed and self.home is not None else est.position
+            why = self.fence(base).target_violation((est.position[0], est.position[1], base[2] + h))
+            if why:
+                return Verdict(False, f"take-off to {why}")
         if not self.armed:
             v = self.arm()
             if not v.accepted:
                 return v
-        h = self._param("MIS_TAKEOFF_ALT") if height is None or not math.isfinite(height) else height
-        if not 0.2 <= h <= self._param("NAV_MAX_ALT"):
-            return Verdict(False, f"take-off height {h:.2f} m outside [0.2, {self._param('NAV_MAX_ALT')}]")
         self.stack.start_mission([MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), 0.0)], home=self.home)
         self._set_mode(Mode.TAKEOFF)
         return ACCEPTED
@@ -198,7 +244,8 @@ class Commander:
             return Verdict(False, "not flying")
         ref = self.stack.prefilter.state[0, :3]
         yaw = float(self.stack.prefilter.state[0, 3])
-        over_home = (self.home[0], self.home[1], max(ref[2], self.home[2] + self._param("RTL_RETURN_ALT")))
+        height = max(ref[2], self.home[2] + self._param("RTL_RETURN_ALT"))
+        over_home = (self.home[0], self.home[1], min(height, self.fence().high[2]))
         items = [MissionItem.waypoint(ref[0], ref[1], over_home[2], yaw), MissionItem.waypoint(*over_home, yaw),
                  MissionItem(ItemKind.LAND, over_home, yaw)]
         self.stack.start_mission(items)
@@ -209,6 +256,11 @@ class Commander:
         """Fly to a point (K_E) and hold there (DO_REPOSITION)."""
         if not self.armed or self.landed_state is LandedState.ON_GROUND:
             return Verdict(False, "not flying")
+        why = self.fence().target_violation(position)
+        if why:
+            return Verdict(False, f"target {why}")
+        if yaw is not None and not math.isfinite(yaw):
+            return Verdict(False, f"yaw {yaw} is not a finite angle")
         ref_yaw = float(self.stack.prefilter.state[0, 3])
         target_yaw = ref_yaw if yaw is None else unwrap_toward(yaw, ref_yaw)
         self.stack.start_mission(self._leg(self.stack.prefilter.state[0, :3], np.asarray(position, float), target_yaw))
@@ -232,6 +284,9 @@ class Commander:
             if not 0 <= first < len(self.mission):
                 return Verdict(False, f"no mission item {first}")
             self.mission_start = first
+        why = self.mission_violation(self.mission[self.mission_start:])
+        if why:
+            return Verdict(False, why)
         if not self.armed:
             v = self.arm()
             if not v.accepted:
@@ -242,16 +297,59 @@ class Commander:
         self._set_mode(Mode.MISSION)
         return ACCEPTED
 
-    def offboard_setpoint(self, position=None, velocity=None, yaw: float | None = None) -> None:
+    def mission_violation(self, items: list[MissionItem]) -> str | None:
+        """Why a mission (K_E) may not be flown from here: an item not finite, outside the geofence or, for
+        take-offs, outside [0.2 m, NAV_MAX_ALT] above home; None when it may."""
+        est = self.stack.estimate
+        home = self.home if self.armed and self.home is not None else (None if est is None else est.position)
+        if home is None:
+            return None  # arming will refuse: no estimate
+        fence, max_alt = self.fence(home), self._param("NAV_MAX_ALT")
+        for item in items:
+            if item.kind is ItemKind.TAKEOFF:
+                h = item.position[2]
+                if not 0.2 <= h <= max_alt:
+                    return f"mission item {item.tag}: take-off height {h:.2f} m outside [0.2, {max_alt}]"
+                point = (est.position[0], est.position[1], home[2] + h)
+            elif item.kind is ItemKind.LAND:
+                point = (item.position[0], item.position[1], fence.low[2] + geofence.MIN_TARGET_HEIGHT)
+            else:
+                point = item.position
+            why = fence.target_violation(point)
+            if why:
+                return f"mission item {item.tag}: {why}"
+            if item.kind is ItemKind.WAYPOINT and point[2] - home[2] > max_alt:
+                return f"mission item {item.tag}: {point[2] - home[2]:.2f} m above home, above NAV_MAX_ALT {max_alt}"
+        return None
+
+    def offboard_setpoint(self, position=None, velocity=None, yaw: float | None = None) -> Verdict:
         """A SET_POSITION_TARGET_LOCAL_NED setpoint (already in K_E). As on PX4, setpoints alone change no
         mode: they must stream (within OFB_TIMEOUT) before DO_SET_MODE OFFBOARD is accepted, and in
-        OFFBOARD the reference follows them; when they stop, the vehicle holds."""
+        OFFBOARD the reference follows them; when they stop, the vehicle holds. A NaN yaw keeps the yaw.
+        A setpoint outside the geofence, not finite or faster than MAX_OFFBOARD_SPEED is refused (a notice,
+        at most one a second: setpoints have no acknowledgement) and does not count as streaming."""
+        why = None
+        if position is not None:
+            why = self.fence().target_violation(position)
+            why = why and f"position {why}"
+        if why is None and velocity is not None:
+            speed = float(np.linalg.norm(velocity))
+            if not speed <= MAX_OFFBOARD_SPEED:
+                why = f"velocity {speed:.3g} m/s above {MAX_OFFBOARD_SPEED} m/s"
+        if why is None and yaw is not None and math.isinf(yaw):
+            why = "yaw is infinite"
+        if why:
+            self.refusal_notice("offboard", f"offboard setpoint refused: {why}")
+            return Verdict(False, why)
+        if yaw is not None and math.isnan(yaw):
+            yaw = None
         self._offboard_position = None if position is None else np.asarray(position, dtype=float).copy()
         self._offboard_velocity = np.zeros(3) if velocity is None else np.asarray(velocity, dtype=float)
         self._offboard_yaw = yaw
         self._offboard_ns = self.now_ns
         if self.mode is Mode.OFFBOARD:
             self._apply_offboard()
+        return ACCEPTED
 
     def _offboard_fresh(self) -> bool:
         return self._offboard_ns is not None and (self.now_ns - self._offboard_ns) / NS <= self._param("OFB_TIMEOUT")
@@ -293,8 +391,11 @@ class Commander:
         a speed set by the spacing (SPEED_PER_SPACING)."""
         spacing = self._param("NAV_WP_SPACING")
         if math.isfinite(speed) and speed > 0:
-            spacing = min(speed, MAX_CRUISE_SPEED) / SPEED_PER_SPACING
-        n = max(1, math.ceil(float(np.linalg.norm(end - start)) / spacing))
+            spacing = min(max(speed, min_cruise_speed(self.stack.params)), MAX_CRUISE_SPEED) / SPEED_PER_SPACING
+        distance = float(np.linalg.norm(end - start))
+        if not distance / spacing <= MAX_LEG_WAYPOINTS:
+            raise ValueError(f"a leg of {distance} m: targets must have been checked against the geofence")
+        n = max(1, math.ceil(distance / spacing))
         items = [MissionItem.waypoint(*(start + (end - start) * k / n), yaw) for k in range(1, n)]
         items.append(MissionItem.waypoint(*end, yaw, tag, radius=radius))
         return items
@@ -365,6 +466,7 @@ class Commander:
         if self.mode is Mode.OFFBOARD:
             self._offboard_step()
         self._check_failsafes()
+        self._check_geofence()
 
     def _offboard_step(self) -> None:
         age = (self.now_ns - (self._offboard_ns or 0)) / NS
@@ -373,7 +475,33 @@ class Commander:
             self.hold()
             return
         nav = self.stack.navigator
-        nav.target = nav.target + self._offboard_velocity * self.stack.dt
+        nav.target = self.fence().clamp_target(nav.target + self._offboard_velocity * self.stack.dt)
+
+    def _check_geofence(self) -> None:
+        """A breach (the estimate outside the fence, in the air) is met once per GF_ACTION: warn, hold at
+        the nearest point inside, return, or land; it can be met again after the vehicle is back inside."""
+        est = self.stack.estimate
+        why = None if est is None else self.fence().violation(est.position)
+        if why is None or self.landed_state is LandedState.ON_GROUND:
+            self._fence_breached = False
+            return
+        action = self._param("GF_ACTION")
+        if self._fence_breached or action == geofence.ACTION_NONE or self.mode is Mode.LAND:
+            return
+        self._fence_breached = True
+        if action == geofence.ACTION_WARN:
+            self._notify(2, f"geofence breached: {why}")
+            return
+        self.failsafe = "geofence"
+        if action == geofence.ACTION_HOLD:
+            self._notify(2, f"geofence breached: {why}: hold inside")
+            self.reposition(self.fence().clamp_target(est.position, geofence.BREACH_HOLD_INSET), None)
+        elif action == geofence.ACTION_RETURN and self.home is not None:
+            self._notify(2, f"geofence breached: {why}: return to launch")
+            self.return_to_launch()
+        else:
+            self._notify(2, f"geofence breached: {why}: landing")
+            self.land()
 
     def _check_failsafes(self) -> None:
         if self.landed_state is LandedState.ON_GROUND:

@@ -129,11 +129,13 @@ class FlightStack:
     def arm(self) -> None:
         """Motors to idle (MOT_V_IDLE) until a mission starts."""
         self.armed = True
+        self.params.armed = True
         self.navigator = None
         self.memory.reset()
 
     def disarm(self) -> None:
         self.armed = False
+        self.params.armed = False
         self.navigator = None
         self.memory.reset()
 

@@ -1,8 +1,9 @@
 """The one parameter registry: every gain, noise setting and limit of the flight stack, declared once.
 
 Each parameter has its MAVLink name (at most 16 characters), type, default, min, max, unit, description
-and whether it may change in flight. Values are SI, angles in radians. The registry feeds the controllers
-(through `flightstack.config`), and later the PARAM protocol, the ground station and the log.
+and whether it may change in flight (those that may not, the model the controller assumes and the IMU's
+mounting, are refused while the vehicle is armed). Values are SI, angles in radians. The registry feeds the
+controllers (through `flightstack.config`), and later the PARAM protocol, the ground station and the log.
 """
 
 import math
@@ -112,6 +113,7 @@ PARAMETERS: tuple[Param, ...] = (
     _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
     _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
     _p("POS_SOURCE", int, 0, 0, 1, "", "Pose source of the EKFs: 0 the built-in positioning system, 1 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP over MAVLink."),
+    _p("EKF2_EV_GATE", float, 5.0, 1.0, 100.0, "SD", "Innovation gate of the pose update (PX4's EKF2_EV_GATE): a pose whose position (or attitude) innovation exceeds this many standard deviations on an axis is not fused; after 1 s of nothing but rejected poses the filter resets to them."),
     _p("EKF_EV_NOISE_MD", int, 1, 0, 1, "", "Noise of the poses that come over MAVLink: 0 the message's covariance when it has one (PX4's EKF2_EV_NOISE_MD), 1 EKF1_ATT_MSD and EKF2_POS_MSD (default: quadstack's positioning service leaves its calibration's error out of its covariance; the pentagon on its poses, 3 runs each: 2.4-3.2 cm RMS / 8.1-13.4 cm max cross-track with it, 2.6-3.0 / 7.6-8.9 cm with sitl.SERVICE_PARAMS)."),
     # --- navigation and commander ---
     _p("NAV_WP_SPACING", float, 0.4, 0.05, 3.0, "m", "Mission legs are split into waypoints this far apart: sets the cruise speed."),
@@ -121,6 +123,10 @@ PARAMETERS: tuple[Param, ...] = (
     _p("ARM_POS_STD", float, 0.02, 0.001, 1.0, "m", "Pre-arm: largest position standard deviation of EKF2."),
     _p("ARM_ATT_STD", float, 0.01, 1e-4, 1.0, "rad", "Pre-arm: largest attitude standard deviation of EKF1."),
     _p("ARM_GB_STD", float, 0.15 * DEG, 1e-5, 1.0, "rad/s", "Pre-arm: largest gyro-bias standard deviation of EKF1 (the bias has been learned)."),
+    _p("GF_ACTION", int, 2, 0, 5, "", "Geofence breach (PX4's values): 0 none, 1 warning, 2 hold at the nearest point inside, 3 return to launch, 5 land; 4 (terminate) lands too."),
+    _p("GF_MARGIN", float, 0.3, 0.0, 1.0, "m", "The geofence is the room (6 m x 6 m, 4 m high) with its walls and ceiling moved in by this margin."),
+    _p("GF_MAX_HOR_DIST", float, 0.0, 0.0, 100.0, "m", "Geofence: largest horizontal distance from home; 0: no limit (PX4's GF_MAX_HOR_DIST)."),
+    _p("GF_MAX_VER_DIST", float, 0.0, 0.0, 100.0, "m", "Geofence: largest vertical distance from home; 0: no limit (PX4's GF_MAX_VER_DIST)."),
     _p("FS_GCS_ACTION", int, 1, 0, 1, "", "Ground-station link lost: 1 hold, then land; 0 ignore."),
     _p("FS_GCS_TIMEOUT", float, 10.0, 1.0, 600.0, "s", "No ground-station HEARTBEAT for this long (simulated time) is a lost link."),
     _p("FS_GCS_HOLD_T", float, 20.0, 0.0, 600.0, "s", "After a lost link, hold this long before landing."),
@@ -145,6 +151,7 @@ class ParamRegistry:
             raise ValueError("duplicate parameter name")
         self._values = {p.name: p.default for p in self._params.values()}
         self.version = 0  # bumps on every accepted change, so consumers can rebuild cheaply
+        self.armed = False  # set by the flight stack: parameters not marked in_flight are then refused
 
     def __len__(self) -> int:
         return len(self._params)
@@ -166,8 +173,10 @@ class ParamRegistry:
         if name not in self._params:
             raise ParamError(f"{name}: no such parameter")
         p = self._params[name]
-        if in_flight and not p.in_flight:
-            raise ParamError(f"{name}: cannot change in flight")
+        if (in_flight or self.armed) and not p.in_flight:
+            raise ParamError(f"{name}: cannot change while armed or in flight")
+        if not math.isfinite(value):
+            raise ParamError(f"{name}: {value} is not a finite number")
         if p.kind is int and float(value) != int(value):
             raise ParamError(f"{name}: must be an integer")
         v = p.kind(value)

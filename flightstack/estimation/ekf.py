@@ -82,6 +82,19 @@ def update_position_block(x, p, y, start, meas_var, wrap_last):
 
 
 @njit(cache=True)
+def within_gate(x, p, y, start, meas_var, wrap_last, gate):
+    """Whether every axis of the innovation y - x[start:start+3] is within `gate` standard deviations of its
+    innovation variance P_ii + R_ii (PX4's innovation test: innovation^2 <= gate^2 (P_ii + R_ii))."""
+    for i in range(3):
+        innovation = y[i] - x[start + i]
+        if wrap_last and i == 2:
+            innovation = (innovation + math.pi) % (2.0 * math.pi) - math.pi
+        if not innovation * innovation <= gate * gate * (p[start + i, start + i] + meas_var[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
 def ekf2_matrices(x, accel_t, omega, rot, mount_rot, dt, acc_nsd, bias_nsd, vel_nsd):
     """(x_bar, A, Q) of EKF2's prediction; omega, rot = R_t from EKF1's estimates.
 

@@ -16,7 +16,7 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from flightstack.estimation.accel_transform import transformed_acceleration
 from flightstack.estimation.differentiator import differentiator_step
-from flightstack.estimation.ekf import ekf1_matrices, ekf2_matrices, predict, update_position_block
+from flightstack.estimation.ekf import ekf1_matrices, ekf2_matrices, predict, update_position_block, within_gate
 from frames.rotations import body_to_rates, rot_body_to_world
 
 
@@ -33,6 +33,7 @@ class EstimatorConfig(NamedTuple):
     vel_nsd: float
     pos_msd: float
     lipschitz: float
+    pose_gate: float  # standard deviations of the innovation beyond which a pose is not fused
 
 
 _N_CONFIG = len(EstimatorConfig._fields)
@@ -104,12 +105,19 @@ def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias,
 # Layout of the sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude, then the
 # pose's variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), NaN where the parameters' apply.
 INPUT_SIZE = 18
+#: Bits of estimator_step's result: the pose's attitude, its position was outside the gate and not fused.
+REJECTED_ATTITUDE, REJECTED_POSITION = 1, 2
+#: A filter whose pose updates have all been rejected this long (s) resets that part of its state to the pose
+#: (PX4 resets to external vision once its fusion has timed out).
+GATE_RESET_S = 1.0
 
 
 @njit(cache=True)
 def estimator_step(buffer, inputs, has_pose, config, out):
     """One step of Fig. 2.2 on the state buffer (updated in place, innovations included); the estimate goes
-    to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3)."""
+    to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3).
+    A pose part outside the innovation gate is not fused (its innovation is still recorded); returns the
+    REJECTED_* bits of this step."""
     n = _N_CONFIG
     c = _unpack(config[0:n])
     mount_rot = config[n:n + 9].reshape((3, 3))
@@ -118,6 +126,7 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     pos_var, att_var = inputs[12:15], inputs[15:18]
     s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega, s_innovation1, s_innovation2 = _views(buffer)
     x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
+    rejected = 0
     if not np.isnan(s_gyro[0]):
         rot_prev = rot_body_to_world(x1[0], x1[1], x1[2])
         x1b, a1, q1 = ekf1_matrices(x1, s_gyro, mount_rot, c.dt, c.gyro_nsd, c.gyro_bias_nsd)
@@ -129,8 +138,16 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     if has_pose:
         att_var = np.where(np.isnan(att_var), c.att_msd**2, att_var)
         pos_var = np.where(np.isnan(pos_var), c.pos_msd**2, pos_var)
-        x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, att_var, True)
-        x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, pos_var, False)
+        if within_gate(x1, p1, pose_att, 0, att_var, True, c.pose_gate):
+            x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, att_var, True)
+        else:
+            innovation1 = pose_att - x1[0:3]
+            rejected |= REJECTED_ATTITUDE
+        if within_gate(x2, p2, pose_pos, 6, pos_var, False, c.pose_gate):
+            x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, pos_var, False)
+        else:
+            innovation2 = pose_pos - x2[6:9]
+            rejected |= REJECTED_POSITION
         s_innovation1[:] = innovation1
         s_innovation2[:] = innovation2
     else:
@@ -161,6 +178,7 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     out[7] = x1[3:6]
     out[8] = x2[3:6]
     out[9] = accel_t
+    return rejected
 
 
 class StateEstimator:
@@ -173,6 +191,8 @@ class StateEstimator:
         self.state: EstimatorState | None = None
         self.out = np.zeros((len(Estimate._fields), 3))
         self.inputs = np.zeros(INPUT_SIZE)  # this step's samples (INPUT_SIZE layout); the pose part when one came
+        self.rejected_poses = 0  # poses of which a part was outside the innovation gate
+        self._unfused_s = np.zeros(2)  # s since the attitude, the position last fused a pose
 
     def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray) -> None:
         self.config = config
@@ -204,7 +224,30 @@ class StateEstimator:
             u[6:9] = pose_position
             u[9:12] = pose_attitude
             u[12:18] = np.nan if pose_variance is None else pose_variance
-        estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
+        rejected = estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
+        self._unfused_s += self.config.dt
+        if has_pose:
+            self.rejected_poses += rejected != 0
+            for k, bit in enumerate((REJECTED_ATTITUDE, REJECTED_POSITION)):
+                if not rejected & bit:
+                    self._unfused_s[k] = 0.0
+                elif self._unfused_s[k] > GATE_RESET_S:
+                    self._reset_to_pose(k, pose_attitude if k == 0 else pose_position)
+                    self._unfused_s[k] = 0.0
         return True
+
+    def _reset_to_pose(self, part: int, value) -> None:
+        """Attitude (part 0) or position (part 1) set to the pose's, uncorrelated, at its initial std."""
+        s = self.state
+        x, p, start, std, row = (s.x1, s.p1, 0, self._p0[0], 0) if part == 0 else (s.x2, s.p2, 6, self._p0[4], 4)
+        block = slice(start, start + 3)
+        value = np.array(value, dtype=float)
+        if part == 0:  # the estimate's yaw is continuous: keep its turns
+            value[2] = x[2] + (value[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi
+        x[block] = value
+        p[block, :] = 0.0
+        p[:, block] = 0.0
+        p[block, block] = np.eye(3) * std**2
+        self.out[row] = value
 
 

@@ -102,7 +102,7 @@ class ParamProtocol:
                 raise ParamError(f"{name}: {value} is not a number")
             if p.kind is int and msg.param_type not in _INT_TYPES and value != int(value):
                 raise ParamError(f"{name}: must be an integer")
-            if self.in_flight() and not p.in_flight:
+            if (self.in_flight() or self.registry.armed) and not p.in_flight:
                 error = mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED
             new = self.registry.set(name, value, in_flight=self.in_flight())
         except ParamError as err:
@@ -114,5 +114,7 @@ class ParamProtocol:
         self.on_change(name, new)
 
     def _error(self, msg, name: str, index: int, error: int) -> None:
-        self.send(self.mav.param_error_encode(msg.get_srcSystem(), msg.get_srcComponent(), name.encode("ascii"),
-                                              index, error), msg.get_srcSystem(), msg.get_srcComponent())
+        """PARAM_ERROR; a name that is not ASCII (no parameter has one) goes back with '?' for its other bytes."""
+        self.send(self.mav.param_error_encode(msg.get_srcSystem(), msg.get_srcComponent(),
+                                              name.encode("ascii", errors="replace")[:16], index, error),
+                  msg.get_srcSystem(), msg.get_srcComponent())

@@ -19,10 +19,20 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from flightstack.commander import MAX_CRUISE_SPEED, SPEED_PER_SPACING, Commander, LandedState, Mode, Verdict
+from flightstack import geofence
+from flightstack.commander import (
+    MAX_CRUISE_SPEED,
+    SPEED_PER_SPACING,
+    Commander,
+    LandedState,
+    Mode,
+    Verdict,
+    min_cruise_speed,
+)
 from flightstack.mavlink import modes
 from flightstack.mavlink.log_protocol import LogProtocol
 from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
+from flightstack.mavlink.numbers import INT16, INT32, UINT16, clamped, whole, wrapped
 from flightstack.mavlink.params_protocol import ParamProtocol
 from flightstack.mission import ItemKind, MissionItem
 from frames.ned import (
@@ -83,10 +93,15 @@ STREAM_GROUPS = {
 }
 
 FORCE_MAGIC = 21196  # ARM_DISARM param2 that forces (PX4, MAVSDK's kill)
-SENSOR_BITS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_GPS
-               | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | M.MAV_SYS_STATUS_SENSOR_BATTERY
-               | M.MAV_SYS_STATUS_PREARM_CHECK)
+#: SYS_STATUS's present sensors. The positioning system's attitude is the heading source, reported as the
+#: magnetometer (MAVSDK's health_all_ok needs a healthy one, as PX4 reports); the room is the geofence.
+SENSOR_BITS = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+               | M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+               | M.MAV_SYS_STATUS_SENSOR_BATTERY | M.MAV_SYS_STATUS_GEOFENCE | M.MAV_SYS_STATUS_PREARM_CHECK)
 FTP_NAK, FTP_ERR_UNKNOWN_COMMAND = 129, 9
+MAX_INTERVAL_US = 3.6e9  # SET_MESSAGE_INTERVAL: an hour at most
+MESSAGE_ID_MAX = 2**24 - 1  # MAVLink 2 message ids are 24 bits
+MISSION_SEQ_MAX = 2**16 - 1
 
 
 @dataclass
@@ -102,7 +117,7 @@ class ExternalPose:
 def pose_variance_from_mavlink(covariance) -> np.ndarray | None:
     """The (6,) variances in K_E (x, y, z m^2; roll, pitch, yaw rad^2) of a pose message's covariance (the
     upper triangle, row-major, of the 6 x 6 of NED x, y, z and FRD roll, pitch, yaw); None when its first
-    element is NaN (MAVLink: unknown) or a variance is not positive."""
+    element is NaN (MAVLink: unknown) or a variance is not finite and positive."""
     upper = np.asarray(covariance, dtype=float)
     if len(upper) != 21 or np.isnan(upper[0]):
         return None
@@ -110,7 +125,7 @@ def pose_variance_from_mavlink(covariance) -> np.ndarray | None:
     full[np.triu_indices(6)] = upper
     full = full + np.triu(full, 1).T
     variance = np.diag(pose_covariance_enu_to_ned(full)).copy()  # the map is its own inverse
-    return variance if (variance > 0).all() else None
+    return variance if np.isfinite(variance).all() and (variance > 0).all() else None
 
 
 class VehicleEndpoint:
@@ -282,20 +297,38 @@ class VehicleEndpoint:
                 position = ned_to_enu([msg.x, msg.y, msg.z]) + self.stack.prefilter.state[0, :3]
         if not ignore_vel:
             velocity = ned_to_enu([msg.vx, msg.vy, msg.vz])
-        yaw = None if ignore_yaw else euler_ned_to_enu(0.0, 0.0, msg.yaw)[2]
-        self.commander.offboard_setpoint(position, velocity, yaw)
+        yaw = None  # NaN: keep the yaw
+        if not ignore_yaw and not math.isnan(msg.yaw):
+            if not abs(msg.yaw) <= 2 * math.pi:
+                self.commander.refusal_notice("offboard", f"offboard setpoint refused: yaw {msg.yaw} rad")
+                return
+            yaw = euler_ned_to_enu(0.0, 0.0, msg.yaw)[2]
+        self.commander.offboard_setpoint(position, velocity, yaw)  # a refusal is the commander's notice
 
     def _on_vision_position_estimate(self, msg) -> None:
         roll, pitch, yaw = euler_ned_to_enu(msg.roll, msg.pitch, msg.yaw)
         self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw), msg.covariance)
 
     def _on_att_pos_mocap(self, msg) -> None:
-        roll, pitch, yaw = euler_ned_to_enu(*euler_from_quat(np.array(msg.q, dtype=float)))
+        q = np.array(msg.q, dtype=float)
+        norm = float(np.linalg.norm(q))
+        if not abs(norm - 1.0) < 0.1:  # NaN too
+            self.commander.refusal_notice("pose", f"external pose refused: quaternion of norm {norm:.3g}")
+            return
+        roll, pitch, yaw = euler_ned_to_enu(*euler_from_quat(q / norm))
         self._external(ned_to_enu([msg.x, msg.y, msg.z]), (roll, pitch, yaw), msg.covariance)
 
     def _external(self, position, attitude, covariance) -> None:
-        self.external_pose = ExternalPose(self.now_ns, np.asarray(position, float), np.asarray(attitude, float),
-                                          pose_variance_from_mavlink(covariance))
+        """A pose for the estimator, unless it is not finite or outside the room (with EXTERNAL_POSE_SLACK):
+        no positioning system indoors can see there. Outliers inside the room are the estimator's gate's."""
+        position, attitude = np.asarray(position, float), np.asarray(attitude, float)
+        why = geofence.outside_room(position, geofence.EXTERNAL_POSE_SLACK)
+        if why is None and not (np.abs(attitude) <= 2 * math.pi).all():  # NaN too
+            why = f"attitude {attitude} rad"
+        if why:
+            self.commander.refusal_notice("pose", f"external pose refused: {why}")
+            return
+        self.external_pose = ExternalPose(self.now_ns, position, attitude, pose_variance_from_mavlink(covariance))
 
     # ----- commands -----
     def _on_command_long(self, msg) -> None:
@@ -322,13 +355,20 @@ class VehicleEndpoint:
         else:
             self._ack(msg, M.MAV_RESULT_DENIED, f"{what} denied: {verdict.reason}")
 
+    def _denied(self, msg, text: str) -> None:
+        self._ack(msg, M.MAV_RESULT_DENIED, f"command {msg.command} denied: {text}")
+
     def _command(self, msg, p, frame: int) -> None:
+        """Every command is answered: parameters that are not what the command takes (NaN where a number is
+        needed, inf, out of range, not whole) are DENIED with the reason."""
         cmd, c = msg.command, self.commander
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
-            if p[0] >= 0.5:
+            if not 0 <= p[0] <= 1:
+                self._denied(msg, f"param1 {p[0]} is neither 0 (disarm) nor 1 (arm)")
+            elif p[0] >= 0.5:
                 self._verdict(msg, c.arm(), "arming")
             else:
-                self._verdict(msg, c.disarm(force=int(p[1]) == FORCE_MAGIC), "disarming")
+                self._verdict(msg, c.disarm(force=p[1] == FORCE_MAGIC), "disarming")
         elif cmd == M.MAV_CMD_NAV_TAKEOFF:
             self._verdict(msg, c.takeoff(self._takeoff_height(p[6], frame)), "take-off")
         elif cmd == M.MAV_CMD_NAV_LAND:
@@ -336,25 +376,42 @@ class VehicleEndpoint:
         elif cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
             self._verdict(msg, c.return_to_launch(), "return to launch")
         elif cmd == M.MAV_CMD_DO_SET_MODE:
-            mode = modes.mode_from_px4(int(p[1]), int(p[2]))
-            if mode is None:
-                self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"mode {int(p[1])}.{int(p[2])} unsupported: no manual input")
+            main, sub = whole(p[1], 0, 255), 0 if math.isnan(p[2]) else whole(p[2], 0, 255)
+            mode = None if main is None or sub is None else modes.mode_from_px4(main, sub)
+            if main is None or sub is None:
+                self._denied(msg, f"custom mode {p[1]}.{p[2]} is not two whole numbers in [0, 255]")
+            elif mode is None:
+                self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"mode {main}.{sub} unsupported: no manual input")
             else:
                 self._verdict(msg, c.set_mode(mode), f"mode {mode.value}")
         elif cmd == M.MAV_CMD_MISSION_START:
-            first = int(p[0]) if p[0] == p[0] and p[0] > 0 else None
-            self._verdict(msg, c.start_mission(first), "mission start")
+            first = None if math.isnan(p[0]) or p[0] == 0 else whole(p[0], 0, MISSION_SEQ_MAX)
+            if first is None and not (math.isnan(p[0]) or p[0] == 0):
+                self._denied(msg, f"first item {p[0]} is not a mission sequence number")
+            else:
+                self._verdict(msg, c.start_mission(first), "mission start")
         elif cmd == M.MAV_CMD_DO_SET_MISSION_CURRENT:
-            ok = self.missions.command_set_current(int(p[0]))
-            self._ack(msg, M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_DENIED, "" if ok else "no such mission item")
+            seq = whole(p[0], 0, MISSION_SEQ_MAX)
+            if seq is not None and self.missions.command_set_current(seq):
+                self._ack(msg, M.MAV_RESULT_ACCEPTED)
+            else:
+                self._denied(msg, f"no mission item {p[0]}")
         elif cmd == M.MAV_CMD_DO_REPOSITION:
             self._reposition(msg, p, frame)
         elif cmd == M.MAV_CMD_DO_CHANGE_SPEED:
             self._change_speed(msg, p[1])
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self._set_interval(msg, int(p[0]), p[1])
+            message_id = whole(p[0], 0, MESSAGE_ID_MAX)
+            if message_id is None:
+                self._denied(msg, f"message id {p[0]} is not a whole number")
+            else:
+                self._set_interval(msg, message_id, p[1])
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            self._request_message(msg, int(p[0]))
+            message_id = whole(p[0], 0, MESSAGE_ID_MAX)
+            if message_id is None:
+                self._denied(msg, f"message id {p[0]} is not a whole number")
+            else:
+                self._request_message(msg, message_id)
         elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(msg, M.MAV_RESULT_ACCEPTED)
             self._send(self._autopilot_version())
@@ -368,8 +425,9 @@ class VehicleEndpoint:
 
     def _takeoff_height(self, altitude: float, frame: int) -> float | None:
         """NAV_TAKEOFF's param7 as a height above home: NaN takes MIS_TAKEOFF_ALT (MAVSDK sends NaN); a value
-        below home's altitude is read as relative (MAVProxy sends `takeoff 1.5` as 1.5), else AMSL."""
-        if not math.isfinite(altitude):
+        below home's altitude is read as relative (MAVProxy sends `takeoff 1.5` as 1.5), else AMSL; an
+        infinite one stays infinite, for the commander to refuse."""
+        if math.isnan(altitude):
             return None
         home_alt = self.origin.alt_m + self._home_z()
         if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) or altitude < home_alt:
@@ -380,23 +438,31 @@ class VehicleEndpoint:
         here = self.stack.prefilter.state[0, :3]
         lat, lon, alt = p[4], p[5], p[6]
         target = here.copy()
+        if not (abs(lat) <= 90 or math.isnan(lat)) or not (abs(lon) <= 180 or math.isnan(lon)):
+            self._denied(msg, f"latitude {lat} or longitude {lon} out of range")
+            return
         if math.isfinite(lat) and math.isfinite(lon) and (lat, lon) != (0, 0):
             target[:2] = self.origin.to_local(lat, lon, self.origin.alt_m)[:2]
         if math.isfinite(alt):
             rel = frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
             home_z = self._home_z()
             target[2] = home_z + alt if rel else alt - self.origin.alt_m
-        yaw = None if not math.isfinite(p[3]) else euler_ned_to_enu(0.0, 0.0, math.radians(p[3]))[2]
+        if math.isinf(alt) or not (math.isnan(p[3]) or abs(p[3]) <= 360):
+            self._denied(msg, f"altitude {alt} m or yaw {p[3]} deg out of range")
+            return
+        yaw = None if math.isnan(p[3]) else euler_ned_to_enu(0.0, 0.0, math.radians(p[3]))[2]
         self._verdict(msg, self.commander.reposition(target, yaw), "reposition")
 
     def _change_speed(self, msg, speed: float) -> None:
         """DO_CHANGE_SPEED: the cruise speed comes from the waypoint spacing (flightstack.commander's
-        SPEED_PER_SPACING), so NAV_WP_SPACING becomes speed / 0.86 1/s; above 0.7 m/s it is refused."""
-        if not (math.isfinite(speed) and speed > 0):
-            self._ack(msg, M.MAV_RESULT_ACCEPTED)  # -1: no change
+        SPEED_PER_SPACING), so NAV_WP_SPACING becomes speed / 0.86 1/s; outside [0.043, 0.7] m/s it is refused."""
+        if math.isnan(speed) or (math.isfinite(speed) and speed <= 0):
+            self._ack(msg, M.MAV_RESULT_ACCEPTED)  # -1 (or NaN): no change
             return
-        if speed > MAX_CRUISE_SPEED:
-            self._ack(msg, M.MAV_RESULT_DENIED, f"speed {speed:.2f} m/s denied: at most {MAX_CRUISE_SPEED} m/s")
+        slowest = min_cruise_speed(self.stack.params)
+        if not slowest <= speed <= MAX_CRUISE_SPEED:
+            self._ack(msg, M.MAV_RESULT_DENIED,
+                      f"speed {speed:.3g} m/s denied: between {slowest:.3f} and {MAX_CRUISE_SPEED} m/s")
             return
         self.stack.params.set("NAV_WP_SPACING", speed / SPEED_PER_SPACING)
         self._ack(msg, M.MAV_RESULT_ACCEPTED)
@@ -404,6 +470,9 @@ class VehicleEndpoint:
     def _set_interval(self, msg, message_id: int, interval_us: float) -> None:
         if message_id not in self._builders or message_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"no stream of message {message_id}")
+            return
+        if not interval_us <= MAX_INTERVAL_US:  # NaN, inf
+            self._denied(msg, f"interval {interval_us} us is not -1, 0 or at most {MAX_INTERVAL_US:.0f} us")
             return
         if interval_us == 0:
             rate = DEFAULT_RATES_HZ.get(message_id, 0.0)
@@ -435,7 +504,37 @@ class VehicleEndpoint:
                 M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_MISSION):
             self.statustext(4, f"mission refused: item {item.seq} has unsupported frame {item.frame}")
             return M.MAV_MISSION_UNSUPPORTED_FRAME
-        return M.MAV_MISSION_ACCEPTED
+        result, why = self._item_parameter_error(item)
+        if result == M.MAV_MISSION_ACCEPTED:
+            plan, _, _ = self._plan_items(item, self._here(), math.nan)
+            why = self.commander.mission_violation(plan)
+            result = M.MAV_MISSION_DENIED if why else M.MAV_MISSION_ACCEPTED
+        if why:
+            self.statustext(4, f"mission refused: item {item.seq}: {why}")
+        return result
+
+    def _item_parameter_error(self, item: StoredItem) -> tuple[int, str]:
+        """(MAV_MISSION_INVALID_PARAM*, why) for an item whose numbers its command cannot take, else
+        (MAV_MISSION_ACCEPTED, "")."""
+        if item.command == M.MAV_CMD_DO_CHANGE_SPEED:
+            speed, slowest = item.param2, min_cruise_speed(self.stack.params)
+            if math.isinf(speed) or 0 < speed < slowest:
+                return M.MAV_MISSION_INVALID_PARAM2, f"speed {speed:.3g} m/s, not in [{slowest:.3f}, inf)"
+            return M.MAV_MISSION_ACCEPTED, ""
+        if item.command not in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND):
+            return M.MAV_MISSION_ACCEPTED, ""
+        if item.frame != M.MAV_FRAME_LOCAL_NED:
+            if not abs(item.x / 1e7) <= 90:
+                return M.MAV_MISSION_INVALID_PARAM5_X, f"latitude {item.x / 1e7} deg"
+            if not abs(item.y / 1e7) <= 180:
+                return M.MAV_MISSION_INVALID_PARAM6_Y, f"longitude {item.y / 1e7} deg"
+        if not math.isfinite(item.z):
+            return M.MAV_MISSION_INVALID_PARAM7, f"altitude {item.z}"
+        if math.isinf(item.param2):
+            return M.MAV_MISSION_INVALID_PARAM2, f"acceptance radius {item.param2}"
+        if not (math.isnan(item.param4) or abs(item.param4) <= 360):
+            return M.MAV_MISSION_INVALID_PARAM4, f"yaw {item.param4} deg"
+        return M.MAV_MISSION_ACCEPTED, ""
 
     def _item_position(self, item: StoredItem, previous: np.ndarray) -> np.ndarray:
         """The item's point in K_E. Global frames take lat/lon in 1e-7 deg; RELATIVE_ALT heights are above
@@ -452,31 +551,40 @@ class VehicleEndpoint:
             else item.z - self.origin.alt_m
         return np.array([east_north[0], east_north[1], z])
 
+    def _here(self) -> np.ndarray:
+        """Where a mission starts (K_E, m): the reference in flight, else the estimate, else the origin."""
+        if self.stack.navigator:
+            return self.stack.prefilter.state[0, :3].copy()
+        return self.stack.estimate.position if self.stack.estimate is not None else np.zeros(3)
+
+    def _plan_items(self, item: StoredItem, previous: np.ndarray, speed: float):
+        """(the commander's items for `item`, the position after it, the cruise speed after it)."""
+        if item.command == M.MAV_CMD_DO_CHANGE_SPEED and math.isfinite(item.param2) and item.param2 > 0:
+            return [], previous, item.param2
+        if item.command == M.MAV_CMD_NAV_WAYPOINT:
+            pos = self._item_position(item, previous)
+            yaw = math.nan if not math.isfinite(item.param4) else euler_ned_to_enu(0, 0, math.radians(item.param4))[2]
+            radius = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.stack.params["WPT_RADIUS"]
+            return [MissionItem.waypoint(*pos, yaw, item.seq, speed, radius)], pos, speed
+        if item.command == M.MAV_CMD_NAV_TAKEOFF:
+            h = item.z if item.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
+                else self._item_position(item, previous)[2] - self._home_z()
+            return [MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), math.nan, item.seq)], previous, speed
+        if item.command == M.MAV_CMD_NAV_LAND:
+            pos = self._item_position(item, previous)
+            return [MissionItem(ItemKind.LAND, tuple(pos), math.nan, item.seq)], previous, speed
+        if item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.commander.home is not None:
+            h = self.commander.home
+            return ([MissionItem.waypoint(h[0], h[1], previous[2], math.nan, -1),
+                     MissionItem(ItemKind.LAND, tuple(h), math.nan, item.seq)], previous, speed)
+        return [], previous, speed
+
     def _on_mission_changed(self, items: list[StoredItem]) -> None:
         plan: list[MissionItem] = []
-        here = self.stack.prefilter.state[0, :3].copy() if self.stack.navigator else (
-            self.stack.estimate.position if self.stack.estimate is not None else np.zeros(3))
-        previous, speed = here, math.nan
+        previous, speed = self._here(), math.nan
         for item in items:
-            if item.command == M.MAV_CMD_DO_CHANGE_SPEED and math.isfinite(item.param2) and item.param2 > 0:
-                speed = item.param2
-            elif item.command == M.MAV_CMD_NAV_WAYPOINT:
-                pos = self._item_position(item, previous)
-                yaw = math.nan if not math.isfinite(item.param4) else euler_ned_to_enu(0, 0, math.radians(item.param4))[2]
-                radius = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.stack.params["WPT_RADIUS"]
-                plan.append(MissionItem.waypoint(*pos, yaw, item.seq, speed, radius))
-                previous = pos
-            elif item.command == M.MAV_CMD_NAV_TAKEOFF:
-                h = item.z if item.frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT) \
-                    else self._item_position(item, previous)[2] - self._home_z()
-                plan.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), math.nan, item.seq))
-            elif item.command == M.MAV_CMD_NAV_LAND:
-                pos = self._item_position(item, previous)
-                plan.append(MissionItem(ItemKind.LAND, tuple(pos), math.nan, item.seq))
-            elif item.command == M.MAV_CMD_NAV_RETURN_TO_LAUNCH and self.commander.home is not None:
-                h = self.commander.home
-                plan.append(MissionItem.waypoint(h[0], h[1], previous[2], math.nan, -1))
-                plan.append(MissionItem(ItemKind.LAND, tuple(h), math.nan, item.seq))
+            converted, previous, speed = self._plan_items(item, previous, speed)
+            plan += converted
         self.commander.set_mission(plan)
         self.statustext(6, f"mission of {len(items)} items stored")
 
@@ -500,11 +608,17 @@ class VehicleEndpoint:
         return self.mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, modes.base_mode(c.armed),
                                          modes.custom_mode(c.mode), status)
 
+    def _enabled_bits(self) -> int:
+        """SENSOR_BITS but the geofence while GF_ACTION is 0 (PX4: present, not enabled)."""
+        if self.stack.params["GF_ACTION"] == geofence.ACTION_NONE:
+            return SENSOR_BITS & ~M.MAV_SYS_STATUS_GEOFENCE
+        return SENSOR_BITS
+
     def _health_bits(self) -> int:
         c, st = self.commander, self.stack
         healthy = M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
         if c._pose_age_s() <= st.params["FS_POS_TIMEOUT"]:
-            healthy |= M.MAV_SYS_STATUS_SENSOR_GPS
+            healthy |= M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_SENSOR_3D_MAG
         if st.estimate is not None:
             healthy |= M.MAV_SYS_STATUS_AHRS
         healthy |= M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
@@ -512,6 +626,8 @@ class VehicleEndpoint:
             healthy |= M.MAV_SYS_STATUS_SENSOR_BATTERY
         if c.armed or c.prearm_failure() is None:
             healthy |= M.MAV_SYS_STATUS_PREARM_CHECK
+        if st.estimate is None or c.fence().violation(st.estimate.position) is None:
+            healthy |= M.MAV_SYS_STATUS_GEOFENCE  # unhealthy: breached (MAVProxy says "fence breach")
         return healthy
 
     def _battery_remaining(self) -> int:
@@ -519,13 +635,13 @@ class VehicleEndpoint:
         if v is None:
             return -1
         cell = v / 4.0
-        return int(max(0.0, min(100.0, (cell - 3.3) / (4.2 - 3.3) * 100.0)))
+        return clamped((cell - 3.3) / (4.2 - 3.3) * 100.0, 0, 100, -1)
 
     def _sys_status(self):
         st = self.stack
-        mv = int(st.battery_voltage * 1000) if st.battery_voltage is not None else 65535
-        ca = int(st.battery_current * 100) if st.battery_current is not None else -1
-        return self.mav.sys_status_encode(SENSOR_BITS, SENSOR_BITS, self._health_bits(), 0, mv, ca,
+        mv = clamped(st.battery_voltage * 1000, 0, 65534, 65535) if st.battery_voltage is not None else 65535
+        ca = clamped(st.battery_current * 100, *INT16, -1) if st.battery_current is not None else -1
+        return self.mav.sys_status_encode(SENSOR_BITS, self._enabled_bits(), self._health_bits(), 0, mv, ca,
                                           self._battery_remaining(), 0, 0, 0, 0, 0, 0)
 
     def _attitude(self):
@@ -558,9 +674,11 @@ class VehicleEndpoint:
         lat, lon, alt = self.origin.to_global(est.position)
         home_z = self._home_z()
         v = enu_to_ned(est.velocity)
-        hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2]) * 100) % 36000
-        return self.mav.global_position_int_encode(self._time_ms(), round(lat * 1e7), round(lon * 1e7), round(alt * 1000),
-                                                   round((est.position[2] - home_z) * 1000), *(int(x * 100) for x in v), hdg)
+        hdg = wrapped(math.degrees(euler_enu_to_ned(*est.attitude)[2]) * 100, 36000)
+        return self.mav.global_position_int_encode(
+            self._time_ms(), clamped(lat * 1e7, *INT32, 0, round), clamped(lon * 1e7, *INT32, 0, round),
+            clamped(alt * 1000, *INT32, 0, round), clamped((est.position[2] - home_z) * 1000, *INT32, 0, round),
+            *(clamped(x * 100, *INT16, 0) for x in v), hdg)
 
     def _gps_raw(self):
         """The positioning system presented as a 3D fix: the estimate's position, with NO_FIX while the
@@ -572,9 +690,11 @@ class VehicleEndpoint:
         lat, lon, alt = self.origin.to_global(est.position)
         v = est.velocity
         speed = float(np.hypot(v[0], v[1]))
-        cog = int(math.degrees(math.atan2(v[0], v[1])) * 100) % 36000 if speed > 0.05 else 65535
+        cog = wrapped(math.degrees(math.atan2(v[0], v[1])) * 100, 36000) if speed > 0.05 else 65535
         return self.mav.gps_raw_int_encode(self._time_us(), M.GPS_FIX_TYPE_3D_FIX if fresh else M.GPS_FIX_TYPE_NO_FIX,
-                                           round(lat * 1e7), round(lon * 1e7), round(alt * 1000), 1, 1, int(speed * 100), cog, 255)
+                                           clamped(lat * 1e7, *INT32, 0, round), clamped(lon * 1e7, *INT32, 0, round),
+                                           clamped(alt * 1000, *INT32, 0, round), 1, 1,
+                                           clamped(speed * 100, 0, 65534, 65535), cog, 255)
 
     def _extended_sys_state(self):
         landed = {LandedState.ON_GROUND: M.MAV_LANDED_STATE_ON_GROUND, LandedState.IN_AIR: M.MAV_LANDED_STATE_IN_AIR,
@@ -600,8 +720,8 @@ class VehicleEndpoint:
         lat, lon, alt = self.origin.to_global(home)
         local = enu_to_ned(home)
         q = [1.0, 0.0, 0.0, 0.0]
-        return self.mav.home_position_encode(round(lat * 1e7), round(lon * 1e7), round(alt * 1000), *local, q, 0, 0, 0,
-                                             self._time_us())
+        return self.mav.home_position_encode(clamped(lat * 1e7, *INT32, 0, round), clamped(lon * 1e7, *INT32, 0, round),
+                                             clamped(alt * 1000, *INT32, 0, round), *local, q, 0, 0, 0, self._time_us())
 
     def _gps_global_origin(self):
         o = self.origin
@@ -612,19 +732,20 @@ class VehicleEndpoint:
         st = self.stack
         if st.battery_voltage is None:
             return None
-        cell_mv = int(st.battery_voltage * 1000 / 4)
+        cell_mv = clamped(st.battery_voltage * 1000 / 4, 0, 65534, 65535)
         cells = [cell_mv] * 4 + [65535] * 6
+        current = clamped(st.battery_current * 100, *INT16, -1) if st.battery_current is not None else -1
         return self.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-                                              int(st.battery_current * 100), -1, -1, self._battery_remaining())
+                                              current, -1, -1, self._battery_remaining())
 
     def _vfr_hud(self):
         est = self.stack.estimate
         if est is None:
             return None
         v = est.velocity
-        hdg = int(math.degrees(euler_enu_to_ned(*est.attitude)[2])) % 360
+        hdg = wrapped(math.degrees(euler_enu_to_ned(*est.attitude)[2]), 360)
         vmax = self.stack.params["MOT_V_MAX"]
-        throttle = int(100 * float(np.mean(self.stack.output.volts)) / vmax) if self.stack.armed else 0
+        throttle = clamped(100 * float(np.mean(self.stack.output.volts)) / vmax, *UINT16, 0) if self.stack.armed else 0
         alt_msl = self.origin.alt_m + float(est.position[2])
         return self.mav.vfr_hud_encode(0.0, float(np.hypot(v[0], v[1])), hdg, throttle, alt_msl, float(v[2]))
 
@@ -654,7 +775,7 @@ class VehicleEndpoint:
     def _servo_output_raw(self):
         volts = self.stack.output.volts
         vmax = self.stack.params["MOT_V_MAX"]
-        pwm = [int(1000 + 1000 * min(max(u / vmax, 0.0), 1.0)) for u in volts] + [0] * 4
+        pwm = [clamped(1000 + 1000 * u / vmax, 1000, 2000, 1000) for u in volts] + [0] * 4
         return self.mav.servo_output_raw_encode(self._time_us() & 0xFFFFFFFF, 0, *pwm)
 
     def _actuator_output_status(self):

@@ -47,6 +47,7 @@ async def _scenario(gcs_port: int, grpc_port: int) -> dict:
 
     await _first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
                  and h.is_armable, 60)
+    out["health_all_ok"] = await _first(drone.telemetry.health_all_ok(), lambda ok: ok, 30)
     await drone.action.set_takeoff_altitude(1.5)
     await drone.action.arm()
     await drone.action.takeoff()
@@ -94,6 +95,7 @@ def test_mavsdk_flies_params_takeoff_mission_land(start_sitl):
     assert out["read_back"] == pytest.approx(0.75)
     assert out["refused"] and out["after_refusal"] == pytest.approx(0.75)
     assert out["int_param"] == 1
+    assert out["health_all_ok"]  # magnetometer (the positioning's heading) and geofence healthy too
     assert out["takeoff_alt"] == pytest.approx(1.5, abs=0.1)
     assert out["downloaded"] == out["uploaded"]
     assert out["finished"]
