@@ -117,15 +117,15 @@ class ExternalPose:
 def pose_variance_from_mavlink(covariance) -> np.ndarray | None:
     """The (6,) variances in K_E (x, y, z m^2; roll, pitch, yaw rad^2) of a pose message's covariance (the
     upper triangle, row-major, of the 6 x 6 of NED x, y, z and FRD roll, pitch, yaw); None when its first
-    element is NaN (MAVLink: unknown) or a variance is not finite and positive."""
+    element is NaN (MAVLink: unknown), any is not finite, or a variance is not positive."""
     upper = np.asarray(covariance, dtype=float)
-    if len(upper) != 21 or np.isnan(upper[0]):
+    if len(upper) != 21 or not np.isfinite(upper).all():
         return None
     full = np.zeros((6, 6))
     full[np.triu_indices(6)] = upper
     full = full + np.triu(full, 1).T
     variance = np.diag(pose_covariance_enu_to_ned(full)).copy()  # the map is its own inverse
-    return variance if np.isfinite(variance).all() and (variance > 0).all() else None
+    return variance if (variance > 0).all() else None
 
 
 class VehicleEndpoint:
