@@ -28,7 +28,7 @@ def estimator_config(r: ParamRegistry) -> EstimatorConfig:
         dt=CONTROL_PERIOD, gyro_nsd=r["EKF1_GYR_NSD"], gyro_bias_nsd=r["EKF1_GB_NSD"], att_msd=r["EKF1_ATT_MSD"],
         acc_nsd_xy=r["EKF2_ACC_NSD_XY"], acc_nsd_z=r["EKF2_ACC_NSD_Z"], acc_bias_nsd=r["EKF2_AB_NSD"],
         vel_nsd=r["EKF2_VEL_NSD"], pos_msd=r["EKF2_POS_MSD"], lipschitz=r["RED_LIPSCHITZ"],
-        pose_gate=r["EKF2_EV_GATE"],
+        pose_gate=r["EKF2_EV_GATE"], pose_gate_min=r["EKF2_EV_GATE_MIN"],
     )
 
 

@@ -113,7 +113,8 @@ PARAMETERS: tuple[Param, ...] = (
     _p("LND_SPEED", float, 0.3, 0.05, 2.0, "m/s", "Descent rate of the landing reference."),
     _p("LND_DETECT_T", float, 1.0, 0.1, 10.0, "s", "Landed when still near the floor this long; then the motors stop."),
     _p("POS_SOURCE", int, 0, 0, 1, "", "Pose source of the EKFs: 0 the built-in positioning system, 1 VISION_POSITION_ESTIMATE / ATT_POS_MOCAP over MAVLink."),
-    _p("EKF2_EV_GATE", float, 5.0, 1.0, 100.0, "SD", "Innovation gate of the pose update (PX4's EKF2_EV_GATE): a pose whose position (or attitude) innovation exceeds this many standard deviations on an axis is not fused; after 1 s of nothing but rejected poses the filter resets to them."),
+    _p("EKF2_EV_GATE", float, 5.0, 1.0, 100.0, "SD", "Innovation gate of the pose update (PX4's EKF2_EV_GATE): a pose whose position (or attitude) innovation exceeds this many standard deviations on an axis (and, for position, EKF2_EV_GATE_MIN) is not fused; after 1 s of nothing but rejected poses the filter resets to them."),
+    _p("EKF2_EV_GATE_MIN", float, 0.1, 0.0, 10.0, "m", "A position innovation below this is within the gate whatever its standard deviation: the poses' latency is not modelled (20 ms at 0.5 m/s is 1 cm, 4 sigma of the positioning service's 2.5 mm), and PX4 bounds the vision noise below at 0.1 m (EKF2_EVP_NOISE)."),
     _p("EKF_EV_NOISE_MD", int, 1, 0, 1, "", "Noise of the poses that come over MAVLink: 0 the message's covariance when it has one (PX4's EKF2_EV_NOISE_MD), 1 EKF1_ATT_MSD and EKF2_POS_MSD (default: quadstack's positioning service leaves its calibration's error out of its covariance; the pentagon on its poses, 3 runs each: 2.4-3.2 cm RMS / 8.1-13.4 cm max cross-track with it, 2.6-3.0 / 7.6-8.9 cm with sitl.SERVICE_PARAMS)."),
     # --- navigation and commander ---
     _p("NAV_WP_SPACING", float, 0.4, 0.05, 3.0, "m", "Mission legs are split into waypoints this far apart: sets the cruise speed."),

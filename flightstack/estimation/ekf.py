@@ -82,14 +82,16 @@ def update_position_block(x, p, y, start, meas_var, wrap_last):
 
 
 @njit(cache=True)
-def within_gate(x, p, y, start, meas_var, wrap_last, gate):
+def within_gate(x, p, y, start, meas_var, wrap_last, gate, floor):
     """Whether every axis of the innovation y - x[start:start+3] is within `gate` standard deviations of its
-    innovation variance P_ii + R_ii (PX4's innovation test: innovation^2 <= gate^2 (P_ii + R_ii))."""
+    innovation variance P_ii + R_ii (PX4's innovation test: innovation^2 <= gate^2 (P_ii + R_ii)), or within
+    `floor` (the innovation no gate rejects, in y's unit)."""
     for i in range(3):
         innovation = y[i] - x[start + i]
         if wrap_last and i == 2:
             innovation = (innovation + math.pi) % (2.0 * math.pi) - math.pi
-        if not innovation * innovation <= gate * gate * (p[start + i, start + i] + meas_var[i]):
+        bound = max(gate * gate * (p[start + i, start + i] + meas_var[i]), floor * floor)
+        if not innovation * innovation <= bound:
             return False
     return True
 

@@ -34,6 +34,7 @@ class EstimatorConfig(NamedTuple):
     pos_msd: float
     lipschitz: float
     pose_gate: float  # standard deviations of the innovation beyond which a pose is not fused
+    pose_gate_min: float  # m: a position innovation below this is never rejected
 
 
 _N_CONFIG = len(EstimatorConfig._fields)
@@ -138,12 +139,12 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     if has_pose:
         att_var = np.where(np.isnan(att_var), c.att_msd**2, att_var)
         pos_var = np.where(np.isnan(pos_var), c.pos_msd**2, pos_var)
-        if within_gate(x1, p1, pose_att, 0, att_var, True, c.pose_gate):
+        if within_gate(x1, p1, pose_att, 0, att_var, True, c.pose_gate, 0.0):
             x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, att_var, True)
         else:
             innovation1 = pose_att - x1[0:3]
             rejected |= REJECTED_ATTITUDE
-        if within_gate(x2, p2, pose_pos, 6, pos_var, False, c.pose_gate):
+        if within_gate(x2, p2, pose_pos, 6, pos_var, False, c.pose_gate, c.pose_gate_min):
             x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, pos_var, False)
         else:
             innovation2 = pose_pos - x2[6:9]
