@@ -21,9 +21,11 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.commander import MAX_CRUISE_SPEED, SPEED_PER_SPACING, Commander, LandedState, Mode, Verdict
 from flightstack.mavlink import modes
+from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.log_protocol import LogProtocol
 from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
 from flightstack.mavlink.params_protocol import ParamProtocol
+from flightstack.mavlink.rejects import RejectCounters
 from flightstack.mission import ItemKind, MissionItem
 from frames.ned import (
     GeoOrigin,
@@ -129,6 +131,7 @@ class VehicleEndpoint:
         self.received = 0
         self._statustext_id = 0  # last id of a chunked STATUSTEXT
         self.handler_errors = 0  # messages whose handling raised (logged)
+        self.rejects = RejectCounters()
         self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
                                     lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
@@ -172,13 +175,21 @@ class VehicleEndpoint:
         """One datagram from `address`; every message in it is handled."""
         if address is not None:
             self.peers.add(address)
-        for msg in self.mav.parse_buffer(data) or []:
+        for msg in parse_datagram(self.mav, data):
             self.received += 1
+            if not self.rejects.admit(msg, self.system_id, M.MAV_COMP_ID_AUTOPILOT1):
+                continue
+            replies_from = len(self.outbox)
             try:
                 self._handle(msg)
             except Exception:  # one bad message must not take the autopilot (and every vehicle) down
                 self.handler_errors += 1
+                self.rejects.handler_errors += 1
                 log.exception("vehicle %d: handling %s failed", self.system_id, msg.get_type())
+            self.rejects.judge_replies(self.outbox[replies_from:])
+        summary = self.rejects.summary(self.now_ns)
+        if summary is not None:
+            self.statustext(M.MAV_SEVERITY_NOTICE, summary)
 
     def statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT, split into 50-character chunks with a shared id when longer (MAVLink 2)."""
@@ -526,7 +537,7 @@ class VehicleEndpoint:
         mv = int(st.battery_voltage * 1000) if st.battery_voltage is not None else 65535
         ca = int(st.battery_current * 100) if st.battery_current is not None else -1
         return self.mav.sys_status_encode(SENSOR_BITS, SENSOR_BITS, self._health_bits(), 0, mv, ca,
-                                          self._battery_remaining(), 0, 0, 0, 0, 0, 0)
+                                          self._battery_remaining(), *self.rejects.sys_status_fields())
 
     def _attitude(self):
         est = self.stack.estimate
