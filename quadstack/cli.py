@@ -5,6 +5,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
@@ -246,6 +247,30 @@ def _up(args) -> int:
         print("quadstack up: stopped", flush=True)
 
 
+def _fuzz(args) -> int:
+    from quadstack.fuzz import run
+
+    start = time.perf_counter()
+    if args.udp:
+        from quadstack.fuzz.udp import loopback_address
+
+        try:
+            address = loopback_address(args.udp)
+        except ValueError as err:
+            raise SystemExit(f"--udp {args.udp}: {err}")
+        result = run.summary(args.seed, {"udp": run.fuzz_udp(address, args.datagrams, args.seconds, args.seed,
+                                                              args.system_id, args.rate)},
+                             time.perf_counter() - start)
+    else:
+        result = run.run(args.target, args.datagrams, args.seed, args.hang)
+    line = json.dumps(result)
+    print(line)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(line + "\n")
+    return 0 if result["ok"] else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="quadstack", description="Indoor quadrotor SITL flight stack.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -370,6 +395,21 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--workers", type=int, default=1,
                        help="worker processes sharing the vehicles behind one listening address (default 1)")
     serve.set_defaults(run=_positioning_serve)
+
+    fuzz = sub.add_parser("fuzz", help="feed hostile datagrams to the vehicle and the positioning service, check "
+                                       "their invariants and print one JSON line (exit 1 on any violation)")
+    fuzz.add_argument("--target", choices=["vehicle", "positioning", "both"], default="both",
+                      help="what to fuzz in process (default both)")
+    fuzz.add_argument("--datagrams", type=int, default=100_000, help="datagrams per target (default 100000)")
+    fuzz.add_argument("--seed", type=int, default=1, help="seed of the datagrams (default 1)")
+    fuzz.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
+    fuzz.add_argument("--hang", type=float, default=1.0, metavar="S",
+                      help="wall seconds after which one input or step counts as a hang (default 1)")
+    fuzz.add_argument("--udp", metavar="HOST:PORT", help="fuzz a running vehicle over UDP instead (loopback only)")
+    fuzz.add_argument("--seconds", type=float, default=60.0, help="with --udp: at most this long (default 60)")
+    fuzz.add_argument("--rate", type=float, default=1000.0, help="with --udp: datagrams per second (default 1000)")
+    fuzz.add_argument("--system-id", type=int, default=1, help="with --udp: the vehicle's system id (default 1)")
+    fuzz.set_defaults(run=_fuzz)
     return parser
 
 

@@ -21,6 +21,7 @@ from typing import Iterator
 
 from pymavlink.dialects.v20 import common as M
 
+from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamRegistry
 
@@ -56,6 +57,14 @@ def handled_messages() -> tuple[str, ...]:
     """The message types the vehicle handles: its `_on_<message>` handlers and its services' messages."""
     names = {name[4:].upper() for name in dir(VehicleEndpoint) if name.startswith("_on_")}
     return tuple(sorted((names & {cls.msgname for cls in M.mavlink_map.values()}) | set(_SERVICE_MESSAGES)))
+
+
+def addressed_commands(data: bytes, system_id: int) -> list[int]:
+    """The commands of the COMMAND_LONG / COMMAND_INT frames in a datagram addressed to system_id's autopilot."""
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    return [m.command for m in parse_datagram(parser, data) if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")
+            and m.target_system in (0, system_id) and m.target_component in (0, M.MAV_COMP_ID_AUTOPILOT1)]
 
 
 @dataclass(frozen=True)

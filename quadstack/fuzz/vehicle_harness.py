@@ -29,7 +29,7 @@ from flightstack.commander import Commander, LandedState, Mode
 from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.log_protocol import MAX_QUEUED
 from flightstack.mavlink.vehicle import VehicleEndpoint
-from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, Datagram, MavlinkInputs
+from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, Datagram, MavlinkInputs, addressed_commands
 from quadstack.fuzz.violations import Findings, Violation, describe
 from quadstack.fuzz.watchdog import Hang, Watchdog
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
@@ -84,14 +84,6 @@ class FuzzedVehicle:
         return self.sim.world.state[0:3]
 
 
-def addressed_commands(data: bytes, system_id: int) -> list[int]:
-    """The commands of the COMMAND_LONG / COMMAND_INT frames in a datagram addressed to system_id's autopilot."""
-    parser = M.MAVLink(None)
-    parser.robust_parsing = True
-    return [m.command for m in parse_datagram(parser, data) if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")
-            and m.target_system in (0, system_id) and m.target_component in (0, M.MAV_COMP_ID_AUTOPILOT1)]
-
-
 @dataclass
 class VehicleReport:
     sent: Counter = field(default_factory=Counter)  # kind -> datagrams
@@ -100,7 +92,7 @@ class VehicleReport:
     take_offs: int = 0  # flown up again over MAVLink after a commanded or failsafe landing
     replacements: int = 0  # new vehicles after a fatal violation
     simulated_s: float = 0.0
-    slowest_step_ms: float = 0.0
+    slowest_step_ms: float = 0.0  # of the steps and inputs that did not hang
     slowest_input_ms: float = 0.0
     findings: Findings = field(default_factory=Findings)
 
@@ -212,10 +204,9 @@ class VehicleHarness:
         try:
             with Watchdog(self.hang_s, self.memory_bytes):
                 ep.receive(d.data, ADDRESS)
+            self.report.slowest_input_ms = max(self.report.slowest_input_ms, (time.perf_counter() - start) * 1e3)
         except Hang as hang:
             self._violation("hang", f"receive: {hang} | input: {describe(d.data)}")
-        took = time.perf_counter() - start
-        self.report.slowest_input_ms = max(self.report.slowest_input_ms, took * 1e3)
         replies = self._drain()
         said = describe(d.data, 160)
         if said != "no valid frame":
