@@ -61,8 +61,10 @@ class PositioningHarness:
         service.warm_up()
         return service
 
-    def _violation(self, invariant: str, d: ReadingsDatagram, detail: str) -> None:
-        self.report.findings.add(Violation(invariant, self.seed, d.index, d.kind, d.data.hex(), detail))
+    def _violation(self, invariant: str, d: ReadingsDatagram, detail: str, signature: str = "") -> None:
+        """A violation by datagram d; signature defaults to its kind."""
+        self.report.findings.add(Violation(invariant, self.seed, d.index, d.kind, d.data.hex(), detail,
+                                           signature or d.kind))
 
     def _feed(self, d: ReadingsDatagram) -> bool:
         """One datagram into the service; False when it raised."""
@@ -72,7 +74,7 @@ class PositioningHarness:
             self.report.rejected["malformed"] += 1
             return True
         except Exception as err:
-            self._violation("decode_raised", d, f"{type(err).__name__}: {err}")
+            self._violation("decode_raised", d, f"{type(err).__name__}: {err}", f"{d.kind}: {type(err).__name__}")
             return True
         if not isinstance(frame, ReadingsFrame):
             self.report.rejected["not_readings"] += 1
@@ -85,7 +87,8 @@ class PositioningHarness:
             with Watchdog(self.hang_s, self.memory_bytes):
                 self.service.on_frame(frame, d.receive_ns)
         except (Exception, Hang) as err:
-            self._violation("frame_raised", d, f"{type(err).__name__}: {err} | {_describe(d.data)}")
+            self._violation("frame_raised", d, f"{type(err).__name__}: {err} | {_describe(d.data)}",
+                            f"{d.kind}: {type(err).__name__}")
             return False
         return True
 
@@ -99,7 +102,8 @@ class PositioningHarness:
             with Watchdog(self.hang_s, self.memory_bytes):
                 poses = svc.tick(instant * PERIOD_NS + svc.deadline_ns)
         except (Exception, Hang) as err:
-            self._violation("tick_raised", last, f"{type(err).__name__}: {err} | hostile this instant: {hostile}")
+            self._violation("tick_raised", last, f"{type(err).__name__}: {err} | hostile this instant: {hostile}",
+                            type(err).__name__)
             return False
         self.report.slowest_tick_ms = max(self.report.slowest_tick_ms, (time.perf_counter() - start) * 1e3)
         svc.windows.clear()
@@ -111,7 +115,7 @@ class PositioningHarness:
                 self._violation("pose_not_finite", last, f"vehicle {pose.system_id} | hostile this instant: {hostile}")
             self._last_pose[pose.system_id] = max(self._last_pose[pose.system_id], pose.time_ns // PERIOD_NS)
         if len(svc._pending) > MAX_PENDING:
-            self._violation("unbounded_pending", last, f"{len(svc._pending)} instants pending")
+            self._violation("unbounded_pending", last, f"{len(svc._pending)} instants pending", "pending")
             return False
         stalled = [sid for sid, seen in self._last_pose.items() if instant - seen > STALL_INSTANTS]
         if stalled:

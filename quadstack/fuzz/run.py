@@ -18,7 +18,9 @@ def _progress(label: str, total: int, findings: Findings):
 
 
 def _findings(findings: Findings, target: str) -> tuple[dict, list]:
-    return dict(findings.counts), [{"target": target, **dataclasses.asdict(v)} for v in findings.first]
+    """Violations by invariant and by signature; the first reproducer of each signature."""
+    return ({"by_invariant": dict(findings.counts), "by_signature": dict(findings.signatures)},
+            [{"target": target, **dataclasses.asdict(v)} for v in findings.first])
 
 
 def fuzz_vehicle(datagrams: int, seed: int, hang_s: float = 1.0) -> dict:
@@ -60,7 +62,7 @@ def fuzz_udp(address: tuple[str, int], datagrams: int, seconds: float, seed: int
 
 def summary(seed: int, results: dict, wall_s: float) -> dict:
     """The JSON line: per target its counts, and over all targets the handler errors and the violations."""
-    violations = sum(sum(r["violations"].values()) for r in results.values())
+    violations = sum(sum(r["violations"]["by_invariant"].values()) for r in results.values())
     return {"seed": seed, "targets": results, "handler_errors": sum(r.get("handler_errors", 0) for r in results.values()),
             "violations": violations, "ok": violations == 0, "wall_seconds": round(wall_s, 1)}
 

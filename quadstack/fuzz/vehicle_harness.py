@@ -30,7 +30,7 @@ from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.log_protocol import MAX_QUEUED
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, Datagram, MavlinkInputs, addressed_commands
-from quadstack.fuzz.violations import Findings, Violation, describe
+from quadstack.fuzz.violations import Findings, Violation, describe, message_signature
 from quadstack.fuzz.watchdog import Hang, Watchdog
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from sim import dynamics
@@ -54,11 +54,12 @@ class _LastError(logging.Handler):
 
     def __init__(self):
         super().__init__(logging.ERROR)
-        self.text = ""
+        self.text = self.exception = ""
 
     def emit(self, record: logging.LogRecord) -> None:
         exc = record.exc_info[1] if record.exc_info else None
-        self.text = f"{record.getMessage()}: {type(exc).__name__}: {exc}" if exc else record.getMessage()
+        self.exception = type(exc).__name__ if exc else ""
+        self.text = f"{record.getMessage()}: {self.exception}: {exc}" if exc else record.getMessage()
 
 
 class FuzzedVehicle:
@@ -110,6 +111,7 @@ class VehicleHarness:
         self._error = _LastError()
         self._last: Datagram = Datagram(-1, "none", b"")
         self._recent: list[str] = []  # what the last datagrams for the vehicle said, for state violations
+        self._recent_types: list[str] = []  # and their message types
         self._launches = 0
         self.vehicle = self._hovering_vehicle()
 
@@ -173,20 +175,26 @@ class VehicleHarness:
         self.report.simulated_s += self.vehicle.sim.time_ns / 1e9
 
     # ----- findings -----
-    def _violation(self, invariant: str, detail: str, datagram: Datagram | None = None) -> None:
-        d = datagram or self._last
-        self.report.findings.add(Violation(invariant, self.seed, d.index, d.kind, d.data.hex(), detail))
+    def _violation(self, invariant: str, detail: str, signature: str | None = None) -> None:
+        """A violation by the last datagram; signature defaults to its message (type and command)."""
+        d = self._last
+        signature = message_signature(d.data) if signature is None else signature
+        self.report.findings.add(Violation(invariant, self.seed, d.index, d.kind, d.data.hex(), detail, signature))
+
+    def _recent_signature(self) -> str:
+        """The message types of the last datagrams, for a state violation that no one datagram explains."""
+        return "after " + ", ".join(sorted(set(self._recent_types)))
 
     def _drain(self) -> list:
         """Parse and empty the vehicle's outbox; its own frames must all parse."""
         ep = self.vehicle.endpoint
         if len(ep.outbox) > MAX_OUTBOX:
-            self._violation("unbounded_outbox", f"{len(ep.outbox)} frames in the outbox")
+            self._violation("unbounded_outbox", f"{len(ep.outbox)} frames in the outbox", "outbox")
         out = []
         for frame in ep.outbox:
             messages = parse_datagram(self.parser, frame)
             if any(m.get_type() == "BAD_DATA" for m in messages):
-                self._violation("bad_output", f"the vehicle sent an unparseable frame {frame.hex()}")
+                self._violation("bad_output", f"the vehicle sent an unparseable frame {frame.hex()}", frame[7:10].hex())
             out += messages
         ep.outbox.clear()
         for m in out:
@@ -211,8 +219,10 @@ class VehicleHarness:
         said = describe(d.data, 160)
         if said != "no valid frame":
             self._recent = (self._recent + [f"#{d.index} {said}"])[-6:]
+            self._recent_types = (self._recent_types + [message_signature(d.data)])[-6:]
         if ep.handler_errors > errors:
-            self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}")
+            self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}",
+                            f"{message_signature(d.data)}: {self._error.exception}")
         acked = {m.command for m in replies if m.get_type() == "COMMAND_ACK"}
         for command in addressed_commands(d.data, SYSTEM_ID):
             if command not in acked:
@@ -230,32 +240,32 @@ class VehicleHarness:
             with Watchdog(self.hang_s, self.memory_bytes):
                 v.step()
         except Hang as hang:
-            self._violation("hang", f"control step: {hang} | recent: {recent}")
+            self._violation("hang", f"control step: {hang} | recent: {recent}", "control step")
             return False
         self.report.slowest_step_ms = max(self.report.slowest_step_ms, (time.perf_counter() - start) * 1e3)
         self._drain()
         est = v.sim.stack.estimate
         if not np.isfinite(v.sim.world.state).all() or (est is not None and not (
                 np.isfinite(est.position).all() and np.isfinite(est.attitude).all())):
-            self._violation("state_not_finite", f"recent: {recent}")
+            self._violation("state_not_finite", f"recent: {recent}", self._recent_signature())
             return False
         p = v.position
         if any(not low - ROOM_TOLERANCE <= x <= high + ROOM_TOLERANCE for x, (low, high) in zip(p, ROOM)):
-            self._violation("left_room", f"at {np.round(p, 2).tolist()} m | recent: {recent}")
+            self._violation("left_room", f"at {np.round(p, 2).tolist()} m | recent: {recent}", self._recent_signature())
             return False
         ep, c = v.endpoint, v.commander
         sizes = {"mission": (len(ep.missions.items), MAX_MISSION), "plan": (len(c.mission), MAX_PLAN),
                  "log_requests": (len(ep.logs._queue), MAX_QUEUED), "parser_buffer": (ep.mav.buf_len(), 280)}
         for what, (size, bound) in sizes.items():
             if size > bound:
-                self._violation("unbounded_memory", f"{what}: {size} > {bound} | recent: {recent}")
+                self._violation("unbounded_memory", f"{what}: {size} > {bound} | recent: {recent}", what)
                 return False
         on_ground = not c.armed or c.landed_state is LandedState.ON_GROUND
         if on_ground or c.landed_state is LandedState.LANDING:
             if not self._stopped_ok and not self._stop_reported:
                 self._stop_reported = True
                 self._violation("stopped_flying", f"{c.landed_state.name}, mode {c.mode.value} without a command or "
-                                                  f"failsafe | recent: {recent}")
+                                                  f"failsafe | recent: {recent}", self._recent_signature())
             if on_ground:
                 self.report.take_offs += 1
                 if not self._take_off():

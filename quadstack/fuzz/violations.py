@@ -1,11 +1,27 @@
-"""What a fuzz run found: invariant violations, counted by invariant, the first few kept with what reproduces
-them (the seed, the datagram's index in the run and its bytes) and the message it parses to."""
+"""What a fuzz run found: invariant violations, counted by invariant and by signature (the invariant and what
+tells one failure from another: the message type, its command, the exception), the first of each distinct
+signature kept with what reproduces it (the seed, the datagram's index in the run and its bytes) and the
+message it parses to."""
 
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as M
 
-KEEP = 8  # reproducers kept per invariant
+MAX_DISTINCT = 64  # signatures whose first reproducer is kept
+
+
+def message_signature(data: bytes) -> str:
+    """The first valid message's type in a MAVLink datagram, with its command for COMMAND_LONG / COMMAND_INT."""
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    try:
+        messages = [m for m in parser.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+    except Exception:
+        messages = []
+    if not messages:
+        return "no valid frame"
+    m = messages[0]
+    return f"{m.get_type()} {m.command}" if m.get_type() in ("COMMAND_LONG", "COMMAND_INT") else m.get_type()
 
 
 def describe(data: bytes, limit: int = 300) -> str:
@@ -28,17 +44,22 @@ class Violation:
     kind: str  # the datagram's kind
     hex: str
     detail: str
+    signature: str = ""  # what tells this failure from others of its invariant
 
 
 @dataclass
 class Findings:
     counts: dict = field(default_factory=dict)  # invariant -> violations
-    first: list = field(default_factory=list)  # Violation, at most KEEP per invariant
+    signatures: dict = field(default_factory=dict)  # "invariant: signature" -> violations
+    first: list = field(default_factory=list)  # Violation: the first of each signature, MAX_DISTINCT at most
 
     def add(self, violation: Violation) -> None:
-        n = self.counts.get(violation.invariant, 0)
-        self.counts[violation.invariant] = n + 1
-        if n < KEEP:
+        self.counts[violation.invariant] = self.counts.get(violation.invariant, 0) + 1
+        key = f"{violation.invariant}: {violation.signature}"
+        n = self.signatures.get(key, 0)
+        if n or len(self.signatures) < MAX_DISTINCT:
+            self.signatures[key] = n + 1
+        if n == 0 and len(self.first) < MAX_DISTINCT:
             self.first.append(violation)
 
     @property
