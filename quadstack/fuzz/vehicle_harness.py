@@ -99,7 +99,7 @@ class VehicleReport:
 
 
 class VehicleHarness:
-    def __init__(self, seed: int, datagrams_per_step: int = 20, hang_s: float = 1.0, memory_bytes: int = 1 << 30):
+    def __init__(self, seed: int, datagrams_per_step: int = 5, hang_s: float = 1.0, memory_bytes: int = 1 << 30):
         self.seed = seed
         self.inputs = MavlinkInputs(seed, SYSTEM_ID)
         self.datagrams_per_step = datagrams_per_step

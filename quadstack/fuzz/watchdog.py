@@ -35,7 +35,7 @@ class Watchdog:
             signal.setitimer(signal.ITIMER_REAL, 0)  # off before raising: Hang may surface in __exit__ itself
             if grown > self.extra_bytes:
                 raise Hang(f"resident memory grew by {grown / 2**20:.0f} MiB")
-            raise Hang(f"still running after {self.seconds:.1f} s")
+            raise Hang(f"still running after {self.seconds:.2f} s")
 
     def __enter__(self):
         self._base = resident_bytes()

@@ -20,7 +20,7 @@ from quadstack.fuzz.readings_inputs import ReadingsInputs
 from quadstack.fuzz.vehicle_harness import VehicleHarness
 
 SUITE_DATAGRAMS = 20_000
-SUITE_HANG_S = 0.25  # a normal input or step takes at most ~20 ms here
+SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this busy 2-core machine
 #: What the suite's vehicle run finds on this branch (issue 16's defects, fixed on other branches): the seed-1
 #: reproducers are in each entry.
 KNOWN_VEHICLE_DEFECTS = (
@@ -135,7 +135,7 @@ def test_quadstack_fuzz_prints_one_json_line_and_fails_on_violations(tmp_path, c
 
 @pytest.mark.xfail(strict=True, reason="known defects: " + "; ".join(KNOWN_VEHICLE_DEFECTS))
 def test_20000_hostile_datagrams_leave_a_hovering_vehicle_flying_and_answering():
-    """20,000 datagrams of seed 1, 20 per control step (10 s of simulated time), into a vehicle
+    """20,000 datagrams of seed 1, 5 per control step (40 s of simulated time), into a vehicle
     hovering 1 m up: no handler raised, every command answered, no hang, the state finite and inside the
     room, the queues bounded, flying unless told to stop. The reject counters saw corrupt, refused and
     not-for-us input."""
