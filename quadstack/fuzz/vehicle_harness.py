@@ -142,7 +142,12 @@ class VehicleHarness:
             return False
         c = self.vehicle.commander
         for _ in range(int(TAKEOFF_TIMEOUT_S * STEPS_PER_S)):
-            self._quiet_step()
+            try:
+                with Watchdog(self.hang_s, self.memory_bytes):
+                    self._quiet_step()
+            except Hang as hang:
+                self._violation("hang", f"control step while taking off: {hang}", "control step")
+                return False
             if c.mode is Mode.HOLD and c.landed_state is LandedState.IN_AIR:
                 return True
         return False
