@@ -10,9 +10,10 @@ SYS_STATUS: PX4 leaves drop_rate_comm, errors_comm and errors_count1..4 at 0 ("T
 useful"); the spec defines errors_comm and drop_rate_comm as packets corrupted on reception and leaves
 errors_count1..4 to the autopilot. Here: errors_comm = corrupt frames, drop_rate_comm = their share of all
 frames (c%, since boot), errors_count1 = refused, errors_count2 = handler errors, errors_count3 = not for us,
-errors_count4 = 0; counts saturate at 65535. While corrupt, refused or failed input occurs, a STATUSTEXT
-sums up what was rejected since the last summary, at most every SUMMARY_PERIOD_NS of simulation time
-(messages for other systems alone are normal on a shared link and call for none).
+errors_count4 = 0; counts saturate at 65535. While corrupt input or handler failures occur (which no other
+message reports), a STATUSTEXT sums up what was rejected since the last summary, at most every
+SUMMARY_PERIOD_NS of simulation time; a refusal has its own STATUSTEXT reason, and messages for other systems
+are normal on a shared link, so neither calls for a summary on its own.
 """
 
 import struct
@@ -84,11 +85,11 @@ class RejectCounters:
                 min(self.handler_errors, UINT16_MAX), min(self.not_for_us, UINT16_MAX), 0)
 
     def summary(self, now_ns: int) -> str | None:
-        """What was rejected since the last summary, when corrupt, refused or failed input came meanwhile and
+        """What was rejected since the last summary, when corrupt input or a handler failure came meanwhile and
         the last summary is at least SUMMARY_PERIOD_NS old (simulation time); None otherwise."""
         counts = self.counts()
         corrupt, not_for_us, refused, errors = (now - before for now, before in zip(counts, self._reported))
-        if corrupt + refused + errors == 0 or now_ns < self._next_summary_ns:
+        if corrupt + errors == 0 or now_ns < self._next_summary_ns:
             return None
         self._reported = counts
         self._next_summary_ns = now_ns + SUMMARY_PERIOD_NS

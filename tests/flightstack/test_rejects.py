@@ -55,11 +55,12 @@ def texts(messages) -> list[str]:
 
 
 def test_rejects_by_reason_in_sys_status_and_a_summary_at_most_every_5_s():
-    """A bad CRC, a command for system 7, an unsupported command (MAV_RESULT_UNSUPPORTED) and a PARAM_SET of
-    no such parameter (PARAM_ERROR): corrupt 1, not for us 1, refused 2. SYS_STATUS (REQUEST_MESSAGE) then
-    carries errors_comm 1, errors_count1 2, errors_count3 1, drop_rate_comm 1 of 5 frames (2000 c%). The
-    first reject gets a NOTICE summary at once; the next ones within 5 s none; the first datagram after
-    5 s sums them up."""
+    """A bad CRC, a command for system 7, an unsupported command (MAV_RESULT_UNSUPPORTED), a PARAM_SET of no
+    such parameter (PARAM_ERROR) and three bytes of garbage: corrupt 2, not for us 1, refused 2. SYS_STATUS
+    (REQUEST_MESSAGE) then carries errors_comm 2, errors_count1 2, errors_count3 1, drop_rate_comm 2 of 6
+    frames (3333 c%). The first corrupt frame gets a NOTICE summary at once, the next rejects within 5 s
+    none, the first datagram after 5 s sums them up; a refusal alone (it has its own reason) calls for no
+    summary."""
     g = Gcs()
     g.endpoint.tick(0)
     g.endpoint.outbox.clear()
@@ -73,18 +74,20 @@ def test_rejects_by_reason_in_sys_status_and_a_summary_at_most_every_5_s():
     assert [m.result for m in unsupported if m.get_type() == "COMMAND_ACK"] == [M.MAV_RESULT_UNSUPPORTED]
     refused = g.send(g.pack(g.mav.param_set_encode(1, 1, b"NO_SUCH_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)))
     assert [m.get_type() for m in refused].count("PARAM_ERROR") == 1
+    assert texts(g.send(b"\x00\x01\x02")) == []  # corrupt again, but the last summary is younger than 5 s
     assert not any(t.startswith("input rejected") for t in texts(unsupported + refused))
     r = g.endpoint.rejects
-    assert (r.corrupt, r.not_for_us, r.refused, r.handler_errors) == (1, 1, 2, 0)
+    assert (r.corrupt, r.not_for_us, r.refused, r.handler_errors) == (2, 1, 2, 0)
 
     g.endpoint.tick(SUMMARY_PERIOD_NS)
     g.endpoint.outbox.clear()
     reply = g.send(g.command(M.MAV_CMD_REQUEST_MESSAGE, 1, M.MAVLINK_MSG_ID_SYS_STATUS))
-    assert texts(reply) == ["input rejected: 0 corrupt, 2 refused, 0 failed, 1 not for us"]
+    assert texts(reply) == ["input rejected: 1 corrupt, 2 refused, 0 failed, 1 not for us"]
     status = [m for m in reply if m.get_type() == "SYS_STATUS"][-1]
-    assert (status.errors_comm, status.errors_count1, status.errors_count2, status.errors_count3) == (1, 2, 0, 1)
-    assert status.drop_rate_comm == 2000  # 1 corrupt frame of 5, this one included
-    assert texts(g.send(g.command(31999))) == ["command 31999 unsupported"]  # no summary: the last is too young
+    assert (status.errors_comm, status.errors_count1, status.errors_count2, status.errors_count3) == (2, 2, 0, 1)
+    assert status.drop_rate_comm == 3333  # 2 corrupt frames of 6, this one included
+    g.endpoint.tick(3 * SUMMARY_PERIOD_NS)
+    assert texts(g.send(g.command(31999))) == ["command 31999 unsupported"]  # a refusal calls for no summary
 
 
 def test_a_truncated_datagram_does_not_swallow_the_next_command():
