@@ -113,7 +113,8 @@ class PositioningHarness:
             finite = all(np.isfinite(a).all() for a in (pose.position, pose.quaternion, pose.attitude, pose.covariance))
             if not finite or not np.allclose(pose.covariance, pose.covariance.T, equal_nan=True):
                 self._violation("pose_not_finite", last, f"vehicle {pose.system_id} | hostile this instant: {hostile}")
-            self._last_pose[pose.system_id] = max(self._last_pose[pose.system_id], pose.time_ns // PERIOD_NS)
+            if pose.time_ns <= instant * PERIOD_NS:  # a pose of a good instant (one stamped ahead is not)
+                self._last_pose[pose.system_id] = max(self._last_pose[pose.system_id], pose.time_ns // PERIOD_NS)
         if len(svc._pending) > MAX_PENDING:
             self._violation("unbounded_pending", last, f"{len(svc._pending)} instants pending", "pending")
             return False

@@ -49,17 +49,36 @@ TAKEOFF_TIMEOUT_S = 20.0
 _ENDPOINT_LOG = "flightstack.mavlink.vehicle"
 
 
+def _message_in_hand(exc: BaseException):
+    """The message the endpoint was handling when `exc` was raised (VehicleEndpoint._handle's msg)."""
+    tb, msg = exc.__traceback__, None
+    while tb is not None:
+        if tb.tb_frame.f_code.co_name == "_handle" and "msg" in tb.tb_frame.f_locals:
+            msg = tb.tb_frame.f_locals["msg"]
+        tb = tb.tb_next
+    return msg
+
+
+def _signature_of(msg) -> str:
+    kind = msg.get_type()
+    return f"{kind} {msg.command}" if kind in ("COMMAND_LONG", "COMMAND_INT") else kind
+
+
 class _LastError(logging.Handler):
     """Keeps the last handler failure the endpoint logged (message and exception)."""
 
     def __init__(self):
         super().__init__(logging.ERROR)
-        self.text = self.exception = ""
+        self.text = self.signature = ""
 
     def emit(self, record: logging.LogRecord) -> None:
         exc = record.exc_info[1] if record.exc_info else None
-        self.exception = type(exc).__name__ if exc else ""
-        self.text = f"{record.getMessage()}: {self.exception}: {exc}" if exc else record.getMessage()
+        if exc is None:
+            self.text = self.signature = record.getMessage()
+            return
+        msg = _message_in_hand(exc)
+        self.text = f"{record.getMessage()}: {type(exc).__name__}: {exc}"
+        self.signature = f"{'?' if msg is None else _signature_of(msg)}: {type(exc).__name__}"
 
 
 class FuzzedVehicle:
@@ -219,19 +238,21 @@ class VehicleHarness:
                 ep.receive(d.data, ADDRESS)
             self.report.slowest_input_ms = max(self.report.slowest_input_ms, (time.perf_counter() - start) * 1e3)
         except Hang as hang:
-            self._violation("hang", f"receive: {hang} | input: {describe(d.data)}")
+            culprit = _message_in_hand(hang)
+            self._violation("hang", f"receive: {hang} | handling: {str(culprit)[:300]} | input: {describe(d.data)}",
+                            None if culprit is None else _signature_of(culprit))
         replies = self._drain()
         said = describe(d.data, 160)
         if said != "no valid frame":
             self._recent = (self._recent + [f"#{d.index} {said}"])[-6:]
             self._recent_types = (self._recent_types + [message_signature(d.data)])[-6:]
         if ep.handler_errors > errors:
-            self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}",
-                            f"{message_signature(d.data)}: {self._error.exception}")
+            self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}", self._error.signature)
         acked = {m.command for m in replies if m.get_type() == "COMMAND_ACK"}
         for command in addressed_commands(d.data, SYSTEM_ID):
             if command not in acked:
-                self._violation("command_unanswered", f"command {command} | input: {describe(d.data)}")
+                self._violation("command_unanswered", f"command {command} | input: {describe(d.data)}",
+                                f"command {command}")
         if acked and (c.mode in (Mode.LAND, Mode.RTL, Mode.MISSION) or not c.armed):
             self._stopped_ok = True  # told to land, return, fly a mission (which may land) or disarm
 

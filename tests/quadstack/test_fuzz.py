@@ -69,8 +69,8 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
     """1200 datagrams, seed 1, twice: as the vehicle is, then with TIMESYNC's handler raising, GET_HOME_POSITION
     left unanswered and PING's handler looping forever. Only the second run reports handler_raised for
     TIMESYNC, command_unanswered for command 410 and a hang in PING, each with its reproducer."""
-    def findings(report, invariant: str, needle: str) -> list:
-        return [v for v in report.findings.first if v.invariant == invariant and needle in v.detail]
+    def findings(report, invariant: str, signature: str) -> list:
+        return [v for v in report.findings.first if v.invariant == invariant and v.signature == signature]
 
     clean = VehicleHarness(1, hang_s=SUITE_HANG_S).run(1200)
     original = VehicleEndpoint._command
@@ -90,11 +90,13 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
     monkeypatch.setattr(VehicleEndpoint, "_on_timesync", raise_timesync)
     monkeypatch.setattr(VehicleEndpoint, "_on_ping", spin)
     faulty = VehicleHarness(1, hang_s=SUITE_HANG_S).run(1200)
-    for invariant, needle in (("handler_raised", "TIMESYNC failed: RuntimeError: injected"),
-                              ("command_unanswered", "command 410 "), ("hang", "input: PING")):
-        assert not findings(clean, invariant, needle)
-        assert findings(faulty, invariant, needle), (invariant, faulty.findings.counts)
-    hung = findings(faulty, "hang", "input: PING")[0]
+    for invariant, signature in (("handler_raised", "TIMESYNC: RuntimeError"), ("command_unanswered", "command 410"),
+                                 ("hang", "PING")):
+        assert not findings(clean, invariant, signature)
+        assert findings(faulty, invariant, signature), (invariant, faulty.findings.signatures)
+    assert "TIMESYNC failed: RuntimeError: injected" in findings(faulty, "handler_raised", "TIMESYNC: RuntimeError")[
+        0].detail
+    hung = findings(faulty, "hang", "PING")[0]
     assert hung.seed == 1 and bytes.fromhex(hung.hex) == list(itertools.islice(MavlinkInputs(1), hung.index + 1))[
         -1].data
 
