@@ -233,11 +233,13 @@ class VehicleHarness:
         errors = ep.handler_errors
         self._last = d
         start = time.perf_counter()
+        hung = False
         try:
             with Watchdog(self.hang_s, self.memory_bytes):
                 ep.receive(d.data, ADDRESS)
             self.report.slowest_input_ms = max(self.report.slowest_input_ms, (time.perf_counter() - start) * 1e3)
         except Hang as hang:
+            hung = True  # the datagram's later messages were never handled: the hang is the finding
             culprit = _message_in_hand(hang)
             self._violation("hang", f"receive: {hang} | handling: {str(culprit)[:300]} | input: {describe(d.data)}",
                             None if culprit is None else _signature_of(culprit))
@@ -249,7 +251,7 @@ class VehicleHarness:
         if ep.handler_errors > errors:
             self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}", self._error.signature)
         acked = {m.command for m in replies if m.get_type() == "COMMAND_ACK"}
-        for command in addressed_commands(d.data, SYSTEM_ID):
+        for command in [] if hung else addressed_commands(d.data, SYSTEM_ID):
             if command not in acked:
                 self._violation("command_unanswered", f"command {command} | input: {describe(d.data)}",
                                 f"command {command}")

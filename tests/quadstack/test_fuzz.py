@@ -21,20 +21,24 @@ from quadstack.fuzz.vehicle_harness import VehicleHarness
 
 SUITE_DATAGRAMS = 20_000
 SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this busy 2-core machine
-#: What the suite's vehicle run finds on this branch (issue 16's defects, fixed on other branches): the seed-1
-#: reproducers are in each entry.
+#: What the suite's runs find on this branch (issue 16's defects, being fixed on other branches), by signature;
+#: the first reproducer of each is in the `quadstack fuzz --seed 1 --datagrams 20000 --hang 0.5` JSON line.
 KNOWN_VEHICLE_DEFECTS = (
-    "hang: DO_REPOSITION (COMMAND_LONG/INT 192) to a far latitude/longitude (any nonzero value a few degrees "
-    "from the origin) builds a leg of millions of waypoints (Commander._leg), issue 16 item 1",
-    "hang: MISSION_START (300) of a mission with a far item, item 1/7",
-    "handler_raised + command_unanswered: NaN/inf in MISSION_START, DO_SET_MODE, DO_SET_MISSION_CURRENT, "
-    "SET_MESSAGE_INTERVAL, REQUEST_MESSAGE params (int() of NaN/inf), item 5",
-    "handler_raised: PARAM_SET with a non-ASCII param_id (UnicodeEncodeError building PARAM_ERROR), item 6",
+    "hang: DO_REPOSITION (192, COMMAND_LONG or COMMAND_INT, any frame) to a latitude/longitude a few degrees "
+    "away, e.g. #91 param5 2.046 param6 -1.186, builds a leg of millions of waypoints (Commander._leg), item 1",
+    "hang: MISSION_START (300) of a stored hostile mission (far items), e.g. #1209, item 7",
+    "handler_raised + command_unanswered: int() of NaN/inf params: MISSION_START param1 inf (#401), "
+    "REQUEST_MESSAGE param1 inf/NaN (#590, #1147), ARM_DISARM param2 inf/NaN (#653, #17075), "
+    "SET_MESSAGE_INTERVAL param1 -inf / param2 NaN (#679, #13455), DO_SET_MODE param2 -inf/NaN, param3 NaN "
+    "(#722, #3765, #13986), DO_SET_MISSION_CURRENT param1 -inf/NaN (#12542, #12774), items 4-5",
+    "handler_raised: DO_CHANGE_SPEED param2 1.2e-38 (tiny): ParamError NAV_WP_SPACING out of range (#2469), item 5",
+    "handler_raised: PARAM_SET (#388) and PARAM_REQUEST_READ (#19926) with a non-ASCII param_id: "
+    "UnicodeEncodeError building PARAM_ERROR, item 6",
 )
 KNOWN_POSITIONING_DEFECTS = (
-    "poses_stopped: one readings frame stamped far in the future (time_ns up to 2^64 - 1, a bit flip in the "
-    "stamp) is solved at its deadline, and every good frame after it is 'late' and dropped: the service never "
-    "sends a pose again",
+    "poses_stopped: one readings frame stamped ahead of the others (time_ns 2^63 #78, a bit flip in the stamp "
+    "#1076, or only 1-3 periods ahead #7513) is solved at its deadline and every good frame up to that stamp "
+    "is then 'late' and dropped: for a far stamp the service never sends a pose again",
 )
 
 
