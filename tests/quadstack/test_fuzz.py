@@ -17,7 +17,7 @@ from quadstack.fuzz.mavlink_inputs import COMMANDS, KINDS, MavlinkInputs, handle
 from quadstack.fuzz.positioning_harness import PositioningHarness
 from quadstack.fuzz.readings_inputs import KINDS as READINGS_KINDS
 from quadstack.fuzz.readings_inputs import ReadingsInputs
-from quadstack.fuzz.vehicle_harness import VehicleHarness
+from quadstack.fuzz.vehicle_harness import FuzzedVehicle, VehicleHarness
 
 SUITE_DATAGRAMS = 20_000
 SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this busy 2-core machine
@@ -103,6 +103,23 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
     hung = findings(faulty, "hang", "PING")[0]
     assert hung.seed == 1 and bytes.fromhex(hung.hex) == list(itertools.islice(MavlinkInputs(1), hung.index + 1))[
         -1].data
+
+
+def test_the_vehicle_harness_catches_a_vehicle_leaving_the_room_and_replaces_it(monkeypatch):
+    """400 datagrams, with the simulated vehicle pushed 10 cm east per control step once 100 datagrams have
+    gone in: left_room is reported (east of x = 3 m) and the harness goes on with a new hovering vehicle."""
+    original = FuzzedVehicle.step
+    harness = VehicleHarness(1, hang_s=SUITE_HANG_S)
+
+    def drifting(self):
+        original(self)
+        if sum(harness.report.sent.values()) > 100:
+            self.sim.world.state[0] += 0.1
+
+    monkeypatch.setattr(FuzzedVehicle, "step", drifting)
+    report = harness.run(400)
+    left = [v for v in report.findings.first if v.invariant == "left_room"]
+    assert left and left[0].detail.startswith("at [3.") and report.replacements >= 1
 
 
 def test_the_positioning_harness_catches_a_raising_service(monkeypatch):
