@@ -258,9 +258,11 @@ def _fuzz(args) -> int:
             address = loopback_address(args.udp)
         except ValueError as err:
             raise SystemExit(f"--udp {args.udp}: {err}")
-        result = run.summary(args.seed, {"udp": run.fuzz_udp(address, args.datagrams, args.seconds, args.seed,
-                                                              args.system_id, args.rate)},
-                             time.perf_counter() - start)
+        try:
+            udp = run.fuzz_udp(address, args.datagrams, args.seconds, args.seed, args.system_id, args.rate)
+        except RuntimeError as err:
+            raise SystemExit(f"quadstack fuzz --udp: {err}")
+        result = run.summary(args.seed, {"udp": udp}, time.perf_counter() - start)
     else:
         result = run.run(args.target, args.datagrams, args.seed, args.hang)
     line = json.dumps(result)

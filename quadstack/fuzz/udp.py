@@ -1,5 +1,5 @@
 """Fuzz a running vehicle over UDP (a `quadstack sitl` vehicle, or any MAVLink autopilot), loopback only:
-quadstack.fuzz.mavlink_inputs' datagrams at most `rate` per second, bounded in count and in wall time, with
+once its HEARTBEAT is heard, quadstack.fuzz.mavlink_inputs' datagrams at most `rate` per second, bounded in count and in wall time, with
 the ground station's HEARTBEAT every second. It checks what can be seen from outside: the vehicle keeps
 sending HEARTBEATs (no gap over SILENCE_S) and answers every intact COMMAND_LONG / COMMAND_INT addressed to
 it with a COMMAND_ACK of that command (counted per command id, after ANSWER_WAIT_S at the end), and reports
@@ -20,6 +20,7 @@ from quadstack.fuzz.violations import Findings, Violation
 
 SILENCE_S = 3.0  # s without a HEARTBEAT from the vehicle that count as it having stopped
 ANSWER_WAIT_S = 2.0  # s given to the last commands' answers
+CONNECT_TIMEOUT_S = 15.0  # s to wait for the vehicle's first HEARTBEAT
 
 
 @dataclass
@@ -83,8 +84,27 @@ class UdpFuzzer:
         except (BlockingIOError, ConnectionRefusedError):
             pass
 
+    def connect(self, timeout_s: float | None = None) -> None:
+        """The ground station's HEARTBEAT each second until the vehicle's first HEARTBEAT; RuntimeError if
+        none comes within timeout_s (default CONNECT_TIMEOUT_S): nothing to fuzz there."""
+        timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+        end = time.monotonic() + timeout_s
+        while self.report.heartbeats == 0:
+            if time.monotonic() > end:
+                raise RuntimeError(f"no HEARTBEAT from system {self.system_id} at {self.target[0]}:{self.target[1]} "
+                                   f"within {timeout_s:.0f} s")
+            self._send(self.gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0,
+                                                 M.MAV_STATE_ACTIVE).pack(self.gcs))
+            for _ in range(100):
+                self._receive()
+                if self.report.heartbeats:
+                    break
+                time.sleep(0.01)
+
     def run(self, datagrams: int, seconds: float, progress=None) -> UdpReport:
-        """Send up to `datagrams` for at most `seconds`, then wait ANSWER_WAIT_S for the last answers."""
+        """Once connected, send up to `datagrams` for at most `seconds`, then wait ANSWER_WAIT_S for the last
+        answers."""
+        self.connect()
         start = time.monotonic()
         next_heartbeat = start
         sent = 0
