@@ -107,19 +107,20 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
 
 def test_the_vehicle_harness_catches_a_vehicle_leaving_the_room_and_replaces_it(monkeypatch):
     """400 datagrams, with the simulated vehicle pushed 10 cm east per control step once 100 datagrams have
-    gone in: left_room is reported (east of x = 3 m) and the harness goes on with a new hovering vehicle."""
+    gone in (until it is replaced): left_room is reported (east of x = 3 m) and the harness goes on with a
+    new hovering vehicle, once."""
     original = FuzzedVehicle.step
     harness = VehicleHarness(1, hang_s=SUITE_HANG_S)
 
     def drifting(self):
         original(self)
-        if sum(harness.report.sent.values()) > 100:
+        if sum(harness.report.sent.values()) > 100 and harness.report.replacements == 0:
             self.sim.world.state[0] += 0.1
 
     monkeypatch.setattr(FuzzedVehicle, "step", drifting)
     report = harness.run(400)
     left = [v for v in report.findings.first if v.invariant == "left_room"]
-    assert left and left[0].detail.startswith("at [3.") and report.replacements >= 1
+    assert left and left[0].detail.startswith("at [3.") and report.replacements == 1
 
 
 def test_the_positioning_harness_catches_a_raising_service(monkeypatch):
