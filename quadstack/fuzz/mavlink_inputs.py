@@ -9,8 +9,9 @@ MISSION and LOG services), the commands those of its command handler; a small sh
 dialect. Each datagram is one of KINDS: valid frames with extreme fields, mutations of a valid frame (bit
 flips, truncation, extension, a bad CRC, a wrong length byte, a re-framed payload of another length with a
 good CRC, MAVLink 1), several frames at once, random bytes, random system and component ids (the vehicle's
-own among them), and sequences: a mission upload of hostile items, abandoned parameter, mission and log
-downloads.
+own among them), sequences: a mission upload of hostile items, abandoned parameter, mission and log
+downloads; and inputs aimed at a hovering vehicle: OFFBOARD (setpoints, the mode, more setpoints),
+DO_REPOSITION and NAV_TAKEOFF to points in, near and far outside the room (6 x 6 x 4 m) or extreme.
 """
 
 import math
@@ -24,6 +25,7 @@ from pymavlink.dialects.v20 import common as M
 from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamRegistry
+from frames.ned import GeoOrigin
 
 GCS_SYSTEM, GCS_COMPONENT = 255, 190
 FLOAT_EXTREMES = (math.nan, math.inf, -math.inf, 0.0, -0.0, -1.0, 1.0, 1e30, -1e30, 3.4028235e38, -3.4028235e38,
@@ -50,7 +52,12 @@ _SERVICE_MESSAGES = ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "M
 #: kind -> weight of a datagram's kind.
 KINDS = {"extreme": 30, "bitflip": 6, "truncated": 6, "extended": 4, "bad_crc": 5, "wrong_length": 4,
          "resized_payload": 5, "mavlink1": 3, "concatenated": 4, "random_bytes": 8, "random_ids": 8,
-         "any_message": 3, "mission_upload": 2, "param_download": 1, "mission_download": 2, "log_download": 2}
+         "any_message": 3, "mission_upload": 2, "param_download": 1, "mission_download": 2, "log_download": 2,
+         "offboard": 2, "reposition": 2, "takeoff": 2}
+#: PX4 DO_SET_MODE parameters (base mode with CUSTOM_MODE_ENABLED, main mode, sub-mode) of OFFBOARD and HOLD.
+OFFBOARD_MODE, HOLD_MODE = (1.0, 6.0, 0.0), (1.0, 4.0, 3.0)
+POSITION_ONLY = 0b110111111000  # SET_POSITION_TARGET type_mask: position, no velocity, acceleration, yaw rate
+VELOCITY_ONLY = 0b110111000111
 
 
 def handled_messages() -> tuple[str, ...]:
@@ -263,6 +270,46 @@ class MavlinkInputs:
         target = (self.system_id, M.MAV_COMP_ID_AUTOPILOT1)
         return [self.pack(self.mav.mission_request_list_encode(*target, M.MAV_MISSION_TYPE_MISSION)),
                 self.pack(self.mav.mission_request_int_encode(*target, 0, M.MAV_MISSION_TYPE_MISSION))]
+
+    def _room_value(self, low: float, high: float) -> float:
+        """A coordinate (m) in a band 2 m wider than [low, high] on each side, or an extreme value."""
+        return self.rng.choice(FLOAT_EXTREMES) if self.rng.random() < 0.2 else self.rng.uniform(low - 2, high + 2)
+
+    def _offboard(self) -> list[bytes]:
+        """Setpoints in NED near and outside the room (or extreme), DO_SET_MODE OFFBOARD, more setpoints."""
+        rng, target = self.rng, (self.system_id, M.MAV_COMP_ID_AUTOPILOT1)
+
+        def setpoint() -> bytes:
+            mask = rng.choice((POSITION_ONLY, VELOCITY_ONLY, 0))
+            x, y, z = self._room_value(-3, 3), self._room_value(-3, 3), self._room_value(-4, 0)
+            v = [self._room_value(-1, 1) for _ in range(3)]
+            yaw = rng.choice((0.0, 1.0, math.nan, math.inf, 1e30))
+            return self.pack(self.mav.set_position_target_local_ned_encode(
+                0, *target, M.MAV_FRAME_LOCAL_NED, mask, x, y, z, *v, 0, 0, 0, yaw, 0))
+
+        out = [setpoint() for _ in range(rng.randint(1, 3))]
+        out.append(self.pack(self.mav.command_long_encode(*target, M.MAV_CMD_DO_SET_MODE, 0, *OFFBOARD_MODE,
+                                                          0, 0, 0, 0)))
+        return out + [setpoint() for _ in range(rng.randint(1, 4))]
+
+    def _reposition(self) -> list[bytes]:
+        """DO_REPOSITION (COMMAND_INT, GLOBAL_RELATIVE_ALT_INT) to a point near or outside the room, or an
+        extreme altitude or yaw."""
+        rng, origin = self.rng, GeoOrigin()
+        north, east = (max(-1e5, min(1e5, v)) if math.isfinite(v) else 0.0  # m; 100 km at most: int32 1e-7 deg
+                       for v in (self._room_value(-3, 3), self._room_value(-3, 3)))
+        lat = origin.lat_deg + north / 111_132.0
+        lon = origin.lon_deg + east / (111_320.0 * math.cos(math.radians(origin.lat_deg)))
+        return [self.pack(self.mav.command_int_encode(
+            self.system_id, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION,
+            0, 0, -1.0, 0.0, 0.0, rng.choice((math.nan, 0.0, 90.0, math.inf)), round(lat * 1e7), round(lon * 1e7),
+            self._room_value(0, 4)))]
+
+    def _takeoff(self) -> list[bytes]:
+        """NAV_TAKEOFF with a height (param7, relative: below home's altitude) near or outside the room."""
+        return [self.pack(self.mav.command_long_encode(self.system_id, M.MAV_COMP_ID_AUTOPILOT1, M.MAV_CMD_NAV_TAKEOFF,
+                                                       0, 0, 0, 0, math.nan, math.nan, math.nan,
+                                                       self._room_value(0, 4)))]
 
     def _log_download(self) -> list[bytes]:
         """LOG_REQUEST_LIST and a request for all of log 1 (or of a random id), then silence."""

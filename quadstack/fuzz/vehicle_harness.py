@@ -6,7 +6,7 @@ Per datagram: receiving it ends within `hang_s` without growing memory by `memor
 interrupted, quadstack.fuzz.watchdog), no handler raised (VehicleEndpoint.handler_errors), every COMMAND_LONG /
 COMMAND_INT it holds that is addressed to the vehicle (system id or 0, component 1 or 0) is answered by a
 COMMAND_ACK of that command, and the vehicle's own output parses. Per control step (100 Hz of simulated time,
-every `datagrams_per_step` datagrams): the step ends within `hang_s`, the true state and the estimate are
+every `datagrams_per_step` datagrams): the step raises nothing and ends within `hang_s`, the true state and the estimate are
 finite, the vehicle is inside the room (6 x 6 x 4 m, origin at the floor's centre, z up), its queues are
 bounded (outbox, mission, flight plan, log requests, parser buffer), and it is flying unless it was told to
 stop (an accepted command left it in LAND, RTL or MISSION, or disarmed) or a failsafe said why (a CRITICAL
@@ -46,6 +46,9 @@ MAX_PLAN = 10_000  # navigator items of the commander's flight plan
 MAX_MISSION = 1000  # stored mission items (the fuzzer uploads at most 8)
 STEPS_PER_S = 1_000_000_000 // CONTROL_PERIOD_NS
 TAKEOFF_TIMEOUT_S = 20.0
+#: After REPEAT_HANGS hangs of datagrams whose first message has one signature, such datagrams get
+#: REPEAT_HANG_S (s, still 1000 times a handler's normal time): a known hang costs the run little.
+REPEAT_HANGS, REPEAT_HANG_S = 3, 0.05
 _ENDPOINT_LOG = "flightstack.mavlink.vehicle"
 
 
@@ -57,6 +60,14 @@ def _message_in_hand(exc: BaseException):
             msg = tb.tb_frame.f_locals["msg"]
         tb = tb.tb_next
     return msg
+
+
+def _where(exc: BaseException) -> str:
+    """The function an exception was raised in."""
+    tb = exc.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    return "?" if tb is None else tb.tb_frame.f_code.co_name
 
 
 def _signature_of(msg) -> str:
@@ -130,20 +141,21 @@ class VehicleHarness:
         self._error = _LastError()
         self._last: Datagram = Datagram(-1, "none", b"")
         self._recent: list[str] = []  # what the last datagrams for the vehicle said, for state violations
-        self._recent_types: list[str] = []  # and their message types
         self._launches = 0
+        self._hangs: Counter = Counter()  # first message signature -> hangs
         self.vehicle = self._hovering_vehicle()
 
     # ----- the vehicle's life -----
     def _hovering_vehicle(self) -> FuzzedVehicle:
-        """A new vehicle, 3 s on the floor, then NAV_TAKEOFF to MIS_TAKEOFF_ALT and 2 s of hover."""
+        """A new vehicle, 2 s on the floor (its estimator converges), then NAV_TAKEOFF to MIS_TAKEOFF_ALT and
+        1 s of hover."""
         self._launches += 1
         self.vehicle = FuzzedVehicle(self.seed * 1000 + self._launches)
-        for _ in range(3 * STEPS_PER_S):
+        for _ in range(2 * STEPS_PER_S):
             self._quiet_step()
         if not self._take_off():
             raise RuntimeError("a new vehicle does not take off: the harness cannot fuzz it")
-        for _ in range(2 * STEPS_PER_S):
+        for _ in range(STEPS_PER_S):
             self._quiet_step()
         self._stopped_ok = False
         self._stop_reported = False
@@ -166,6 +178,10 @@ class VehicleHarness:
                     self._quiet_step()
             except Hang as hang:
                 self._violation("hang", f"control step while taking off: {hang}", "control step")
+                return False
+            except Exception as err:
+                self._violation("step_raised", f"while taking off, {_where(err)}: {type(err).__name__}: {err}",
+                                f"{_where(err)}: {type(err).__name__}")
                 return False
             if c.mode is Mode.HOLD and c.landed_state is LandedState.IN_AIR:
                 return True
@@ -206,8 +222,8 @@ class VehicleHarness:
         self.report.findings.add(Violation(invariant, self.seed, d.index, d.kind, d.data.hex(), detail, signature))
 
     def _recent_signature(self) -> str:
-        """The message types of the last datagrams, for a state violation that no one datagram explains."""
-        return "after " + ", ".join(sorted(set(self._recent_types)))
+        """A state violation's: no one datagram explains it (the detail lists the last ones)."""
+        return "recent inputs"
 
     def _drain(self) -> list:
         """Parse and empty the vehicle's outbox; its own frames must all parse."""
@@ -234,12 +250,15 @@ class VehicleHarness:
         self._last = d
         start = time.perf_counter()
         hung = False
+        first = message_signature(d.data)
+        limit = self.hang_s if self._hangs[first] < REPEAT_HANGS else min(self.hang_s, REPEAT_HANG_S)
         try:
-            with Watchdog(self.hang_s, self.memory_bytes):
+            with Watchdog(limit, self.memory_bytes):
                 ep.receive(d.data, ADDRESS)
             self.report.slowest_input_ms = max(self.report.slowest_input_ms, (time.perf_counter() - start) * 1e3)
         except Hang as hang:
             hung = True  # the datagram's later messages were never handled: the hang is the finding
+            self._hangs[first] += 1
             culprit = _message_in_hand(hang)
             self._violation("hang", f"receive: {hang} | handling: {str(culprit)[:300]} | input: {describe(d.data)}",
                             None if culprit is None else _signature_of(culprit))
@@ -247,7 +266,6 @@ class VehicleHarness:
         said = describe(d.data, 160)
         if said != "no valid frame":
             self._recent = (self._recent + [f"#{d.index} {said}"])[-6:]
-            self._recent_types = (self._recent_types + [message_signature(d.data)])[-6:]
         if ep.handler_errors > errors:
             self._violation("handler_raised", f"{self._error.text} | input: {describe(d.data)}", self._error.signature)
         acked = {m.command for m in replies if m.get_type() == "COMMAND_ACK"}
@@ -269,6 +287,10 @@ class VehicleHarness:
                 v.step()
         except Hang as hang:
             self._violation("hang", f"control step: {hang} | recent: {recent}", "control step")
+            return False
+        except Exception as err:  # the loop itself raised: the SITL process would have died here
+            self._violation("step_raised", f"{_where(err)}: {type(err).__name__}: {err} | recent: {recent}",
+                            f"{_where(err)}: {type(err).__name__}")
             return False
         self.report.slowest_step_ms = max(self.report.slowest_step_ms, (time.perf_counter() - start) * 1e3)
         self._drain()

@@ -22,7 +22,8 @@ from quadstack.fuzz.vehicle_harness import FuzzedVehicle, VehicleHarness
 SUITE_DATAGRAMS = 20_000
 SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this busy 2-core machine
 #: What the suite's runs find on this branch (issue 16's defects, being fixed on other branches), by signature;
-#: the first reproducer of each is in the `quadstack fuzz --seed 1 --datagrams 20000 --hang 0.5` JSON line.
+#: the first reproducer of each (#index) is in `quadstack fuzz --target vehicle --seed 1 --datagrams 20000
+#: --hang 0.5`'s JSON line (indices from its run on this branch).
 KNOWN_VEHICLE_DEFECTS = (
     "hang: DO_REPOSITION (192, COMMAND_LONG or COMMAND_INT, any frame) to a latitude/longitude a few degrees "
     "away, e.g. #91 param5 2.046 param6 -1.186, builds a leg of millions of waypoints (Commander._leg), item 1",
@@ -32,8 +33,13 @@ KNOWN_VEHICLE_DEFECTS = (
     "SET_MESSAGE_INTERVAL param1 -inf / param2 NaN (#679, #13455), DO_SET_MODE param2 -inf/NaN, param3 NaN "
     "(#722, #3765, #13986), DO_SET_MISSION_CURRENT param1 -inf/NaN (#12542, #12774), items 4-5",
     "handler_raised: DO_CHANGE_SPEED param2 1.2e-38 (tiny): ParamError NAV_WP_SPACING out of range (#2469), item 5",
-    "handler_raised: PARAM_SET (#388) and PARAM_REQUEST_READ (#19926) with a non-ASCII param_id: "
+    "handler_raised: PARAM_SET (#388) and PARAM_REQUEST_READ with a non-ASCII param_id: "
     "UnicodeEncodeError building PARAM_ERROR, item 6",
+    "state_not_finite, step_raised (_vfr_hud: int() of NaN), handler_raised (SET_POSITION_TARGET_LOCAL_NED and "
+    "DO_SET_MODE OFFBOARD: ValueError NaN): OFFBOARD setpoints with NaN/inf position or velocity (the 'offboard' "
+    "kind, e.g. #336), item 2",
+    "left_room: OFFBOARD setpoints outside the room are flown (x -3.1 m, #16279), item 7",
+    "handler_raised: DO_REPOSITION near the room after a non-finite state (#2691: OverflowError), item 2",
 )
 KNOWN_POSITIONING_DEFECTS = (
     "poses_stopped: one readings frame stamped ahead of the others (time_ns 2^63 #78, a bit flip in the stamp "
