@@ -1,7 +1,9 @@
 """The vehicle side of MAVLink's log download: LOG_REQUEST_LIST -> LOG_ENTRY, LOG_REQUEST_DATA -> LOG_DATA,
 LOG_ERASE, LOG_REQUEST_END (https://mavlink.io/en/messages/common.html#LOG_REQUEST_LIST), serving the *.mcap
-files of a directory. Free of sockets and clocks: `handle` takes requests, `tick` (once per control period)
-sends the data, `send(msg, target_system, target_component)` emits. Where the spec leaves room (ArduPilot's
+files of a directory. Free of sockets and clocks: `handle` takes requests, `send(msg, target_system,
+target_component)` emits answers, and the data is a paced transfer: `bulk(key, source)` hands the asker's link a
+source whose every call gives the next LOG_DATA (None when nothing is left), pulled as the link's data-rate
+budget allows (flightstack/mavlink/links.py), as PX4's log handler fills what the link can take. Where the spec leaves room (ArduPilot's
 AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
 
 - Ids are 1..N over the files sorted by name (ArduPilot; PX4 counts from 0); each LOG_REQUEST_LIST takes a new
@@ -11,10 +13,9 @@ AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
 - LOG_REQUEST_DATA (count 0xFFFFFFFF: to the end) joins a queue served in order, so a ground station may ask for
   several gaps at once (MAVProxy sends up to 20; ArduPilot answers each at once if it can, PX4 keeps only the
   latest). The queue holds MAX_QUEUED requests; one already queued, or one more, is dropped (the ground station
-  asks again for what it misses). A request for another log clears the queue, as do LIST, ERASE and END. The data
-  goes out in `tick`, at most DATA_PER_TICK LOG_DATA of 90 bytes per control period, so a download shares the
-  link with telemetry instead of queueing it behind a whole file; a request's last LOG_DATA may be shorter. A
-  request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
+  asks again for what it misses). A request for another log clears the queue, as do LIST, ERASE and END. Each
+  ground station's requests are served by its own source, in order, 90 bytes per LOG_DATA; a request's last
+  LOG_DATA may be shorter. A request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
   a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
 - LOG_ERASE deletes every *.mcap of the directory (both erase all), unless `erase_refusal()` gives a reason (the
   vehicle's: it is armed, so a flight log is being written; ArduPilot refuses too), which goes out as a warning
@@ -25,14 +26,11 @@ import os
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Callable
+from typing import BinaryIO, Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
 DATA_LEN = 90  # bytes in one LOG_DATA
-#: LOG_DATA per 10 ms control period: 3.6 kB, 360 kB/s, a 1 MB log in about 3 s (ArduPilot's SITL sends 40 per
-#: update too); with the default telemetry (about 200 messages/s) the link still carries it every period.
-DATA_PER_TICK = 40
 TO_THE_END = 0xFFFFFFFF  # LOG_REQUEST_DATA.count for "the rest of the log"
 MAX_QUEUED = 64
 
@@ -50,12 +48,14 @@ class LogProtocol:
 
     def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None],
                  erase_refusal: Callable[[], str | None] = lambda: None,
-                 statustext: Callable[[int, str], None] = lambda severity, text: None):
+                 statustext: Callable[[int, str], None] = lambda severity, text: None,
+                 bulk: Callable[[Hashable, Callable[[], object | None]], None] = lambda key, source: None):
         self.mav = mav
         self.send = send
         self.log_dir = log_dir
         self.erase_refusal = erase_refusal
         self.statustext = statustext
+        self.bulk = bulk
         self._files: list[Path] | None = None  # the last listing's snapshot, ids 1..N
         self._queue: deque[_Request] = deque()  # the requests to serve, all of one log
         self._open: tuple[int, BinaryIO] | None = None  # (id, file) of the log being read
@@ -83,20 +83,18 @@ class LogProtocol:
             self._stop()
         return True
 
-    def tick(self) -> None:
-        """Send the next burst of the queued requests: at most DATA_PER_TICK LOG_DATA."""
-        budget = DATA_PER_TICK
-        while budget and self._queue:
-            t = self._queue[0]
-            f = self._file(t.log_id)
-            f.seek(t.ofs)
-            want = min(t.end - t.ofs, budget * DATA_LEN)
-            data = f.read(want)
-            for k in range(0, len(data), DATA_LEN):
-                self._send_data(t, data[k:k + DATA_LEN])
-                budget -= 1
-            if t.ofs >= t.end or len(data) < want:  # done, or the file shrank since the request
-                self._queue.popleft()
+    def next_data(self, partner: tuple[int, int]) -> object | None:
+        """The next LOG_DATA of partner's first queued request (the request ends with its last), or None."""
+        t = next((t for t in self._queue if t.partner == partner), None)
+        if t is None:
+            return None
+        f = self._file(t.log_id)
+        f.seek(t.ofs)
+        want = min(t.end - t.ofs, DATA_LEN)
+        chunk = f.read(want)
+        if len(chunk) < want or t.ofs + len(chunk) >= t.end:  # done, or the file shrank since the request
+            self._queue.remove(t)
+        return self._data_msg(t, chunk) if chunk else self.next_data(partner)
 
     # --- requests ---
 
@@ -136,9 +134,10 @@ class LogProtocol:
         end = size if count == TO_THE_END else min(size, ofs + count)
         t = _Request(partner, log_id, ofs, end)
         if ofs >= size:
-            self._send_data(t, b"")  # end of log
+            self.send(self._data_msg(t, b""), *partner)  # end of log
         elif end > ofs and t not in self._queue and len(self._queue) < MAX_QUEUED:
             self._queue.append(t)
+            self.bulk(("log", partner), lambda: self.next_data(partner))
 
     def _erase(self) -> None:
         refusal = self.erase_refusal()
@@ -165,6 +164,7 @@ class LogProtocol:
             self._open = (log_id, open(self._files[log_id - 1], "rb"))
         return self._open[1]
 
-    def _send_data(self, t: _Request, chunk: bytes) -> None:
-        self.send(self.mav.log_data_encode(t.log_id, t.ofs, len(chunk), chunk.ljust(DATA_LEN, b"\0")), *t.partner)
+    def _data_msg(self, t: _Request, chunk: bytes):
+        msg = self.mav.log_data_encode(t.log_id, t.ofs, len(chunk), chunk.ljust(DATA_LEN, b"\0"))
         t.ofs += len(chunk)
+        return msg

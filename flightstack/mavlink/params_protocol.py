@@ -4,13 +4,17 @@ Encoding: bytewise, as PX4 does and as MAVSDK and MAVProxy expect from a vehicle
 an INT32 parameter's bits travel in PARAM_VALUE.param_value's float. Floats are REAL32. Indices are the
 registry's declaration order and never change.
 
+A full list (PARAM_REQUEST_LIST) goes to the asker as a paced transfer, `bulk(key, source)`: its link pulls
+one PARAM_VALUE at a time within its data-rate budget, each value read when it is sent (PX4 sends one per
+loop iteration); a new request from the same link restarts it. PARAM_REQUEST_READ is answered to the asker;
+an accepted PARAM_SET is echoed to every link (a change is meant for all, as PX4 broadcasts it).
 A refused PARAM_SET leaves the value, echoes the real value in PARAM_VALUE (the spec: a PARAM_SET is
 always answered), and says why in a STATUSTEXT and a PARAM_ERROR (MAVSDK reports the latter's reason).
 """
 
 import math
 import struct
-from typing import Callable
+from typing import Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -41,15 +45,18 @@ class ParamProtocol:
     """Vehicle side: answers PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET."""
 
     def __init__(self, registry: ParamRegistry, mav: mavlink.MAVLink, send: Callable, statustext: Callable[[int, str], None],
-                 in_flight: Callable[[], bool], on_change: Callable[[str, float], None]):
-        """send(msg, target_system, target_component); statustext(severity, text); in_flight() -> bool;
-        on_change(name, value) after an accepted change (e.g. to save the file)."""
+                 in_flight: Callable[[], bool], on_change: Callable[[str, float], None],
+                 bulk: Callable[[Hashable, Callable[[], object | None]], None]):
+        """send(msg, target_system, target_component) (target 0: every link); statustext(severity, text);
+        in_flight() -> bool; on_change(name, value) after an accepted change (e.g. to save the file);
+        bulk(key, source) starts a paced transfer to the asker, source() giving its next message or None."""
         self.registry = registry
         self.mav = mav
         self.send = send
         self.statustext = statustext
         self.in_flight = in_flight
         self.on_change = on_change
+        self.bulk = bulk
         self._names = registry.names()
 
     def _value_msg(self, name: str):
@@ -64,19 +71,19 @@ class ParamProtocol:
     def handle(self, msg) -> bool:
         kind = msg.get_type()
         if kind == "PARAM_REQUEST_LIST" and self._for_us(msg):
-            for name in self._names:
-                self.send(self._value_msg(name), 0, 0)
+            self.bulk("param list", self._list_source())
             return True
+        asker = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "PARAM_REQUEST_READ" and self._for_us(msg):
             if msg.param_index >= 0:
                 if msg.param_index < len(self._names):
-                    self.send(self._value_msg(self._names[msg.param_index]), 0, 0)
+                    self.send(self._value_msg(self._names[msg.param_index]), *asker)
                 else:
                     self._error(msg, "", msg.param_index, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             else:
                 name = _name(msg.param_id)
                 if name in self._names:
-                    self.send(self._value_msg(name), 0, 0)
+                    self.send(self._value_msg(name), *asker)
                 else:
                     self._error(msg, name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return True
@@ -84,6 +91,10 @@ class ParamProtocol:
             self._set(msg)
             return True
         return False
+
+    def _list_source(self) -> Callable[[], object | None]:
+        names = iter(self._names)
+        return lambda: next((self._value_msg(name) for name in names), None)
 
     def _set(self, msg) -> None:
         name = _name(msg.param_id)
@@ -108,7 +119,7 @@ class ParamProtocol:
         except ParamError as err:
             self.statustext(4, f"param refused: {err}")
             self._error(msg, name, self._names.index(name), error)
-            self.send(self._value_msg(name), 0, 0)
+            self.send(self._value_msg(name), msg.get_srcSystem(), msg.get_srcComponent())
             return
         self.send(self._value_msg(name), 0, 0)
         self.on_change(name, new)

@@ -1,10 +1,15 @@
-"""The UDP socket of one vehicle endpoint: bound on its own port, sending to the configured ground-station
-addresses and to every peer it has heard from (as PX4's SITL links do)."""
+"""The UDP socket of one vehicle endpoint: bound on its own port; every configured ground-station address
+(`--gcs`) is a link from the start, and every address it hears from becomes one (as PX4's SITL links do).
+Each datagram goes to its own link's address."""
 
 import errno
 import socket
 
 from flightstack.mavlink.vehicle import VehicleEndpoint
+
+#: Bytes read per `poll` (once per control step) at most: a flooding client cannot stall the lockstep loop;
+#: what is left waits in the socket's buffer, which the kernel bounds (and drops from when full).
+RECEIVE_BYTES_PER_POLL = 64 * 1024
 
 
 def parse_address(text: str) -> tuple[str, int]:
@@ -18,7 +23,8 @@ def parse_address(text: str) -> tuple[str, int]:
 class UdpLink:
     def __init__(self, endpoint: VehicleEndpoint, bind: tuple[str, int], targets: list[tuple[str, int]]):
         self.endpoint = endpoint
-        self.targets = list(targets)
+        for target in targets:
+            endpoint.add_link(target)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.bind(bind)
@@ -26,9 +32,9 @@ class UdpLink:
         self.address = self.sock.getsockname()
 
     def poll(self) -> int:
-        """Read every waiting datagram into the endpoint; returns how many."""
-        n = 0
-        while True:
+        """Read waiting datagrams into the endpoint, up to RECEIVE_BYTES_PER_POLL; returns how many."""
+        n = received = 0
+        while received < RECEIVE_BYTES_PER_POLL:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
@@ -39,19 +45,17 @@ class UdpLink:
                 raise
             self.endpoint.receive(data, addr)
             n += 1
+            received += len(data)
+        return n
 
     def flush(self) -> None:
-        """Send the endpoint's outbox to the targets and the peers."""
+        """Send the endpoint's outbox, each datagram to its link."""
         out = self.endpoint.outbox
-        if not out:
-            return
-        destinations = set(self.targets) | self.endpoint.peers
-        for data in out:
-            for dest in destinations:
-                try:
-                    self.sock.sendto(data, dest)
-                except (BlockingIOError, ConnectionRefusedError):
-                    pass
+        for dest, data in out:
+            try:
+                self.sock.sendto(data, dest)
+            except (BlockingIOError, ConnectionRefusedError):
+                pass
         out.clear()
 
     def close(self) -> None:

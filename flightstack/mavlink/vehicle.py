@@ -1,8 +1,10 @@
 """The vehicle's MAVLink 2 endpoint: one system id, component 1 (the autopilot), common dialect.
 
 It is pure of sockets: `receive(bytes, address)` takes datagrams, `tick(now_ns)` runs once per control
-period on simulation time, and `outbox` collects the datagrams to send (to every known peer). The UDP
-socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see flightstack/mavlink/modes.py
+period on simulation time, and `outbox` collects the datagrams to send as (address, bytes). Every address
+is a link of its own (flightstack/mavlink/links.py: its rates, budget and queues): an answer goes to the
+link that asked, what is meant for all (HEARTBEAT, STATUSTEXT, parameter changes, mission progress) to every
+link. The UDP socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see flightstack/mavlink/modes.py
 and the README's MAVLink section for why), bytewise parameter encoding, MISSION_INT, COMMAND_INT.
 
 All frame conversions between K_E (ENU, FLU bodies) and MAVLink's NED / FRD happen through frames.ned.
@@ -21,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from flightstack.commander import MAX_CRUISE_SPEED, SPEED_PER_SPACING, Commander, LandedState, Mode, Verdict
 from flightstack.mavlink import modes
+from flightstack.mavlink.links import Link, Links
 from flightstack.mavlink.log_protocol import LogProtocol
 from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
 from flightstack.mavlink.params_protocol import ParamProtocol
@@ -122,23 +125,24 @@ class VehicleEndpoint:
         self.origin = origin
         self.mav = M.MAVLink(None, srcSystem=system_id, srcComponent=M.MAV_COMP_ID_AUTOPILOT1)
         self.mav.robust_parsing = True
-        self.outbox: list[bytes] = []
-        self.peers: set = set()
+        self.outbox: list[tuple[object, bytes]] = []  # (address, datagram)
+        self.links = Links(system_id, M.MAV_COMP_ID_AUTOPILOT1,
+                           {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()})
+        self._asker: tuple[Link, int, int] | None = None  # (link, system, component) of the message being handled
         self.external_pose: ExternalPose | None = None
         self.now_ns = 0
         self.received = 0
         self._statustext_id = 0  # last id of a chunked STATUSTEXT
         self.handler_errors = 0  # messages whose handling raised (logged)
         self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
-                                    lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
+                                    lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change,
+                                    self._bulk_to_asker)
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
         self.missions.accepts = self._mission_item_result
         self.log_dir: Path | None = None  # whose *.mcap files LOG_REQUEST_LIST lists; set by the SITL's owner
         self.logs = LogProtocol(self.mav, self._send, lambda: self.log_dir,
                                 lambda: "armed, a flight log is being written" if self.stack.armed else None,
-                                self.statustext)
-        self._intervals_ns = {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()}
-        self._next_ns = {mid: 0 for mid in self._intervals_ns}
+                                self.statustext, self._bulk_to_asker)
         self._builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
@@ -164,24 +168,53 @@ class VehicleEndpoint:
         }
 
     # ----- wire -----
-    def _send(self, msg, target_system: int = 0, target_component: int = 0) -> None:
-        self.outbox.append(msg.pack(self.mav))
-        self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
+    def add_link(self, address) -> Link:
+        """A configured ground address (`--gcs`): a link from the start, telemetry flowing before it speaks."""
+        return self.links.get(address, self.now_ns, configured=True)
+
+    def _send(self, msg, target_system: int | None = None, target_component: int | None = None) -> None:
+        """Queue `msg` on its links. No target: the link that asked (while a message is handled), else all;
+        target 0: all; a target: the link it was last heard on (the asker's own when it is the asker)."""
+        for link in self._destinations(target_system, target_component):
+            link.queue(msg)
+
+    def _destinations(self, target_system: int | None, target_component: int | None) -> list[Link]:
+        asker = self._asker
+        if target_system is None:
+            return [asker[0]] if asker is not None else list(self.links)
+        if target_system == 0:
+            return list(self.links)
+        if asker is not None and asker[1] == target_system and target_component in (0, asker[2]):
+            return [asker[0]]
+        link = self.links.route(target_system, target_component or 0)
+        return [link] if link is not None else list(self.links)
+
+    def _bulk_to_asker(self, key, source) -> None:
+        """Start a paced transfer (source() gives its next message, None at the end) on the asking link."""
+        links = [self._asker[0]] if self._asker is not None else list(self.links)
+        for link in links:
+            link.add_bulk(key, source)
 
     def receive(self, data: bytes, address=None) -> None:
-        """One datagram from `address`; every message in it is handled."""
-        if address is not None:
-            self.peers.add(address)
+        """One datagram from `address`; every message in it is handled, and the answers go out at once."""
+        link = self.links.get(address, self.now_ns) if address is not None else None
         for msg in self.mav.parse_buffer(data) or []:
             self.received += 1
+            if link is not None and msg.get_type() != "BAD_DATA":
+                self.links.heard(link, msg.get_srcSystem(), msg.get_srcComponent(), self.now_ns)
+                self._asker = (link, msg.get_srcSystem(), msg.get_srcComponent())
             try:
                 self._handle(msg)
             except Exception:  # one bad message must not take the autopilot (and every vehicle) down
                 self.handler_errors += 1
                 log.exception("vehicle %d: handling %s failed", self.system_id, msg.get_type())
+            finally:
+                self._asker = None
+        for each in self.links:
+            self.outbox += [(each.address, datagram) for datagram in each.flush()]
 
     def statustext(self, severity: int, text: str) -> None:
-        """STATUSTEXT, split into 50-character chunks with a shared id when longer (MAVLink 2)."""
+        """STATUSTEXT to every link, split into 50-character chunks with a shared id when longer (MAVLink 2)."""
         raw = text.encode("ascii", errors="replace")
         chunks = [raw[i:i + 50] for i in range(0, max(len(raw), 1), 50)]
         ident = 0
@@ -189,7 +222,7 @@ class VehicleEndpoint:
             self._statustext_id = self._statustext_id % 65535 + 1
             ident = self._statustext_id
         for k, chunk in enumerate(chunks):
-            self._send(self.mav.statustext_encode(severity, chunk, ident, k))
+            self._send(self.mav.statustext_encode(severity, chunk, ident, k), 0, 0)
 
     # ----- per control period -----
     def tick(self, now_ns: int) -> None:
@@ -205,15 +238,15 @@ class VehicleEndpoint:
                 self._send(self._mission_current())
         c.reached.clear()
         self.missions.tick(now_ns)
-        for mid, interval in self._intervals_ns.items():
-            if interval > 0 and now_ns >= self._next_ns[mid]:
-                if self._next_ns[mid] < 0:  # (re)started: the interval counts from this first message
-                    self._next_ns[mid] = now_ns
-                self._next_ns[mid] = max(self._next_ns[mid] + interval, now_ns)
-                msg = self._builders[mid]()
-                if msg is not None:
-                    self._send(msg)
-        self.logs.tick()
+        built: dict = {}  # one message per stream and period, shared by the links it is due on
+
+        def telemetry(mid: int):
+            if mid not in built:
+                built[mid] = self._builders[mid]()
+            return built[mid]
+
+        for link in self.links:
+            self.outbox += [(link.address, datagram) for datagram in link.tick(now_ns, telemetry)]
 
     # ----- incoming -----
     def _handle(self, msg) -> None:
@@ -255,15 +288,15 @@ class VehicleEndpoint:
         self._send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(), reply))
 
     def _on_request_data_stream(self, msg) -> None:
-        if not self._for_us(msg):
+        """The asking link's legacy stream groups (MAVProxy asks every 15 s): other links keep their rates."""
+        if not self._for_us(msg) or self._asker is None:
             return
         groups = STREAM_GROUPS.values() if msg.req_stream_id == M.MAV_DATA_STREAM_ALL else [
             STREAM_GROUPS.get(msg.req_stream_id, ())]
+        rate = msg.req_message_rate if msg.start_stop else 0
         for group in groups:
             for mid in group:
-                rate = msg.req_message_rate if msg.start_stop else 0
-                self._intervals_ns[mid] = int(NS / rate) if rate > 0 else 0
-                self._next_ns[mid] = -1
+                self._asker[0].set_interval(mid, int(NS / rate) if rate > 0 else 0)
 
     def _on_set_position_target_local_ned(self, msg) -> None:
         if not self._for_us(msg):
@@ -312,7 +345,8 @@ class VehicleEndpoint:
             self._command(msg, (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z), msg.frame)
 
     def _ack(self, msg, result: int, text: str = "") -> None:
-        self._send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
+        self._send(self.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
+                   msg.get_srcSystem(), msg.get_srcComponent())
         if text:
             self.statustext(4 if result != M.MAV_RESULT_ACCEPTED else 6, text)
 
@@ -402,15 +436,14 @@ class VehicleEndpoint:
         self._ack(msg, M.MAV_RESULT_ACCEPTED)
 
     def _set_interval(self, msg, message_id: int, interval_us: float) -> None:
+        """SET_MESSAGE_INTERVAL for the asking link only (0: its default, -1: off, at most one per 1 ms)."""
         if message_id not in self._builders or message_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             self._ack(msg, M.MAV_RESULT_UNSUPPORTED, f"no stream of message {message_id}")
             return
-        if interval_us == 0:
-            rate = DEFAULT_RATES_HZ.get(message_id, 0.0)
-            self._intervals_ns[message_id] = int(NS / rate) if rate else 0
-        else:
-            self._intervals_ns[message_id] = 0 if interval_us < 0 else max(int(interval_us * 1000), 1_000_000)
-        self._next_ns[message_id] = -1  # a (re)started stream sends at the next tick and counts from there
+        links = [self._asker[0]] if self._asker is not None else list(self.links)
+        for link in links:
+            link.set_interval(message_id, None if interval_us == 0 else
+                              0 if interval_us < 0 else max(int(interval_us * 1000), 1_000_000))
         self._ack(msg, M.MAV_RESULT_ACCEPTED)
 
     def _request_message(self, msg, message_id: int) -> None:

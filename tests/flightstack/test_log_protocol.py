@@ -1,5 +1,6 @@
 """The vehicle side of the log download protocol, against a ground station scripted here over packed bytes: the
-listing and its fields, exact bytes for odd sizes and offsets, the per-tick rate limit, erase and end."""
+listing and its fields, exact bytes for odd sizes and offsets, the data pulled one LOG_DATA at a time (the link
+paces it), erase and end."""
 
 import math
 import os
@@ -8,23 +9,41 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.mavlink.log_protocol import DATA_LEN, DATA_PER_TICK, MAX_QUEUED, TO_THE_END, LogProtocol
+from flightstack.mavlink.log_protocol import DATA_LEN, MAX_QUEUED, TO_THE_END, LogProtocol
 
 VEHICLE, GCS = (1, 1), (255, 190)
+PULL = 40  # LOG_DATA a test takes from the transfer at once, as a link does within one period's budget
 SIZES = {"a.mcap": 1, "b.mcap": 89, "c.mcap": 90, "d.mcap": 91, "e.mcap": 12_345, "f.mcap": 0}
 MTIME = 1_700_000_000
 
 
 class Ground:
     """A scripted ground station: `ask` packs a request as system 255 and hands it to the protocol; what the
-    protocol sends is parsed from its bytes into `heard` as (message, target)."""
+    protocol sends is parsed from its bytes into `heard` as (message, target); `pull` takes the data from the
+    transfers the protocol started, as the vehicle's link does."""
 
     def __init__(self, log_dir):
         self.vehicle_mav, self.gcs_mav = M.MAVLink(None, *VEHICLE), M.MAVLink(None, *GCS)
         self._at_vehicle, self._at_gcs = M.MAVLink(None), M.MAVLink(None)
         self.log_dir = log_dir
-        self.protocol = LogProtocol(self.vehicle_mav, self._send, lambda: self.log_dir)
+        self.protocol = LogProtocol(self.vehicle_mav, self._send, lambda: self.log_dir, bulk=self._bulk)
         self.heard: list = []
+        self.transfers: dict = {}
+
+    def _bulk(self, key, source) -> None:
+        self.transfers[key] = source
+
+    def pull(self, n: int) -> None:
+        """Up to n LOG_DATA from the transfers, in the order they started; an ended transfer is forgotten."""
+        while n and self.transfers:
+            key, source = next(iter(self.transfers.items()))
+            msg = source()
+            if msg is None:
+                del self.transfers[key]
+                continue
+            (parsed,) = self._at_gcs.parse_buffer(msg.pack(self.vehicle_mav))
+            self.heard.append((parsed, GCS))
+            n -= 1
 
     def _send(self, msg, target_system: int, target_component: int) -> None:
         (parsed,) = self._at_gcs.parse_buffer(msg.pack(self.vehicle_mav))
@@ -42,13 +61,13 @@ class Ground:
         assert self.ask(self.gcs_mav.log_request_list_encode(*VEHICLE, start, end))
         return self.take()
 
-    def data(self, log_id: int, ofs: int, count: int, max_ticks: int = 10_000) -> list:
-        """Request, then tick until the transfer is over; the LOG_DATA received."""
+    def data(self, log_id: int, ofs: int, count: int, max_pulls: int = 10_000) -> list:
+        """Request, then pull until the transfer is over; the LOG_DATA received."""
         assert self.ask(self.gcs_mav.log_request_data_encode(*VEHICLE, log_id, ofs, count))
-        for _ in range(max_ticks):
+        for _ in range(max_pulls):
             if not self.protocol.busy:
                 break
-            self.protocol.tick()
+            self.pull(PULL)
         return self.take()
 
 
@@ -138,59 +157,55 @@ def test_past_the_end_and_unknown_ids(files):
         assert ground.data(log_id, 0, TO_THE_END) == []
 
 
-def test_rate_limit_per_tick(tmp_path):
-    """Nothing goes out while the request is handled; each tick sends at most DATA_PER_TICK LOG_DATA, so a
-    1 MiB log takes ceil(bins / DATA_PER_TICK) ticks, about 3 s of 10 ms control periods."""
+def test_data_is_a_transfer_pulled_one_log_data_at_a_time(tmp_path):
+    """Nothing goes out while the request is handled: it starts one transfer for its ground station, each pull of
+    which is one LOG_DATA (the link decides how many per period); a 1 MiB log is ceil(size / 90) pulls, then
+    the transfer says it is over (None) and the protocol is idle."""
     content = np.random.default_rng(1).integers(0, 256, 1 << 20, dtype=np.uint8).tobytes()
     (tmp_path / "big.mcap").write_bytes(content)
     ground = Ground(tmp_path)
     ground.list()
     assert ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 1, 0, TO_THE_END))
-    assert ground.take() == []
-    per_tick, received = [], []
-    while ground.protocol.busy:
-        ground.protocol.tick()
-        batch = ground.take()
-        per_tick.append(len(batch))
-        received += batch
-    bins = math.ceil(len(content) / DATA_LEN)
-    assert max(per_tick) == DATA_PER_TICK and len(per_tick) == math.ceil(bins / DATA_PER_TICK)
-    assert 2.0 < len(per_tick) * 0.01 < 4.0
-    assert joined(received) == content
+    assert ground.take() == [] and list(ground.transfers) == [("log", GCS)]
+    source = ground.transfers[("log", GCS)]
+    received = []
+    while (msg := source()) is not None:
+        received.append(ground._at_gcs.parse_buffer(msg.pack(ground.vehicle_mav))[0])
+    assert len(received) == math.ceil(len(content) / DATA_LEN)
+    assert joined(received) == content and not ground.protocol.busy
 
 
 def test_requests_queue_in_order_and_end_stops(files):
-    """Requests are served in order, sharing each tick's budget; one already queued is dropped, and so are those
+    """Requests are served in order by one transfer; one already queued is dropped, and so are those
     beyond MAX_QUEUED; a request for another log replaces the queue; LOG_REQUEST_END stops the burst."""
     log_dir, contents = files
     ground = Ground(log_dir)
     ground.list()
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, 0, TO_THE_END))
-    ground.protocol.tick()
-    assert joined(ground.take()) == contents[4][:DATA_PER_TICK * DATA_LEN]
+    ground.pull(PULL)
+    assert joined(ground.take()) == contents[4][:PULL * DATA_LEN]
     for ofs, count in ((9000, 200), (100, 10), (100, 10)):
         ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, ofs, count))
     while ground.protocol.busy:
-        ground.protocol.tick()
+        ground.pull(PULL)
     heard = ground.take()
-    rest = math.ceil((len(contents[4]) - DATA_PER_TICK * DATA_LEN) / DATA_LEN)
-    assert joined(heard[:rest]) == contents[4][DATA_PER_TICK * DATA_LEN:]
+    rest = math.ceil((len(contents[4]) - PULL * DATA_LEN) / DATA_LEN)
+    assert joined(heard[:rest]) == contents[4][PULL * DATA_LEN:]
     assert joined(heard[rest:rest + 3]) == contents[4][9000:9200] and joined(heard[rest + 3:]) == contents[4][100:110]
     for k in range(MAX_QUEUED + 10):
         ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, k * DATA_LEN, 1))
-    ground.protocol.tick()
-    assert [m.ofs for m in ground.take()] == [k * DATA_LEN for k in range(DATA_PER_TICK)]
-    ground.protocol.tick()
-    assert [m.ofs for m in ground.take()] == [k * DATA_LEN for k in range(DATA_PER_TICK, MAX_QUEUED)]
+    ground.pull(PULL)
+    assert [m.ofs for m in ground.take()] == [k * DATA_LEN for k in range(PULL)]
+    ground.pull(PULL)
+    assert [m.ofs for m in ground.take()] == [k * DATA_LEN for k in range(PULL, MAX_QUEUED)]
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, 0, TO_THE_END))
     assert joined(ground.data(4, 0, TO_THE_END)) == contents[3]  # log 5's request is gone
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, 0, TO_THE_END))
-    ground.protocol.tick()
+    ground.pull(PULL)
     ground.take()
     assert ground.ask(ground.gcs_mav.log_request_end_encode(*VEHICLE))
     assert not ground.protocol.busy
-    for _ in range(5):
-        ground.protocol.tick()
+    ground.pull(5 * PULL)
     assert ground.take() == []
 
 
@@ -201,7 +216,7 @@ def test_erase_deletes_the_logs_only(files):
     ground.list()
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 5, 0, TO_THE_END))
     assert ground.ask(ground.gcs_mav.log_erase_encode(*VEHICLE))
-    ground.protocol.tick()
+    ground.pull(PULL)
     assert ground.take() == [] and not ground.protocol.busy
     assert sorted(p.name for p in log_dir.iterdir()) == ["notes.txt", "sub.mcap"]
     (entry,) = ground.list()

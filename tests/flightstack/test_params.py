@@ -52,10 +52,10 @@ def test_vehicle_messages_carry_increasing_sequence_numbers(tmp_path):
 
     from quadstack.sitl import SitlVehicle
 
-    v = SitlVehicle(1, 1, (0.0, 0.0), tmp_path, ("127.0.0.1", 0), [])
+    v = SitlVehicle(1, 1, (0.0, 0.0), tmp_path, ("127.0.0.1", 0), [("127.0.0.1", 9)])
     for _ in range(100):
         v.step()
     gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
-    seqs = [m.get_seq() for data in v.endpoint.outbox for m in gcs.parse_buffer(data) or []]
+    seqs = [m.get_seq() for _address, data in v.endpoint.outbox for m in gcs.parse_buffer(data) or []]
     assert len(seqs) > 50 and all((b - a) % 256 == 1 for a, b in zip(seqs, seqs[1:]))
     v.close()

@@ -268,7 +268,7 @@ def test_two_long_statustexts_in_one_period_get_different_ids(rig):
     period shared it.)"""
     rig.vehicle.endpoint.statustext(4, "first long text " + "a" * 60)
     rig.vehicle.endpoint.statustext(4, "second long text " + "b" * 60)
-    texts = [m for m in rig.drain() if m.get_type() == "STATUSTEXT"]
+    texts = [m for m in rig.step() if m.get_type() == "STATUSTEXT"]  # queued on the link, sent in its period
     ids = {m.id for m in texts}
     assert len(texts) == 4 and len(ids) == 2 and 0 not in ids
 

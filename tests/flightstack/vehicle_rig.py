@@ -13,6 +13,7 @@ from quadstack.sitl import SitlVehicle
 from sim.world import World
 
 STEPS_PER_S = 100
+GCS_ADDRESS = ("127.0.0.1", 9)  # the ground station's link (a configured one: telemetry flows from the start)
 
 
 class Rig:
@@ -20,15 +21,16 @@ class Rig:
 
     Every step: a GCS HEARTBEAT at each whole simulated second (while `heartbeats`), the `hooks` (streams
     the test adds), one control period, then the outbox parsed; `step` and `run` return those messages
-    and `log` keeps all as (time s, message)."""
+    and `log` keeps all as (time s, message). Datagrams for other clients' links wait in `other_links`."""
 
     def __init__(self, data_dir, seed: int = 1, spawn_xy=(0.0, 0.0)):
-        self.vehicle = SitlVehicle(1, seed, spawn_xy, data_dir, ("127.0.0.1", 0), [])
+        self.vehicle = SitlVehicle(1, seed, spawn_xy, data_dir, ("127.0.0.1", 0), [GCS_ADDRESS])
         self.gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
         self.heartbeats = True
         self.last_heartbeat_t: float | None = None
         self.hooks = []
         self.log: list = []
+        self.other_links: dict = {}  # address -> datagrams sent to another client's link, for the test to parse
 
     @property
     def stack(self):
@@ -55,7 +57,7 @@ class Rig:
         return np.asarray(euler_from_quat(self.world.state[6:10]))
 
     def send(self, msg) -> list:
-        self.vehicle.endpoint.receive(msg.pack(self.gcs), ("127.0.0.1", 9))
+        self.vehicle.endpoint.receive(msg.pack(self.gcs), GCS_ADDRESS)
         return self.drain()
 
     def command(self, cmd: int, *params) -> list:
@@ -77,8 +79,11 @@ class Rig:
 
     def drain(self) -> list:
         out = []
-        for packet in self.vehicle.endpoint.outbox:
-            out += self.gcs.parse_buffer(packet) or []
+        for address, packet in self.vehicle.endpoint.outbox:
+            if address == GCS_ADDRESS:
+                out += self.gcs.parse_buffer(packet) or []
+            else:
+                self.other_links.setdefault(address, []).append(packet)
         self.vehicle.endpoint.outbox.clear()
         self.log += [(self.t, m) for m in out]
         return out

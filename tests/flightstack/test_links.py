@@ -1,0 +1,296 @@
+"""Several MAVLink clients on one vehicle (flightstack/mavlink/links.py through the endpoint), sans-IO: each
+link keeps its own rates, an answer reaches only the asker, what is meant for all reaches all, bulk replies
+are spread over the control periods within the link's budget, HEARTBEAT and COMMAND_ACK survive a flood,
+and every queue is bounded. Time is simulated: 100 steps are 1 s."""
+
+import math
+import socket
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as M
+from vehicle_rig import Rig
+
+from flightstack.mavlink import links as links_module
+from flightstack.mavlink.links import BULK_MAX, BURST_S, DATAGRAM_BYTES, MAX_LINKS, PRIORITY_MAX, REPLY_MAX, Link, Links
+from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink
+from flightstack.params import PARAMETERS
+
+NS = 1_000_000_000
+PERIOD_NS = 10_000_000
+
+
+class Client:
+    """Another ground station on its own address and system id, next to the rig's own (255/190 on GCS_ADDRESS)."""
+
+    def __init__(self, rig: Rig, port: int, system: int, component: int = 190):
+        self.rig, self.address = rig, ("127.0.0.1", port)
+        self.mav = M.MAVLink(None, srcSystem=system, srcComponent=component)
+        self.parser = M.MAVLink(None)
+        self.log: list = []  # (time s, message)
+
+    def send(self, msg) -> None:
+        self.rig.vehicle.endpoint.receive(msg.pack(self.mav), self.address)
+        self.rig.drain()
+        self.collect()
+
+    def collect(self) -> None:
+        for packet in self.rig.other_links.pop(self.address, []):
+            self.log += [(self.rig.t, m) for m in self.parser.parse_buffer(packet) or []]
+
+    def of(self, kind: str, since: float = 0.0) -> list:
+        return [m for t, m in self.log if m.get_type() == kind and t >= since]
+
+
+@pytest.fixture
+def rig(tmp_path):
+    r = Rig(tmp_path)
+    yield r
+    r.close()
+
+
+def run(rig: Rig, clients, seconds: float) -> None:
+    for _ in range(round(seconds * 100)):
+        rig.step()
+        for c in clients:
+            c.collect()
+
+
+def hello(client: Client) -> None:
+    client.send(client.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE))
+
+
+def test_each_link_keeps_its_own_rates(rig):
+    """MAVSDK's way (SET_MESSAGE_INTERVAL ATTITUDE 50 Hz) on one link, MAVProxy's (REQUEST_DATA_STREAM all at
+    4 Hz, again and again) on the other: over 5 s the first gets 250 ATTITUDE, the second 20, and each keeps
+    the defaults it did not change (ATTITUDE_QUATERNION 20 Hz on the first; GLOBAL_POSITION_INT 4 Hz on the
+    second, 10 Hz on the first)."""
+    sdk = Client(rig, 10, 245)
+    hello(sdk)
+    sdk.send(sdk.mav.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_ATTITUDE,
+                                         20_000, 0, 0, 0, 0, 0))
+    assert [a.result for a in sdk.of("COMMAND_ACK")] == [M.MAV_RESULT_ACCEPTED]
+    rig.send(rig.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))
+    run(rig, [sdk], 1.0)
+    start = rig.t
+    rig.hooks.append(lambda r: r.send(r.gcs.request_data_stream_encode(1, 1, M.MAV_DATA_STREAM_ALL, 4, 1))
+                     if round(r.t * 100) % 150 == 0 else None)
+    run(rig, [sdk], 5.0)
+    mine = [m for t, m in rig.log if t > start]
+    count = lambda messages, kind: sum(1 for m in messages if m.get_type() == kind)  # noqa: E731
+    assert abs(len(sdk.of("ATTITUDE", start)) - 250) <= 1
+    assert abs(count(mine, "ATTITUDE") - 20) <= 1
+    assert abs(len(sdk.of("ATTITUDE_QUATERNION", start)) - 100) <= 1
+    assert abs(count(mine, "GLOBAL_POSITION_INT") - 20) <= 1
+    assert abs(len(sdk.of("GLOBAL_POSITION_INT", start)) - 50) <= 1
+
+
+def test_an_answer_reaches_only_the_asker(rig):
+    """COMMAND_ACK, the parameter list, a PARAM_REQUEST_READ, MISSION_COUNT, MISSION_ACK, LOG_ENTRY, the FTP
+    NAK and a PING reply go to the link that asked; the rig's link hears none of them."""
+    sdk = Client(rig, 10, 245)
+    hello(sdk)
+    rig.step()
+    since = rig.t
+    sdk.send(sdk.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                         0, 0, 0, 0, 0, 0))
+    sdk.send(sdk.mav.param_request_list_encode(1, 1))
+    sdk.send(sdk.mav.param_request_read_encode(1, 1, b"BS_POS_A1", -1))
+    sdk.send(sdk.mav.mission_request_list_encode(1, 1, M.MAV_MISSION_TYPE_MISSION))
+    sdk.send(sdk.mav.mission_clear_all_encode(1, 1, M.MAV_MISSION_TYPE_MISSION))
+    sdk.send(sdk.mav.log_request_list_encode(1, 1, 0, 0xFFFF))
+    sdk.send(sdk.mav.file_transfer_protocol_encode(0, 1, 1, bytes([1, 0, 0, 3]) + bytes(247)))
+    sdk.send(sdk.mav.ping_encode(123, 7, 0, 0))
+    run(rig, [sdk], 1.0)
+    answers = ("COMMAND_ACK", "AUTOPILOT_VERSION", "MISSION_COUNT", "MISSION_ACK", "LOG_ENTRY",
+               "FILE_TRANSFER_PROTOCOL", "PING")
+    for kind in answers:
+        assert len(sdk.of(kind, since)) == 1, kind
+    assert len(sdk.of("PARAM_VALUE", since)) == len(PARAMETERS) + 1
+    heard = {m.get_type() for t, m in rig.log if t >= since}
+    assert heard.isdisjoint(answers + ("PARAM_VALUE",)), heard
+
+
+def test_what_is_meant_for_all_reaches_both(rig):
+    """An accepted PARAM_SET from one client is echoed to both (a change), as is the STATUSTEXT of a denied
+    command; both get the HEARTBEAT every second."""
+    sdk = Client(rig, 10, 245)
+    hello(sdk)
+    since = rig.t
+    sdk.send(sdk.mav.param_set_encode(1, 1, b"BS_POS_A1", 0.8, M.MAV_PARAM_TYPE_REAL32))
+    sdk.send(sdk.mav.command_long_encode(1, 1, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))  # on the ground
+    run(rig, [sdk], 3.0)
+    for messages in (sdk.of("PARAM_VALUE", since), [m for t, m in rig.log if t >= since and m.get_type() == "PARAM_VALUE"]):
+        assert [(m.param_id, round(m.param_value, 6)) for m in messages] == [("BS_POS_A1", 0.8)]
+    assert [t for _, _, t in rig.texts(since) if "landing denied" in t]
+    assert any("landing denied" in m.text for m in sdk.of("STATUSTEXT", since))
+    assert not [m for t, m in rig.log if t >= since and m.get_type() == "COMMAND_ACK"]
+    assert len(sdk.of("HEARTBEAT", since)) == 3 and len(rig.of("HEARTBEAT", since)) == 3
+
+
+def test_a_log_download_is_spread_evenly_within_the_budget(tmp_path):
+    """A 300 kB log downloaded on one link: about the same number of LOG_DATA every control period (within
+    10 % of their mean: the telemetry due takes its share first), never more bytes a second than the budget,
+    and the whole file at 80 % or more of the budget's rate of log bytes."""
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    content = np.random.default_rng(2).integers(0, 256, 300_000, dtype=np.uint8).tobytes()
+    (log_dir / "a.mcap").write_bytes(content)
+    rig = Rig(tmp_path)
+    try:
+        rig.vehicle.endpoint.log_dir = log_dir
+        sdk = Client(rig, 10, 245)
+        hello(sdk)
+        sdk.send(sdk.mav.log_request_list_encode(1, 1, 0, 0xFFFF))
+        sdk.send(sdk.mav.log_request_data_encode(1, 1, 1, 0, 0xFFFFFFFF))
+        assert sdk.of("LOG_DATA") == []  # nothing in a burst: the data goes out period by period
+        per_period, received = [], b""
+        link = rig.vehicle.endpoint.links.by_address[sdk.address]
+        sent_before = link.sent_bytes
+        while len(received) < len(content) and len(per_period) < 500:
+            n = len(sdk.log)
+            run(rig, [sdk], 0.01)
+            batch = [m for _, m in sdk.log[n:] if m.get_type() == "LOG_DATA"]
+            per_period.append(len(batch))
+            received += b"".join(bytes(m.data[:m.count]) for m in batch)
+        assert received == content
+        seconds = len(per_period) * 0.01
+        assert (link.sent_bytes - sent_before) / seconds <= links_module.BUDGET_BPS * 1.02
+        middle = per_period[1:-1]  # the first one spends the bucket's two periods
+        assert max(middle) <= 1.1 * np.mean(middle) and min(middle) >= 0.9 * np.mean(middle), per_period
+        log_rate = len(content) / seconds
+        print(f"log download on one link: {np.mean(middle):.1f} LOG_DATA per period ({min(middle)}-{max(middle)}), "
+              f"{log_rate / 1000:.0f} kB/s of log, {seconds:.2f} s")
+        assert log_rate > 0.8 * links_module.BUDGET_BPS * 90 / 109, log_rate  # LOG_DATA: 90 of its 109 bytes
+    finally:
+        rig.close()
+
+
+def test_a_parameter_download_is_paced_by_a_small_budget():
+    """On a 10 kB/s link the list of PARAM_VALUE (37 bytes each) goes out at most one period's budget plus one
+    message at a time, over len * 37 / 10000 s, in index order and every one of them."""
+    budget = 10_000
+    link = Link(("127.0.0.1", 1), 1, 1, {}, budget_bps=budget)
+    mav = M.MAVLink(None, 1, 1)
+    remaining = iter(range(200))
+    link.add_bulk("params", lambda: next((mav.param_value_encode(b"P%d" % k, k, M.MAV_PARAM_TYPE_REAL32, 200, k)
+                                          for k in remaining), None))
+    parser = M.MAVLink(None)
+    per_period, indices = [], []
+    for step in range(1, 2000):
+        datagrams = link.tick(step * PERIOD_NS, lambda mid: None)
+        size = sum(len(d) for d in datagrams)
+        indices += [m.param_index for d in datagrams for m in parser.parse_buffer(d)]
+        per_period.append(size)
+        if not link.pending:
+            break
+    assert indices == list(range(200))
+    assert max(per_period[1:]) <= budget * PERIOD_NS / NS + 40
+    assert per_period[0] <= budget * BURST_S + 40
+    seconds = len(per_period) * PERIOD_NS / NS
+    assert seconds == pytest.approx(sum(per_period) / budget, rel=0.1)
+
+
+def test_heartbeat_and_acks_survive_a_flood(tmp_path):
+    """Three clients downloading the parameters in a loop (a new PARAM_REQUEST_LIST every period) and a fourth
+    sending 600 COMMAND_LONG a second, on links with a tenth of the budget: every command gets its
+    COMMAND_ACK, every link its HEARTBEAT each second, and nothing piles up between periods (measured: 3000
+    acks of 3000, at most one transfer waiting on a link)."""
+    rig = Rig(tmp_path)
+    try:
+        loaders = [Client(rig, 20 + k, 230 + k) for k in range(3)]
+        commander = Client(rig, 30, 240)
+        for c in loaders + [commander]:
+            hello(c)
+            rig.vehicle.endpoint.links.by_address[c.address].budget_bps = links_module.BUDGET_BPS // 10
+        sent = 0
+
+        def flood(r: Rig) -> None:
+            nonlocal sent
+            for c in loaders:
+                c.send(c.mav.param_request_list_encode(1, 1))
+            for _ in range(6):
+                commander.send(commander.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 9999, sent,
+                                                                 0, 0, 0, 0, 0))
+                sent += 1
+
+        rig.hooks.append(flood)
+        start = rig.t
+        peak = 0
+        for _ in range(500):
+            rig.step()
+            for c in loaders + [commander]:
+                c.collect()
+            peak = max(peak, max(k.pending for k in rig.vehicle.endpoint.links))
+        acks = commander.of("COMMAND_ACK")
+        assert sent == 3000 and len(acks) == sent
+        for c in loaders + [commander]:
+            beats = [t for t, m in c.log if m.get_type() == "HEARTBEAT" and t >= start]
+            assert len(beats) >= 5 and max(np.diff(beats)) <= 1.0 + 1e-9, beats
+            assert c.of("PARAM_VALUE") or c is commander
+        print(f"flood: {sent} commands, {len(acks)} acks, peak {peak} waiting on a link")
+        assert peak <= 1  # the parameter list under way: nothing piles up
+    finally:
+        rig.close()
+
+
+def test_queues_and_links_are_bounded():
+    """A full reply or priority queue drops (and counts) what does not fit; a ninth bulk transfer drops the
+    oldest; a seventeenth heard address replaces the longest silent heard one, never a configured one; the
+    routes remember the last link each client was heard on."""
+    mav = M.MAVLink(None, 1, 1)
+    link = Link(("127.0.0.1", 1), 1, 1, {})
+    for _ in range(REPLY_MAX + 5):
+        link.queue(mav.statustext_encode(6, b"x", 0, 0))
+    for _ in range(PRIORITY_MAX + 3):
+        link.queue(mav.command_ack_encode(1, 0, 0, 0, 255, 190))
+    for k in range(BULK_MAX + 1):
+        link.add_bulk(k, lambda: None)
+    assert link.pending == REPLY_MAX + PRIORITY_MAX + BULK_MAX and link.dropped == 5 + 3 + 1
+
+    links = Links(1, 1, {})
+    links.get(("127.0.0.1", 5000), configured=True)
+    for k in range(MAX_LINKS + 1):
+        links.heard(links.get(("127.0.0.1", 6000 + k), now_ns=k), 200 + k, 190, now_ns=k)
+    addresses = set(links.by_address)
+    assert len(links) == MAX_LINKS + 1 and ("127.0.0.1", 5000) in addresses and ("127.0.0.1", 6000) not in addresses
+    assert links.route(200, 190) is None and links.route(216, 0) is links.by_address[("127.0.0.1", 6016)]
+
+
+def test_a_period_goes_out_in_few_datagrams_of_whole_messages():
+    """Everything a link sends in one period is packed into datagrams of at most DATAGRAM_BYTES, each holding
+    whole messages: 100 PARAM_VALUE (3.7 kB) are 3 datagrams, parsed back in order."""
+    link = Link(("127.0.0.1", 1), 1, 1, {})
+    mav = M.MAVLink(None, 1, 1)
+    for k in range(100):
+        link.queue(mav.param_value_encode(b"P%d" % k, k, M.MAV_PARAM_TYPE_REAL32, 100, k))
+    datagrams = link.flush()
+    parser = M.MAVLink(None)
+    assert all(len(d) <= DATAGRAM_BYTES for d in datagrams) and len(datagrams) == math.ceil(100 * 37 / DATAGRAM_BYTES)
+    assert [m.param_index for d in datagrams for m in parser.parse_buffer(d)] == list(range(100))
+    seqs = [m.get_seq() for d in datagrams for m in M.MAVLink(None).parse_buffer(d)]
+    assert seqs == list(range(100))
+
+
+def test_poll_reads_a_bounded_amount_per_step(tmp_path):
+    """A client that has sent 400 kB at once: one poll reads at most RECEIVE_BYTES_PER_POLL (plus the datagram
+    that crossed it); the rest waits in the socket for the next steps, and all of it arrives."""
+    rig = Rig(tmp_path)
+    udp = UdpLink(rig.vehicle.endpoint, ("127.0.0.1", 0), [])
+    try:
+        client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        mav = M.MAVLink(None, 245, 190)
+        ping = mav.ping_encode(1, 1, 1, 1).pack(mav)
+        datagram = ping * (4000 // len(ping))
+        for _ in range(100):
+            client.sendto(datagram, udp.address)
+        counts = [udp.poll()]
+        assert counts[0] * len(datagram) <= RECEIVE_BYTES_PER_POLL + len(datagram)
+        while sum(counts) < 100 and len(counts) < 50:
+            counts.append(udp.poll())
+        assert sum(counts) == 100 and len(counts) >= 400_000 // RECEIVE_BYTES_PER_POLL
+        client.close()
+    finally:
+        udp.close()
+        rig.close()
+
