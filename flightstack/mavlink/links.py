@@ -26,9 +26,9 @@ from typing import Callable, Hashable
 from pymavlink.dialects.v20 import common as mavlink
 
 NS = 1_000_000_000
-#: Bytes on the wire per simulated second per link: 3.3 Mbit/s, room for a log download at about 300 kB/s of
+#: Bytes on the wire per simulated second per link: 3.2 Mbit/s, room for a log download at about 330 kB/s of
 #: log next to the default telemetry (about 12 kB/s).
-BUDGET_BPS = 420_000
+BUDGET_BPS = 400_000
 BURST_S = 0.02  # s of budget the bucket holds: two control periods
 DATAGRAM_BYTES = 1400  # below Ethernet's 1472-byte UDP payload
 PRIORITY_MAX = 64

@@ -12,7 +12,8 @@ from sitl_helpers import SitlProcess, free_udp_port
 def start_sitl(tmp_path):
     started: list[SitlProcess] = []
 
-    def start(*, vehicles: int = 1, speed: float = 1.0, gcs_ports=(), seed: int = 1, params: dict | None = None):
+    def start(*, vehicles: int = 1, speed: float = 1.0, gcs_ports=(), seed: int = 1, params: dict | None = None,
+              log_dir=None):
         data_dir = tmp_path / f"sitl{len(started)}"
         if params:
             (data_dir / "params").mkdir(parents=True)
@@ -23,6 +24,8 @@ def start_sitl(tmp_path):
                "--seed", str(seed), "--base-port", str(base), "--data-dir", str(data_dir)]
         for port in gcs_ports:
             cmd += ["--gcs", f"udp:127.0.0.1:{port}"]
+        if log_dir is not None:
+            cmd += ["--log-dir", str(log_dir)]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         line = proc.stdout.readline()
         assert line.startswith("quadstack sitl:"), line + (proc.stdout.read() if proc.poll() is not None else "")
