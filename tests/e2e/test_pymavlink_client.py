@@ -329,3 +329,32 @@ def test_mavproxy_fetches_every_parameter(start_sitl, tmp_path):
             assert abs(float(text) - _f32(p.default)) <= 5.1e-7, (name, text, p.default)  # "%f" of a float32
     assert sitl.proc.poll() is None
     assert sitl.stop()[0] == 0
+
+
+def test_every_parameter_under_cpu_load(gcs_and_sitl):
+    """With three processes burning both cores, and a client the scheduler holds back (it stops reading for
+    STALL_S, asks for the list, and reads only STALL_S later, while telemetry at speed 8 keeps arriving), five
+    full downloads in a row each get every parameter: the link packs each period's messages into a few
+    datagrams, so the client's socket buffer, which the kernel counts per datagram, does not overflow (one
+    datagram per message overflowed it: a client lost the last 10 of 74)."""
+    stall_s = 0.2
+    gcs, sitl, _ = gcs_and_sitl(8.0)
+    burn = "import time\nend = time.monotonic() + 60\nwhile time.monotonic() < end:\n    pass\n"
+    burners = [subprocess.Popen([sys.executable, "-c", burn]) for _ in range(3)]
+    try:
+        for attempt in range(5):
+            time.sleep(stall_s)
+            gcs.m.mav.param_request_list_send(1, 1)
+            time.sleep(stall_s)
+            listed = set()
+            for msg in gcs.messages(10.0):
+                if msg.get_type() == "PARAM_VALUE":
+                    listed.add(msg.param_index)
+                    if len(listed) == msg.param_count:
+                        break
+            assert listed == set(range(len(PARAMETERS))), (attempt, sorted(set(range(len(PARAMETERS))) - listed))
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait(timeout=10)
+    assert sitl.stop()[0] == 0
