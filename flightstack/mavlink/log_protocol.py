@@ -1,10 +1,10 @@
 """The vehicle side of MAVLink's log download: LOG_REQUEST_LIST -> LOG_ENTRY, LOG_REQUEST_DATA -> LOG_DATA,
 LOG_ERASE, LOG_REQUEST_END (https://mavlink.io/en/messages/common.html#LOG_REQUEST_LIST), serving the *.mcap
 files of a directory. Free of sockets and clocks: `handle` takes requests, `send(msg, target_system,
-target_component)` emits answers, and the data is a paced transfer: `bulk(key, source)` hands the asker's link a
-source whose every call gives the next LOG_DATA (None when nothing is left), pulled as the link's data-rate
-budget allows (flightstack/mavlink/links.py), as PX4's log handler fills what the link can take. Where the spec leaves room (ArduPilot's
-AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
+target_component)` emits answers, and the data is a paced transfer: `bulk(key, source)` hands the asker's link
+a source whose every call gives the next LOG_DATA (None when nothing is left), pulled as the link's data-rate
+budget allows (flightstack/mavlink/links.py), as PX4's log handler fills what the link can take. Where the
+spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log_handler agree unless said):
 
 - Ids are 1..N over the files sorted by name (ArduPilot; PX4 counts from 0); each LOG_REQUEST_LIST takes a new
   snapshot of the directory, so the ids a ground station listed stay valid while it downloads. LOG_ENTRY: id,

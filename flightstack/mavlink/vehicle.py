@@ -4,8 +4,9 @@ It is pure of sockets: `receive(bytes, address)` takes datagrams, `tick(now_ns)`
 period on simulation time, and `outbox` collects the datagrams to send as (address, bytes). Every address
 is a link of its own (flightstack/mavlink/links.py: its rates, budget and queues): an answer goes to the
 link that asked, what is meant for all (HEARTBEAT, STATUSTEXT, parameter changes, mission progress) to every
-link. The UDP socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see flightstack/mavlink/modes.py
-and the README's MAVLink section for why), bytewise parameter encoding, MISSION_INT, COMMAND_INT.
+link. The UDP socket lives in `flightstack.mavlink.udp`. Identity: a PX4-style quadrotor (see
+flightstack/mavlink/modes.py and the README's MAVLink section for why), bytewise parameter encoding,
+MISSION_INT, COMMAND_INT.
 
 All frame conversions between K_E (ENU, FLU bodies) and MAVLink's NED / FRD happen through frames.ned.
 MAVLink's local frame (LOCAL_POSITION_NED, SET_POSITION_TARGET_LOCAL_NED, VISION_POSITION_ESTIMATE,

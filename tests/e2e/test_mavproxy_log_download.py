@@ -42,8 +42,9 @@ def rerequested_share(tlog: Path, size: int) -> tuple[float, int]:
 
 
 def test_mavproxy_log_download_rate(start_sitl, tmp_path):
-    """MAVProxy, typed at (`log list`, `log download 1 flight.bin`), lists the logs and downloads the 3.4 MB one: the saved file is
-    the log, at MIN_KBPS or more by MAVProxy's own clock, with less than MAX_REREQUESTED of it asked again."""
+    """MAVProxy, typed at (`log list`, `log download 1 flight.bin`), lists the logs and downloads the 3.4 MB
+    one: the saved file is the log, at MIN_KBPS or more by MAVProxy's own clock, with less than
+    MAX_REREQUESTED of it asked again."""
     log_dir = tmp_path / "logs"
     (log_dir / "vehicle-1").mkdir(parents=True)
     content = np.random.default_rng(16).integers(0, 256, LOG_SIZE, dtype=np.uint8).tobytes()

@@ -79,7 +79,8 @@ async def _grpc_client(port: int) -> dict:
     await drone.telemetry.set_rate_attitude_euler(50.0)
     every = await asyncio.wait_for(drone.param.get_all_params(), 30)
     entries = await asyncio.wait_for(drone.log_files.get_entries(), 30)
-    out = {"params": len(every.float_params) + len(every.int_params), "logs": len(entries), "window_start": time.monotonic()}
+    out = {"params": len(every.float_params) + len(every.int_params), "logs": len(entries),
+           "window_start": time.monotonic()}
     stamps = []
     end = time.monotonic() + WINDOW_S
     async for angle in drone.telemetry.attitude_euler():

@@ -131,7 +131,7 @@ def test_what_is_meant_for_all_reaches_both(rig):
     sdk.send(sdk.mav.param_set_encode(1, 1, b"BS_POS_A1", 0.8, M.MAV_PARAM_TYPE_REAL32))
     sdk.send(sdk.mav.command_long_encode(1, 1, M.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0))  # on the ground
     run(rig, [sdk], 3.0)
-    for messages in (sdk.of("PARAM_VALUE", since), [m for t, m in rig.log if t >= since and m.get_type() == "PARAM_VALUE"]):
+    for messages in (sdk.of("PARAM_VALUE", since), [m for _, m in rig.of("PARAM_VALUE", since)]):
         assert [(m.param_id, round(m.param_value, 6)) for m in messages] == [("BS_POS_A1", 0.8)]
     assert [t for _, _, t in rig.texts(since) if "landing denied" in t]
     assert any("landing denied" in m.text for m in sdk.of("STATUSTEXT", since))
