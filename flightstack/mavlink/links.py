@@ -12,12 +12,9 @@ Sans-IO like the endpoint: time is simulation time passed in, and each link hand
   3. replies (everything else addressed to the link), FIFO, while the budget lasts;
   4. bulk sources (a parameter list, a log download): callables pulled for one message at a time while the
      budget lasts, round robin, so a long transfer never crowds out a short one and nothing waits in memory.
-     Their own rate, `bulk_bps`, adapts to the client as TCP's does: a client that asks again for what was
-     sent (`lost`, e.g. MAVProxy re-requesting log gaps: its socket overflowed) halves it, at most once per
-     LOSS_HOLD_S, down to MIN_BULK_BPS; every second without loss adds a tenth of the budget back.
   Priority messages and replies queued while a datagram is handled go out right after it (`flush`), the
-  rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not
-  fit is dropped and counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).
+  rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not fit is dropped and
+  counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).
 - datagrams of at most DATAGRAM_BYTES, each carrying as many whole messages as fit (MAVLink over UDP allows
   several per datagram; pymavlink, MAVProxy and MAVSDK parse them all): 35 LOG_DATA cost one datagram per
   period instead of 35, so a client's socket buffer, which the kernel counts per datagram, holds ten times more.
@@ -37,8 +34,6 @@ DATAGRAM_BYTES = 1400  # below Ethernet's 1472-byte UDP payload
 PRIORITY_MAX = 64
 REPLY_MAX = 256
 BULK_MAX = 8
-MIN_BULK_BPS = 20_000
-LOSS_HOLD_S = 1.0  # s: one halving per burst of re-requests (MAVProxy sends up to 20 at once)
 MAX_LINKS = 16  # heard links beyond it replace the longest silent one (configured links stay)
 MAX_ROUTES = 256  # (system, component) pairs remembered for routing
 
@@ -61,9 +56,6 @@ class Link:
         self.next_ns = {mid: -1 for mid in self.intervals_ns}  # -1: (re)started, sends at the next tick
         self.budget_bps = budget_bps
         self._tokens = budget_bps * BURST_S  # bytes it may send now
-        self.bulk_bps = float(budget_bps)  # bulk transfers' share, halved on loss
-        self._bulk_tokens = self.bulk_bps * BURST_S
-        self._last_loss_ns: int | None = None
         self._last_tick_ns: int | None = None
         self._priority: deque = deque()
         self._replies: deque = deque()
@@ -110,12 +102,6 @@ class Link:
             self.dropped += 1
         self._bulk[key] = source
 
-    def lost(self, now_ns: int) -> None:
-        """The client asked again for bulk data it was sent: halve the bulk rate (once per LOSS_HOLD_S)."""
-        if self._last_loss_ns is None or now_ns - self._last_loss_ns >= LOSS_HOLD_S * NS:
-            self._last_loss_ns = now_ns
-            self.bulk_bps = max(self.bulk_bps / 2, MIN_BULK_BPS)
-
     @property
     def pending(self) -> int:
         """Messages and bulk transfers waiting."""
@@ -136,9 +122,6 @@ class Link:
         if self._last_tick_ns is not None:
             elapsed = max(now_ns - self._last_tick_ns, 0)
             self._tokens = min(self._tokens + self.budget_bps * elapsed / NS, self.budget_bps * BURST_S)
-            if self._last_loss_ns is None or now_ns - self._last_loss_ns >= LOSS_HOLD_S * NS:
-                self.bulk_bps = min(self.bulk_bps + 0.1 * self.budget_bps * elapsed / NS, self.budget_bps)
-            self._bulk_tokens = min(self._bulk_tokens + self.bulk_bps * elapsed / NS, self.bulk_bps * BURST_S)
         self._last_tick_ns = now_ns
         while self._priority:
             self._pack(self._priority.popleft())
@@ -152,24 +135,22 @@ class Link:
                 self.dropped += 1
         while self._replies and self._tokens > 0:
             self._pack(self._replies.popleft())
-        while self._bulk and self._tokens > 0 and self._bulk_tokens > 0:
+        while self._bulk and self._tokens > 0:
             key, source = next(iter(self._bulk.items()))
             msg = source()
             if msg is None:
                 del self._bulk[key]
                 continue
-            self._bulk_tokens -= self._pack(msg)
+            self._pack(msg)
             self._bulk.move_to_end(key)
         return self._datagrams()
 
-    def _pack(self, msg) -> int:
-        """Append msg, packed with this link's sequence number; its size (bytes)."""
+    def _pack(self, msg) -> None:
         data = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
         self._tokens -= len(data)
         self.sent_bytes += len(data)
         self._out.append(data)
-        return len(data)
 
     def _datagrams(self) -> list[bytes]:
         datagrams, current = [], b""

@@ -15,10 +15,8 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
   latest). The queue holds MAX_QUEUED requests; one already queued, or one more, is dropped (the ground station
   asks again for what it misses). A request for another log clears the queue, as do LIST, ERASE and END. Each
   ground station's requests are served by its own source, in order, 90 bytes per LOG_DATA; a request's last
-  LOG_DATA may be shorter. A request for bytes of the log below what its ground station was already sent is a
-  re-request (its copy lost them): `lost()` tells the owner, whose link then slows the transfer down. A
-  request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is
-  now: a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
+  LOG_DATA may be shorter. A request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
+  a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
 - LOG_ERASE deletes every *.mcap of the directory (both erase all), unless `erase_refusal()` gives a reason (the
   vehicle's: it is armed, so a flight log is being written; ArduPilot refuses too), which goes out as a warning
   STATUSTEXT instead. LOG_REQUEST_END empties the queue.
@@ -51,16 +49,13 @@ class LogProtocol:
     def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None],
                  erase_refusal: Callable[[], str | None] = lambda: None,
                  statustext: Callable[[int, str], None] = lambda severity, text: None,
-                 bulk: Callable[[Hashable, Callable[[], object | None]], None] = lambda key, source: None,
-                 lost: Callable[[], None] = lambda: None):
+                 bulk: Callable[[Hashable, Callable[[], object | None]], None] = lambda key, source: None):
         self.mav = mav
         self.send = send
         self.log_dir = log_dir
         self.erase_refusal = erase_refusal
         self.statustext = statustext
         self.bulk = bulk
-        self.lost = lost
-        self._sent_up_to: dict[tuple[int, int], tuple[int, int]] = {}  # partner -> (log id, end of what it was sent)
         self._files: list[Path] | None = None  # the last listing's snapshot, ids 1..N
         self._queue: deque[_Request] = deque()  # the requests to serve, all of one log
         self._open: tuple[int, BinaryIO] | None = None  # (id, file) of the log being read
@@ -138,9 +133,6 @@ class LogProtocol:
         size = os.fstat(f.fileno()).st_size
         end = size if count == TO_THE_END else min(size, ofs + count)
         t = _Request(partner, log_id, ofs, end)
-        sent_log, sent_end = self._sent_up_to.get(partner, (None, 0))
-        if sent_log == log_id and ofs < sent_end:
-            self.lost()
         if ofs >= size:
             self.send(self._data_msg(t, b""), *partner)  # end of log
         elif end > ofs and t not in self._queue and len(self._queue) < MAX_QUEUED:
@@ -175,6 +167,4 @@ class LogProtocol:
     def _data_msg(self, t: _Request, chunk: bytes):
         msg = self.mav.log_data_encode(t.log_id, t.ofs, len(chunk), chunk.ljust(DATA_LEN, b"\0"))
         t.ofs += len(chunk)
-        sent_log, sent_end = self._sent_up_to.get(t.partner, (None, 0))
-        self._sent_up_to[t.partner] = (t.log_id, max(t.ofs, sent_end if sent_log == t.log_id else 0))
         return msg

@@ -143,8 +143,7 @@ class VehicleEndpoint:
         self.log_dir: Path | None = None  # whose *.mcap files LOG_REQUEST_LIST lists; set by the SITL's owner
         self.logs = LogProtocol(self.mav, self._send, lambda: self.log_dir,
                                 lambda: "armed, a flight log is being written" if self.stack.armed else None,
-                                self.statustext, self._bulk_to_asker,
-                                lambda: self._asker is not None and self._asker[0].lost(self.now_ns))
+                                self.statustext, self._bulk_to_asker)
         self._builders = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             M.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,

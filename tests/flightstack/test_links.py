@@ -12,18 +12,7 @@ from pymavlink.dialects.v20 import common as M
 from vehicle_rig import Rig
 
 from flightstack.mavlink import links as links_module
-from flightstack.mavlink.links import (
-    BULK_MAX,
-    BURST_S,
-    DATAGRAM_BYTES,
-    LOSS_HOLD_S,
-    MAX_LINKS,
-    MIN_BULK_BPS,
-    PRIORITY_MAX,
-    REPLY_MAX,
-    Link,
-    Links,
-)
+from flightstack.mavlink.links import BULK_MAX, BURST_S, DATAGRAM_BYTES, MAX_LINKS, PRIORITY_MAX, REPLY_MAX, Link, Links
 from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink
 from flightstack.params import PARAMETERS
 
@@ -305,64 +294,3 @@ def test_poll_reads_a_bounded_amount_per_step(tmp_path):
         udp.close()
         rig.close()
 
-
-
-def test_a_client_that_asks_again_slows_the_bulk_rate_down():
-    """`lost` halves the bulk rate, once per LOSS_HOLD_S however many re-requests come (MAVProxy sends 20 at
-    once), never below MIN_BULK_BPS; each second without loss gives a tenth of the budget back, up to it.
-    The bulk bytes sent follow: in the second after two halvings, a quarter of the budget."""
-    budget = 100_000
-    link = Link(("127.0.0.1", 1), 1, 1, {}, budget_bps=budget)
-    mav = M.MAVLink(None, 1, 1)
-    link.add_bulk("log", lambda: mav.log_data_encode(1, 0, 90, bytes(90)))
-    link.tick(0, lambda mid: None)
-    for _ in range(20):
-        link.lost(PERIOD_NS)
-    assert link.bulk_bps == budget / 2
-    link.lost(PERIOD_NS + int(LOSS_HOLD_S * NS))
-    assert link.bulk_bps == budget / 4
-    now = PERIOD_NS + int(LOSS_HOLD_S * NS)
-    sent = 0
-    for _ in range(100):
-        now += PERIOD_NS
-        sent += sum(len(d) for d in link.tick(now, lambda mid: None))
-    assert sent == pytest.approx(budget / 4, rel=0.1)
-    for k in range(10):
-        link.lost(now + k * int(LOSS_HOLD_S * NS))
-    assert link.bulk_bps == MIN_BULK_BPS
-    now += 9 * int(LOSS_HOLD_S * NS)  # the last loss: a second of hold, then two of recovery
-    for _ in range(300):
-        now += PERIOD_NS
-        link.tick(now, lambda mid: None)
-    assert link.bulk_bps == pytest.approx(MIN_BULK_BPS + 2 * 0.1 * budget, rel=0.05)
-    for _ in range(1000):
-        now += PERIOD_NS
-        link.tick(now, lambda mid: None)
-    assert link.bulk_bps == budget
-
-
-def test_a_log_gap_asked_again_is_a_loss_on_the_askers_link(tmp_path):
-    """A LOG_REQUEST_DATA for bytes already sent on a link (MAVProxy's gap re-request) halves that link's bulk
-    rate and no other's; asking on from where the data stopped (MAVSDK's next chunk) is no loss."""
-    log_dir = tmp_path / "logs"
-    log_dir.mkdir()
-    (log_dir / "a.mcap").write_bytes(bytes(100_000))
-    rig = Rig(tmp_path)
-    try:
-        rig.vehicle.endpoint.log_dir = log_dir
-        sdk, proxy = Client(rig, 10, 245), Client(rig, 11, 255, 191)
-        for c in (sdk, proxy):
-            hello(c)
-        links = rig.vehicle.endpoint.links.by_address
-        sdk.send(sdk.mav.log_request_data_encode(1, 1, 1, 0, 9000))
-        run(rig, [sdk, proxy], 0.1)
-        sdk.send(sdk.mav.log_request_data_encode(1, 1, 1, 9000, 9000))
-        run(rig, [sdk, proxy], 0.1)
-        assert links[sdk.address].bulk_bps == links[proxy.address].bulk_bps == links_module.BUDGET_BPS
-        proxy.send(proxy.mav.log_request_data_encode(1, 1, 1, 0, 0xFFFFFFFF))
-        run(rig, [sdk, proxy], 0.1)
-        proxy.send(proxy.mav.log_request_data_encode(1, 1, 1, 900, 180))
-        assert links[proxy.address].bulk_bps == links_module.BUDGET_BPS / 2
-        assert links[sdk.address].bulk_bps == links_module.BUDGET_BPS
-    finally:
-        rig.close()

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from flightstack.mavlink.links import Link as VehicleLink
 from flightstack.mavlink.log_protocol import DATA_LEN, LogProtocol
 from groundstation.link import GroundLink
 from groundstation.log_client import DATA_TIMEOUT_S, LIST_TIMEOUT_S, MAX_RETRIES, LogClient, LogEntry
@@ -44,16 +45,19 @@ class Link:
 
 
 class Bench:
-    """The client (system 255) and the vehicle's protocol (system 1) in memory. A step is one control period:
-    the vehicle handles what reached it and ticks, then the client handles what reached it and ticks."""
+    """The client (system 255) and the vehicle's protocol (system 1) on its own link (the budget and pacing of
+    flightstack/mavlink/links.py) in memory. A step is one control period: the vehicle handles what reached it
+    and its link sends what is due, then the client handles what reached it and ticks. A lost packet is one
+    datagram, several messages."""
 
     def __init__(self, log_dir, loss: float = 0.0, seed: int = 1):
         rng = np.random.default_rng(seed)
         self.up, self.down = Link(rng, loss), Link(rng, loss)
         self.vehicle_mav, self.gcs_mav = M.MAVLink(None, 1, 1), M.MAVLink(None, 255, 190)
         self._at_vehicle, self._at_gcs = M.MAVLink(None), M.MAVLink(None)
-        self.vehicle = LogProtocol(self.vehicle_mav, lambda msg, *_: self.down.put(msg.pack(self.vehicle_mav)),
-                                   lambda: log_dir)
+        self.vehicle_link = VehicleLink(("127.0.0.1", 1), 1, 1, {})
+        self.vehicle = LogProtocol(self.vehicle_mav, lambda msg, *_: self.vehicle_link.queue(msg), lambda: log_dir,
+                                   bulk=self.vehicle_link.add_bulk)
         self.client = LogClient(self.gcs_mav, lambda msg: self.up.put(msg.pack(self.gcs_mav)), 1)
         self.t = 0.0
         self.results: list = []
@@ -65,8 +69,9 @@ class Bench:
     def step(self) -> None:
         for msg in self.up.take(self._at_vehicle):
             self.vehicle.handle(msg)
-        self.vehicle.tick()
         self.t += STEP_S
+        for datagram in self.vehicle_link.tick(round(self.t / STEP_S) * 10_000_000, lambda mid: None):
+            self.down.put(datagram)
         for msg in self.down.take(self._at_gcs):
             self.client.handle(msg, self.t)
         self.client.tick(self.t)
@@ -147,8 +152,9 @@ def test_download_into_a_file(tmp_path):
 
 
 def test_one_mebibyte_speed(tmp_path, capsys):
-    """1 MiB at the vehicle's rate limit: about 3 s of vehicle time without loss (the limit alone is 2.9 s),
-    under 7 s with 10 % loss each way."""
+    """1 MiB at the link's budget: about 3.2 s of vehicle time without loss (the budget alone, 400 kB/s of which
+    LOG_DATA's 90 of 109 bytes are log, is 3.2 s), under 7 s with 10 % of the datagrams lost each way
+    (measured 4.4 s)."""
     (content,) = write_logs(tmp_path / "logs", [1 << 20])
     times = {}
     for loss in (0.0, 0.1):
@@ -162,7 +168,7 @@ def test_one_mebibyte_speed(tmp_path, capsys):
         with capsys.disabled():
             print(f"\n1 MiB, {loss:.0%} loss: {times[loss]:.2f} s vehicle time, {len(content) / times[loss]:,.0f} B/s"
                   f" ({wall:.2f} s wall in memory)")
-    assert times[0.0] < 3.2 and times[0.1] < 7.0
+    assert times[0.0] < 3.3 and times[0.1] < 7.0
 
 
 def test_a_log_shorter_than_listed(tmp_path):
