@@ -108,7 +108,7 @@ def test_topics_per_system_and_counts(recorded):
     """A channel per (system id, message type); as many messages as the link parsed; per vehicle, its autopilot's
     messages are the ones the link took (VehicleState.received), and the extra component's are there too."""
     rows = recorded["rows"]
-    assert len(rows) == recorded["polled"] == recorded["count"] > 1000
+    assert len(rows) == recorded["polled"] == recorded["count"] > 900  # 3 s x 2 vehicles x 164 messages/s
     topics = {topic for topic, *_ in rows}
     assert {"/mavlink/1/HEARTBEAT", "/mavlink/2/HEARTBEAT", "/mavlink/1/ATTITUDE", "/mavlink/2/LOCAL_POSITION_NED",
             f"/mavlink/7/UNKNOWN_{UNKNOWN_ID}"} <= topics
