@@ -6,18 +6,19 @@ Sans-IO like the endpoint: time is simulation time passed in, and each link hand
   REQUEST_DATA_STREAM of a client change its link only) and its own MAVLink sequence numbers (PX4's channel);
 - its own data-rate budget, `budget_bps` bytes on the wire per simulated second, a token bucket refilled every
   `tick` and holding at most BURST_S of it, so what a link sends is spread evenly over the control periods;
-- three kinds of outgoing traffic, in this order of precedence in every tick:
+- four kinds of outgoing traffic, in this order of precedence in every tick:
   1. priority messages (HEARTBEAT, COMMAND_ACK): sent whatever the budget (counted against it);
   2. telemetry due now: sent while the budget lasts, else skipped (the stream goes on at its next slot);
   3. replies (everything else addressed to the link), FIFO, while the budget lasts;
   4. bulk sources (a parameter list, a log download): callables pulled for one message at a time while the
      budget lasts, round robin, so a long transfer never crowds out a short one and nothing waits in memory.
   Priority messages and replies queued while a datagram is handled go out right after it (`flush`), the
-  rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not fit is dropped and
-  counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).
+  rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not
+  fit is dropped and counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).
 - datagrams of at most DATAGRAM_BYTES, each carrying as many whole messages as fit (MAVLink over UDP allows
-  several per datagram; pymavlink, MAVProxy and MAVSDK parse them all): 35 LOG_DATA cost one datagram per
-  period instead of 35, so a client's socket buffer, which the kernel counts per datagram, holds ten times more.
+  several per datagram; pymavlink, MAVProxy and MAVSDK parse them all): a period's 36 LOG_DATA are 3
+  datagrams instead of 36, so a client's socket buffer, which the kernel counts per datagram, holds ten times
+  more of them.
 """
 
 from collections import OrderedDict, deque

@@ -15,8 +15,8 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
   latest). The queue holds MAX_QUEUED requests; one already queued, or one more, is dropped (the ground station
   asks again for what it misses). A request for another log clears the queue, as do LIST, ERASE and END. Each
   ground station's requests are served by its own source, in order, 90 bytes per LOG_DATA; a request's last
-  LOG_DATA may be shorter. A request at or past the end gets one LOG_DATA with count 0 (end of log) at once. A file is served as it is now:
-  a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
+  LOG_DATA may be shorter. A request at or past the end gets one LOG_DATA with count 0 (end of log) at once.
+  A file is served as it is now: a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
 - LOG_ERASE deletes every *.mcap of the directory (both erase all), unless `erase_refusal()` gives a reason (the
   vehicle's: it is armed, so a flight log is being written; ArduPilot refuses too), which goes out as a warning
   STATUSTEXT instead. LOG_REQUEST_END empties the queue.
