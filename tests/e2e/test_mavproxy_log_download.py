@@ -23,7 +23,7 @@ DATA_LEN = 90
 TO_THE_END = 0xFFFFFFFF
 #: What a busy 2-core machine still reaches; the target is 200 kB/s with under 1 % asked again, which needs
 #: MAVProxy to have about half a core (it spends 150 us of CPU per message). Measured with other engineers'
-#: test runs at load average 10: 69-135 kB/s; at 17: 40 kB/s; the whole log asked again about once.
+#: test runs at load average 10: 69-156 kB/s with 29-160 % of the log asked again; at 17: 40 kB/s.
 MIN_KBPS = 30
 MAX_REREQUESTED = 3.0
 
