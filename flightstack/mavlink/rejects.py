@@ -16,33 +16,24 @@ SUMMARY_PERIOD_NS of simulation time; a refusal has its own STATUSTEXT reason, a
 are normal on a shared link, so neither calls for a summary on its own.
 """
 
-import struct
 from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
 SUMMARY_PERIOD_NS = 5_000_000_000
 UINT16_MAX = 0xFFFF
-_V2_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid low 16, high 8
 _ACK_OK = {mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS}
 
 
-def is_refusal(frame: bytes) -> bool:
-    """A packed MAVLink 2 frame that refuses a request: COMMAND_ACK not ACCEPTED / IN_PROGRESS (result at
-    payload byte 2), MISSION_ACK not ACCEPTED (type at byte 2), any PARAM_ERROR. MAVLink 2 drops trailing
-    zero bytes of a payload, so a missing byte 2 reads 0."""
-    if len(frame) < _V2_HEADER.size or frame[0] != mavlink.PROTOCOL_MARKER_V2:
-        return False
-    _, length, *_, msgid_low, msgid_high = _V2_HEADER.unpack_from(frame)
-    msgid = msgid_low | msgid_high << 16
-    if msgid == mavlink.MAVLINK_MSG_ID_PARAM_ERROR:
+def is_refusal(msg) -> bool:
+    """A reply that refuses a request: COMMAND_ACK not ACCEPTED / IN_PROGRESS, MISSION_ACK not ACCEPTED, any
+    PARAM_ERROR."""
+    kind = msg.get_type()
+    if kind == "PARAM_ERROR":
         return True
-    if msgid not in (mavlink.MAVLINK_MSG_ID_COMMAND_ACK, mavlink.MAVLINK_MSG_ID_MISSION_ACK):
-        return False
-    result = frame[_V2_HEADER.size + 2] if length > 2 else 0
-    if msgid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
-        return result not in _ACK_OK
-    return result != mavlink.MAV_MISSION_ACCEPTED
+    if kind == "COMMAND_ACK":
+        return msg.result not in _ACK_OK
+    return kind == "MISSION_ACK" and msg.type != mavlink.MAV_MISSION_ACCEPTED
 
 
 @dataclass
@@ -70,9 +61,9 @@ class RejectCounters:
             self.not_for_us += 1
         return True
 
-    def judge_replies(self, frames) -> None:
-        """The frames the vehicle sent in answer to one message: one refusal among them counts once."""
-        if any(is_refusal(frame) for frame in frames):
+    def judge_replies(self, replies) -> None:
+        """The messages the vehicle sent in answer to one message: one refusal among them counts once."""
+        if any(is_refusal(reply) for reply in replies):
             self.refused += 1
 
     def counts(self) -> tuple[int, int, int, int]:

@@ -231,7 +231,7 @@ class VehicleHarness:
         if len(ep.outbox) > MAX_OUTBOX:
             self._violation("unbounded_outbox", f"{len(ep.outbox)} frames in the outbox", "outbox")
         out = []
-        for frame in ep.outbox:
+        for _address, frame in ep.outbox:
             messages = parse_datagram(self.parser, frame)
             if any(m.get_type() == "BAD_DATA" for m in messages):
                 self._violation("bad_output", f"the vehicle sent an unparseable frame {frame.hex()}", frame[7:10].hex())

@@ -11,9 +11,10 @@ NS = 1_000_000_000
 ADDRESS = ("127.0.0.1", 9)
 
 
-def parse(frames) -> list:
+def parse(outbox) -> list:
+    """The messages of an endpoint's outbox of (address, datagram)."""
     parser = M.MAVLink(None)
-    return [m for frame in frames for m in parser.parse_buffer(frame) or []]
+    return [m for _address, datagram in outbox for m in parser.parse_buffer(datagram) or []]
 
 
 class Gcs:
@@ -105,18 +106,17 @@ def test_a_truncated_datagram_does_not_swallow_the_next_command():
     assert g.endpoint.mav.buf_len() == 0
 
 
-def test_refusals_are_read_from_the_reply_frames():
-    """COMMAND_ACK ACCEPTED (its result byte dropped: MAVLink 2 trims trailing zeros) and IN_PROGRESS are
-    no refusals; DENIED, FAILED, UNSUPPORTED are; MISSION_ACK ACCEPTED is not, MISSION_ACK ERROR is; every
+def test_refusals_are_read_from_the_replies():
+    """COMMAND_ACK ACCEPTED and IN_PROGRESS are no refusals; DENIED, FAILED, UNSUPPORTED are; MISSION_ACK ACCEPTED is not, MISSION_ACK ERROR is; every
     PARAM_ERROR is; other messages are not."""
     mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
 
-    def ack(result: int) -> bytes:
-        return bytes(mav.command_ack_encode(M.MAV_CMD_NAV_LAND, result, 0, 0, 255, 190).pack(mav))
+    def ack(result: int):
+        return mav.command_ack_encode(M.MAV_CMD_NAV_LAND, result, 0, 0, 255, 190)
 
     assert not is_refusal(ack(M.MAV_RESULT_ACCEPTED)) and not is_refusal(ack(M.MAV_RESULT_IN_PROGRESS))
     assert all(is_refusal(ack(r)) for r in (M.MAV_RESULT_DENIED, M.MAV_RESULT_FAILED, M.MAV_RESULT_UNSUPPORTED))
-    assert not is_refusal(bytes(mav.mission_ack_encode(255, 190, M.MAV_MISSION_ACCEPTED, 0).pack(mav)))
-    assert is_refusal(bytes(mav.mission_ack_encode(255, 190, M.MAV_MISSION_ERROR, 0).pack(mav)))
-    assert is_refusal(bytes(mav.param_error_encode(255, 190, b"X", -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST).pack(mav)))
-    assert not is_refusal(bytes(mav.heartbeat_encode(2, 12, 0, 0, 3).pack(mav)))
+    assert not is_refusal(mav.mission_ack_encode(255, 190, M.MAV_MISSION_ACCEPTED, 0))
+    assert is_refusal(mav.mission_ack_encode(255, 190, M.MAV_MISSION_ERROR, 0))
+    assert is_refusal(mav.param_error_encode(255, 190, b"X", -1, M.MAV_PARAM_ERROR_DOES_NOT_EXIST))
+    assert not is_refusal(mav.heartbeat_encode(2, 12, 0, 0, 3))
