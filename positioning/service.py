@@ -4,10 +4,14 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 - Instants. Every unit sends one frame per exposure (positioning/readings_wire.py), all stamped on the shared
   clock. Frames are grouped by their time_ns; an instant is solved as soon as every unit's frame for it is in,
   or `deadline_ns` (caller's clock) after its first frame arrived, or when a later instant is complete.
-  Frames of an instant already solved are late and dropped.
+  Frames of an instant already solved, or older than the newest instant solved with most units' frames (a
+  quorum), are late and dropped. An instant of a minority of units (one unit's frame stamped ahead of the
+  others: a bad clock, a flipped bit) is solved at its deadline but leaves the other instants open, so it
+  costs the poses of at most its own instant. A unit's second frame for one instant is counted and dropped.
 - Implausible times. A frame stamped beyond int64 ns, more than MAX_AHEAD_NS (plus MAX_CLOCK_RATE x the
-  caller's time since) ahead of the newest frame taken, or more than MAX_BEHIND_NS behind it, is counted and
-  dropped: one bad time_ns cannot make every later frame late. A frame it would drop (implausible or late)
+  caller's time since) ahead of the newest instant solved with a quorum, or more than MAX_BEHIND_NS behind
+  it, is counted and dropped: one bad time_ns cannot make every later frame late. Before the first quorum
+  every time is plausible. A frame it would drop (implausible or late)
   when no frame has been taken for RESYNC_NS of the caller's clock means the units' clock restarted: the
   service forgets its instants and takes that frame as the new time base (a `resync`).
 - Vehicles. A marker's PWM frequency names its vehicle and its place in the vehicle's layout (`vehicles`:
@@ -35,6 +39,7 @@ Frames: K_E z up, m; bodies FLU; quaternions (w, x, y, z) body -> K_E; angles ra
 """
 
 import math
+from collections import deque
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
@@ -46,15 +51,16 @@ from positioning.marker import Rig, back_project
 from positioning.pose import Layout, estimate_pose, rotation_matrix
 from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
 
+RECENT_SOLVED = 64  # instants remembered as solved, beside the quorum's watermark
 DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
 VARIANCE_SMOOTHING = 1.0 / 25.0  # weight of a new frame in the variance factor: about 0.5 s at 50 Hz
 MAX_VARIANCE_FACTOR = 1.0  # px^2 per px^2 of area: 400x the simulated units' worst, a quarter-window error 4x over
 OUTLIER_RATIO = 50.0  # a frame's factor this far from the average (chi-square, 6+ degrees of freedom: p < 1e-6)
 OUTLIER_RESET = 25  # inconsistent poses of a vehicle in a row (0.5 s at 50 Hz) that make it forget its average
 MAX_TIME_NS = 2**63 - 1  # the newest plausible instant: int64 ns (292 years of clock)
-MAX_AHEAD_NS = 200_000_000  # units' clock: ten 50 Hz frames ahead of the newest frame taken ...
+MAX_AHEAD_NS = 200_000_000  # units' clock: ten 50 Hz frames ahead of the quorum's newest instant ...
 MAX_CLOCK_RATE = 100.0  # ... plus this many times the caller's time since (a SITL faster than real time)
-MAX_BEHIND_NS = 1_000_000_000  # units' clock: further behind the newest frame taken than this is implausible
+MAX_BEHIND_NS = 1_000_000_000  # units' clock: further behind the quorum's newest instant than this is implausible
 RESYNC_NS = 1_000_000_000  # caller's clock: no frame taken for this long, the next one sets a new time base
 
 
@@ -158,15 +164,16 @@ class PositioningService:
                 self._marker[frequency] = (k, m)
         self._frequencies = {sid: tuple(vehicles[sid]) for sid in self.system_ids}
         self._pending: dict[int, _Instant] = {}
-        self._solved_ns = -1  # newest instant solved
-        self._newest: tuple[int, int] | None = None  # (time_ns, receive_ns) of the newest frame taken
+        self._solved_ns = -1  # newest instant solved with a quorum of the units' frames
+        self._solved_recent: deque[int] = deque(maxlen=RECENT_SOLVED)  # the last instants solved, any quorum
+        self._newest: tuple[int, int] | None = None  # (time_ns, receive_ns of its last frame) of the quorum's newest
         self._taken_ns: int | None = None  # caller's clock: the last frame taken
         self.variance: dict[int, float] = {}  # per vehicle: s^2, the variance factor
         self._outliers: dict[int, int] = {}  # per vehicle: inconsistent poses in a row
         self.seen: dict[int, int] = {sid: 0 for sid in self.system_ids}  # the last instant's bitmask per vehicle
         self.windows: list[WindowsFrame] = []  # predicted windows to send; the caller empties it
         self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "bad_times",
-                                    "resyncs", "instants", "partial_instants", "poses", "unresolved",
+                                    "resyncs", "duplicate_frames", "instants", "partial_instants", "poses", "unresolved",
                                     "inconsistent"), 0)
 
     def warm_up(self) -> None:
@@ -189,27 +196,32 @@ class PositioningService:
         if not 0 <= frame.unit_id < self.units:
             self.stats["unknown_units"] += 1
             return
-        refused = not self._plausible(frame.time_ns, receive_ns) or frame.time_ns <= self._solved_ns
+        refused = not self._plausible(frame.time_ns, receive_ns) or self._late(frame.time_ns)
         if refused and self._taken_ns is not None and receive_ns - self._taken_ns > RESYNC_NS:
             self._restart_clock()
         if not self._plausible(frame.time_ns, receive_ns):
             self.stats["bad_times"] += 1
             return
-        if frame.time_ns <= self._solved_ns:  # answered all the same: the unit waits for it in lockstep
+        if self._late(frame.time_ns):  # answered all the same: the unit waits for it in lockstep
             self.stats["late_frames"] += 1
             self.windows.append(WindowsFrame(frame.unit_id, frame.frame, frame.time_ns, ()))
             return
         self._taken_ns = receive_ns
-        if self._newest is None or frame.time_ns > self._newest[0]:
-            self._newest = (frame.time_ns, receive_ns)
         instant = self._pending.get(frame.time_ns)
         if instant is None:
             instant = self._pending[frame.time_ns] = _Instant(receive_ns)
+        if frame.unit_id in instant.frames:  # a unit exposes once per instant: the first frame stands
+            self.stats["duplicate_frames"] += 1
+            return
         instant.frames[frame.unit_id] = frame
         instant.last_ns = receive_ns
 
+    def _late(self, time_ns: int) -> bool:
+        """Whether a frame of this instant (units' clock) comes after its instant was solved."""
+        return time_ns <= self._solved_ns or time_ns in self._solved_recent
+
     def _plausible(self, time_ns: int, receive_ns: int) -> bool:
-        """Whether a frame's instant (units' clock) fits the newest frame taken, received at receive_ns."""
+        """Whether a frame's instant (units' clock) fits the quorum's newest instant, received at receive_ns."""
         if not 0 <= time_ns <= MAX_TIME_NS:
             return False
         if self._newest is None:
@@ -223,6 +235,7 @@ class PositioningService:
         self.stats["resyncs"] += 1
         self._pending.clear()
         self._solved_ns = -1
+        self._solved_recent.clear()
         self._newest = self._taken_ns = None
 
     def next_deadline_ns(self) -> int | None:
@@ -243,7 +256,10 @@ class PositioningService:
         out = []
         for t in due:
             instant = self._pending.pop(t)
-            self._solved_ns = t
+            self._solved_recent.append(t)
+            if 2 * len(instant.frames) > self.units and t > self._solved_ns:
+                self._solved_ns = t
+                self._newest = (t, instant.last_ns)
             self.stats["instants"] += 1
             if len(instant.frames) < self.units:
                 self.stats["partial_instants"] += 1

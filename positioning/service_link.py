@@ -15,7 +15,7 @@ and the service's MAVLink edge (frames.ned converts K_E to NED here only).
   NAMED_VALUE_INT SEEN_K, bit 4 s + m set when unit s reported vehicle K's marker m at the last instant
   (int32: units 0..7); at 1 Hz NAMED_VALUE_INT of the frames rejected since the start: REJ_WIRE (malformed
   datagrams, positioning/readings_wire.py), REJ_TIME (implausible instants), REJ_UNIT (unknown unit ids) and
-  LATE (frames of an instant already solved).
+  LATE (frames of an instant already solved, or a unit's second frame of one instant).
   time_boot_ms is the service's uptime.
 - Console: a line, at most once a second, whenever frames were rejected since the last one (`console`).
 """
@@ -193,7 +193,7 @@ class ServiceLink:
         """The health report's counts of rejected frames since the start, by their NAMED_VALUE_INT names."""
         stats = self.core.stats
         return {"REJ_WIRE": self.bad_datagrams, "REJ_TIME": stats["bad_times"], "REJ_UNIT": stats["unknown_units"],
-                "LATE": stats["late_frames"]}
+                "LATE": stats["late_frames"] + stats["duplicate_frames"]}
 
     # ----- loop -----
     def step(self, max_wait_s: float = 0.1) -> None:

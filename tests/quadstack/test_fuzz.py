@@ -24,28 +24,10 @@ SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this
 #: What the suite's runs find on this branch (issue 16's defects, being fixed on other branches), by signature;
 #: the first reproducer of each (#index) is in `quadstack fuzz --target vehicle --seed 1 --datagrams 20000
 #: --hang 0.5`'s JSON line (indices from its run on this branch).
-KNOWN_VEHICLE_DEFECTS = (
-    "hang: DO_REPOSITION (192) to a point far away (COMMAND_INT frame 6 lat 46.57 deg, 100 km south, #300; "
-    "COMMAND_LONG param5/param6 a few degrees, #46) builds a leg of millions of waypoints (Commander._leg), item 1",
-    "hang: MISSION_START (300) of a stored hostile mission (far items), #641, #940, item 7",
-    "handler_raised + command_unanswered, int() of NaN/inf: MISSION_START param1 inf (#3970), REQUEST_MESSAGE "
-    "param1 -inf/NaN (#1887, #2159), ARM_DISARM param2 inf/-inf (#8950, #1515), SET_MESSAGE_INTERVAL param1 "
-    "inf/NaN (#232, #1608), param2 NaN (#1272), DO_SET_MODE param3 inf (#3648), DO_SET_MISSION_CURRENT param1 "
-    "NaN/-inf (#194, #1449), items 4-5",
-    "handler_raised: DO_CHANGE_SPEED param2 1e-7 or 1.4e-45 (tiny): ParamError NAV_WP_SPACING out of range "
-    "(#1407, #11083), item 5",
-    "handler_raised: PARAM_SET (#3021) and PARAM_REQUEST_READ (#804) with a non-ASCII param_id: "
-    "UnicodeEncodeError building PARAM_ERROR, item 6",
-    "OFFBOARD with NaN/inf setpoints (the 'offboard' kind): handler_raised in SET_POSITION_TARGET_LOCAL_NED "
-    "(#336) and in DO_SET_MODE OFFBOARD (#575), state_not_finite (#359), step_raised in _vfr_hud (int() of "
-    "NaN, #10644: the SITL dies), item 2",
-    "left_room: OFFBOARD setpoints outside the room are flown (x -3.1 m, #16279), item 7",
-    "handler_raised: DO_REPOSITION OverflowError (COMMAND_INT lon 20.39 deg #2691, COMMAND_LONG #13391), item 1",
-)
 KNOWN_POSITIONING_DEFECTS = (
-    "poses_stopped: one readings frame stamped ahead of the others (time_ns 2^63 #78, a bit flip in the stamp "
-    "#1076, or only 1-3 periods ahead #7513) is solved at its deadline and every good frame up to that stamp "
-    "is then 'late' and dropped: for a far stamp the service never sends a pose again",
+    "poses_stopped: a plausible frame with one corrupted reading (a bit flip in u, seed 1 #6528) makes its "
+    "vehicle's pose inconsistent, which is refused whole (no per-reading outlier rejection), and the units, "
+    "given no predicted windows, take about 5 instants to find the markers again",
 )
 
 
@@ -164,7 +146,6 @@ def test_quadstack_fuzz_prints_one_json_line_and_fails_on_violations(tmp_path, c
     assert status == (0 if result["ok"] else 1) and result["ok"] == (result["violations"] == 0)
 
 
-@pytest.mark.xfail(strict=True, reason="known defects: " + "; ".join(KNOWN_VEHICLE_DEFECTS))
 def test_20000_hostile_datagrams_leave_a_hovering_vehicle_flying_and_answering():
     """20,000 datagrams of seed 1, 5 per control step (40 s of simulated time), into a vehicle
     hovering 1 m up: no handler raised, every command answered, no hang, the state finite and inside the
