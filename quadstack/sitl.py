@@ -8,7 +8,8 @@ exit, and loaded at start. With a log directory, each flight (arm to disarm) of 
 log (logs/flight_log.py) LOG_DIR/vehicle-K/{UTC start}-flight{N}.mcap. With --positioning udp:HOST:PORT the
 room's sensor units read every vehicle every 20 ms of simulated time and send their frames to the positioning
 service there (quadstack/unit_emitter.py), and the vehicles fuse its poses (POS_SOURCE = 1 at start). SIGINT
-and SIGTERM stop the loop; files are written and sockets closed.
+and SIGTERM stop the loop; files are written and sockets closed. Vehicle k's MAVLink signing key is kept in
+DATA_DIR/params/vehicle-K.key (flightstack/mavlink/signing.py).
 """
 
 import json
@@ -82,6 +83,7 @@ class SitlVehicle:
         self.endpoint = _Endpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
         self.endpoint.on_statustext = self._statustext
         self.endpoint.log_dir = self.log_dir  # what LOG_REQUEST_LIST serves
+        self.endpoint.signing.use_key_file(data_dir / "params" / f"vehicle-{system_id}.key")
         self.link = UdpLink(self.endpoint, bind, targets)
 
     def step(self) -> None:
@@ -134,6 +136,7 @@ class SitlVehicle:
 
     def close(self) -> None:
         self.save_params()
+        self.endpoint.signing.save()
         if self.flight_log is not None:
             self._close_flight_log()
         self.link.close()

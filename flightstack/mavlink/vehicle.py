@@ -24,6 +24,7 @@ from flightstack.mavlink import modes
 from flightstack.mavlink.log_protocol import LogProtocol
 from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
 from flightstack.mavlink.params_protocol import ParamProtocol
+from flightstack.mavlink.signing import VehicleSigning
 from flightstack.mission import ItemKind, MissionItem
 from frames.ned import (
     GeoOrigin,
@@ -129,6 +130,7 @@ class VehicleEndpoint:
         self.received = 0
         self._statustext_id = 0  # last id of a chunked STATUSTEXT
         self.handler_errors = 0  # messages whose handling raised (logged)
+        self.signing = VehicleSigning(system_id, self.statustext)  # off until SETUP_SIGNING or a key file
         self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
                                     lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change)
         self.missions = MissionProtocol(self.mav, self._send, self._on_mission_changed, self._on_set_current)
@@ -165,7 +167,7 @@ class VehicleEndpoint:
 
     # ----- wire -----
     def _send(self, msg, target_system: int = 0, target_component: int = 0) -> None:
-        self.outbox.append(msg.pack(self.mav))
+        self.outbox.append(self.signing.pack(msg, self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
 
     def receive(self, data: bytes, address=None) -> None:
@@ -174,6 +176,8 @@ class VehicleEndpoint:
             self.peers.add(address)
         for msg in self.mav.parse_buffer(data) or []:
             self.received += 1
+            if not self.signing.admit(msg, address):
+                continue
             try:
                 self._handle(msg)
             except Exception:  # one bad message must not take the autopilot (and every vehicle) down
@@ -230,7 +234,7 @@ class VehicleEndpoint:
         return msg.target_system in (0, self.system_id) and msg.target_component in (0, M.MAV_COMP_ID_AUTOPILOT1)
 
     def _on_heartbeat(self, msg) -> None:
-        if msg.type == M.MAV_TYPE_GCS:
+        if msg.type == M.MAV_TYPE_GCS and self.signing.trusted(msg):
             self.commander.gcs_heartbeat(self.now_ns)
 
     def _on_ping(self, msg) -> None:
