@@ -8,6 +8,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as M
 
+from flightstack.mavlink.signing import Signer, signing_time
 from groundstation.command_client import CommandClient
 from groundstation.log_client import LogClient
 from groundstation.mission_client import MissionClient
@@ -42,10 +43,12 @@ class Vehicle:
 class GroundLink:
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
                  on_status: Callable[[int, StatusLine], None] | None = None, recorder=None,
-                 on_component: Callable[[object, float], None] | None = None):
+                 on_component: Callable[[object, float], None] | None = None, signing_key: bytes | None = None):
         """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None.
         on_component(message, now_s) takes the messages of components other than an autopilot (component 1),
-        e.g. the positioning service's (system 200, component 197): they are not vehicles."""
+        e.g. the positioning service's (system 200, component 197): they are not vehicles. signing_key: the
+        32-byte MAVLink 2 signing key every message sent is signed with (None: unsigned); what is received
+        is not verified, as MAVProxy's default (vehicles without signing stay visible)."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -53,6 +56,7 @@ class GroundLink:
         self.address = self.sock.getsockname()
         self.mav = M.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self.mav.robust_parsing = True
+        self.signer = Signer(signing_key)
         self.vehicles: dict[int, Vehicle] = {}
         self.on_status = on_status
         self.on_component = on_component
@@ -67,8 +71,16 @@ class GroundLink:
     def send(self, system_id: int, msg) -> None:
         address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
         if address is not None:
-            self.sock.sendto(msg.pack(self.mav), address)
+            self.sock.sendto(self.signer.pack(msg, self.mav), address)
             self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
+
+    def setup_signing(self, system_id: int, key: bytes | None) -> None:
+        """SETUP_SIGNING to a vehicle (signed with our key, if any, as a vehicle with signing on requires),
+        then sign with `key` from now on; None sends the all-zero key, which turns the vehicle's signing off."""
+        secret = key or bytes(32)
+        self.send(system_id, self.mav.setup_signing_encode(system_id, M.MAV_COMP_ID_AUTOPILOT1, list(secret),
+                                                           signing_time(time.time()) if key else 0))
+        self.signer.key = key
 
     def poll(self, now_s: float | None = None) -> int:
         """Read and dispatch every waiting datagram, run the clients' timers, send our heartbeat (1 Hz)."""

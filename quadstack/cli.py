@@ -186,13 +186,15 @@ def _gcs(args) -> int:
     from groundstation.app import GroundStationApp
     from groundstation.link import GroundLink
     from groundstation.telemetry_log import TelemetryRecorder, default_path
+    from quadstack.signing_setup import key_from
 
     host, port = parse_address(args.connect.replace("udpin:", "udp:"))
+    signing_key = key_from(getattr(args, "signing_passphrase", None), getattr(args, "signing_key", None))
     data_dir = Path(getattr(args, "data_dir", "var"))
     recorder = None if args.no_telemetry_log else TelemetryRecorder(args.telemetry_log or default_path(data_dir),
                                                                      args.connect)
-    app = GroundStationApp(GroundLink((host, port), recorder=recorder), param_metadata(), args.host, args.port,
-                           data_dir)
+    app = GroundStationApp(GroundLink((host, port), recorder=recorder, signing_key=signing_key), param_metadata(),
+                           args.host, args.port, data_dir)
     signal.signal(signal.SIGINT, app.stop)
     signal.signal(signal.SIGTERM, app.stop)
     print(f"quadstack gcs: open http://{args.host}:{args.port} (listening for MAVLink on udp {host}:{port})",
@@ -205,6 +207,23 @@ def _gcs(args) -> int:
         app.close()
         if recorder is not None:
             recorder.close()
+    return 0
+
+
+def _signing(args) -> int:
+    from flightstack.mavlink.udp import parse_address
+    from quadstack.signing_setup import SigningSetupError, key_from, set_up
+
+    key = key_from(args.passphrase, args.key_file) if args.action == "setup" else None
+    if args.action == "setup" and key is None:
+        print("quadstack signing setup: give --passphrase or --key-file", file=sys.stderr)
+        return 2
+    current = key_from(args.current_passphrase, args.current_key_file)
+    try:
+        print(f"quadstack signing: {set_up(parse_address(args.vehicle), key, current, args.timeout)}", flush=True)
+    except SigningSetupError as err:
+        print(f"quadstack signing: {err}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -299,7 +318,22 @@ def build_parser() -> argparse.ArgumentParser:
     gcs.add_argument("--telemetry-log", metavar="FILE", default=None,
                      help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
     gcs.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
+    gcs.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                     help="sign every message sent with SHA-256(TEXT), MAVProxy's key of `signing key TEXT`")
+    gcs.add_argument("--signing-key", metavar="FILE", default=None,
+                     help="the same, the passphrase being FILE's first line (keeps it off the command line)")
     gcs.set_defaults(run=_gcs)
+
+    signing = sub.add_parser("signing", help="MAVLink 2 signing: give a vehicle a key (SETUP_SIGNING) or turn it off")
+    signing.add_argument("action", choices=["setup", "off"])
+    signing.add_argument("--vehicle", required=True, metavar="udp:HOST:PORT", help="the vehicle's UDP address")
+    signing.add_argument("--passphrase", metavar="TEXT", help="setup: the new key is SHA-256(TEXT), as MAVProxy's")
+    signing.add_argument("--key-file", metavar="FILE", help="setup: the passphrase is FILE's first line")
+    signing.add_argument("--current-passphrase", metavar="TEXT",
+                         help="the vehicle's current passphrase, when it signs already (required then)")
+    signing.add_argument("--current-key-file", metavar="FILE", help="the same, from FILE's first line")
+    signing.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle (default 10)")
+    signing.set_defaults(run=_signing)
 
     up = sub.add_parser("up", help="SITL vehicles and the ground station together")
     up.add_argument("--vehicles", type=int, default=1)
