@@ -68,6 +68,11 @@ def _bench(args) -> int:
 
         print(json.dumps(bench_log(args.seed)))
         return 0
+    if args.target == "signing":
+        from quadstack.bench_signing import run as bench_signing
+
+        print(json.dumps(bench_signing()))
+        return 0
     if args.target == "replay":
         from quadstack.bench_replay import run as bench_replay
 
@@ -281,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
     bench.add_argument("target", choices=["sim", "mavlink", "gcs", "log", "replay", "positioning",
-                                          "positioning-service"])
+                                          "positioning-service", "signing"])
     bench.add_argument("--vehicles", type=int, default=0, help="vehicles (default: sim 1, mavlink 25, gcs 10)")
     bench.add_argument("--seconds", type=float, default=None,
                        help="sim: simulated seconds; mavlink: seconds of 100 Hz ATTITUDE (default 60); "

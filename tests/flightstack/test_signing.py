@@ -18,6 +18,7 @@ from flightstack.mavlink.signing import (
     SigningKeyError,
     frame_signature,
     key_from_passphrase,
+    signature_valid,
     signing_time,
 )
 
@@ -280,3 +281,18 @@ def test_a_flood_of_unsigned_commands_gives_one_notice_per_second(rig, clock):
     assert rig.vehicle.endpoint.signing.refused == 200
     assert notices == ["unsigned COMMAND_LONG from 255/190 refused (1)",
                        "unsigned COMMAND_LONG from 255/190 refused (129)"]
+
+
+def test_a_signed_setup_signing_changes_the_key(rig, clock):
+    """With signing on, a SETUP_SIGNING signed with the current key installs a new one: the confirmation is
+    signed with the new key, the old key's commands are refused, the new key's accepted."""
+    signer = signed_on(rig, clock)
+    replies = setup_signing(rig, OTHER_KEY, signer)
+    assert [t for t in texts(replies) if t.startswith("signing on")]
+    confirmation = [m for m in replies if m.get_type() == "STATUSTEXT"][-1].get_msgbuf()
+    assert signature_valid(confirmation, OTHER_KEY) and not signature_valid(confirmation, KEY)
+    clock.t += 1.0
+    assert not kinds(arm(rig, signer)) & {"COMMAND_ACK"}
+    assert [m.result for m in arm(rig, Signer(OTHER_KEY, clock=clock)) if m.get_type() == "COMMAND_ACK"] == [
+        M.MAV_RESULT_ACCEPTED]
+    assert rig.vehicle.endpoint.signing.refused_by_reason == {"wrong signature": 1}
