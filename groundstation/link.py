@@ -8,7 +8,6 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.mavlink.signing import Signer, signing_time
 from groundstation.command_client import CommandClient
 from groundstation.log_client import LogClient
 from groundstation.mission_client import MissionClient
@@ -16,6 +15,7 @@ from groundstation.param_client import ParamClient
 from groundstation.vehicle_state import StatusLine, VehicleState
 
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
+SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
 #: Telemetry the ground station asks each vehicle for when it first hears it (SET_MESSAGE_INTERVAL), as
 #: QGroundControl does: poses above the 3D view's 30 Hz, the tuning plots' series at 25 Hz.
 STREAM_RATES_HZ = {
@@ -46,9 +46,8 @@ class GroundLink:
                  on_component: Callable[[object, float], None] | None = None, signing_key: bytes | None = None):
         """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None.
         on_component(message, now_s) takes the messages of components other than an autopilot (component 1),
-        e.g. the positioning service's (system 200, component 197): they are not vehicles. signing_key: the
-        32-byte MAVLink 2 signing key every message sent is signed with (None: unsigned); what is received
-        is not verified, as MAVProxy's default (vehicles without signing stay visible)."""
+        e.g. the positioning service's (system 200, component 197): they are not vehicles. signing_key: see
+        `use_signing_key`."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -56,12 +55,12 @@ class GroundLink:
         self.address = self.sock.getsockname()
         self.mav = M.MAVLink(None, srcSystem=GCS_SYSTEM_ID, srcComponent=GCS_COMPONENT_ID)
         self.mav.robust_parsing = True
-        self.signer = Signer(signing_key)
         self.vehicles: dict[int, Vehicle] = {}
         self.on_status = on_status
         self.on_component = on_component
         self.recorder = recorder
         self._next_heartbeat_s = 0.0
+        self.use_signing_key(signing_key)
 
     def vehicle(self, system_id: int) -> Vehicle:
         if system_id not in self.vehicles:
@@ -71,16 +70,31 @@ class GroundLink:
     def send(self, system_id: int, msg) -> None:
         address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
         if address is not None:
-            self.sock.sendto(self.signer.pack(msg, self.mav), address)
+            self.sock.sendto(msg.pack(self.mav), address)
             self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
+
+    def use_signing_key(self, key: bytes | None) -> None:
+        """Sign every message sent with the 32-byte MAVLink 2 key (None: unsigned), as mavutil's setup_signing
+        does. Everything received is still accepted, as MAVProxy's default: frames that verify with the key
+        have get_signed(), vehicles that do not sign stay visible."""
+        s = self.mav.signing
+        s.secret_key, s.sign_outgoing = key, key is not None
+        s.allow_unsigned_callback = None if key is None else (lambda mav, message_id: True)
+        self._advance_signing_timestamp()
+
+    def _advance_signing_timestamp(self) -> None:
+        """Timestamps at least the wall clock's (pymavlink adds one per frame only), so that a vehicle never
+        takes ours for more than a minute stale (MAVProxy does the same every 10 s)."""
+        s = self.mav.signing
+        s.timestamp = max(s.timestamp, int((time.time() - SIGNING_EPOCH_S) * 100_000))
 
     def setup_signing(self, system_id: int, key: bytes | None) -> None:
         """SETUP_SIGNING to a vehicle (signed with our key, if any, as a vehicle with signing on requires),
         then sign with `key` from now on; None sends the all-zero key, which turns the vehicle's signing off."""
-        secret = key or bytes(32)
-        self.send(system_id, self.mav.setup_signing_encode(system_id, M.MAV_COMP_ID_AUTOPILOT1, list(secret),
-                                                           signing_time(time.time()) if key else 0))
-        self.signer.key = key
+        self._advance_signing_timestamp()
+        self.send(system_id, self.mav.setup_signing_encode(system_id, M.MAV_COMP_ID_AUTOPILOT1, list(key or bytes(32)),
+                                                           self.mav.signing.timestamp if key else 0))
+        self.use_signing_key(key)
 
     def poll(self, now_s: float | None = None) -> int:
         """Read and dispatch every waiting datagram, run the clients' timers, send our heartbeat (1 Hz)."""
@@ -107,6 +121,8 @@ class GroundLink:
             v.logs.tick(now_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0
+            if self.mav.signing.sign_outgoing:
+                self._advance_signing_timestamp()
             hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
             for sid in self.vehicles:
                 self.send(sid, hb)

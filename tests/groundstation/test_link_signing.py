@@ -1,6 +1,7 @@
 """The ground station's link with MAVLink 2 signing, against an in-process SITL vehicle on real loopback
 sockets: it gives the vehicle a key (SETUP_SIGNING), signs from then on and its parameter sets are
-confirmed; a link without the key is refused; the link turns signing off again."""
+confirmed and the vehicle's frames verify with the key; a link without the key is refused; the link turns
+signing off again."""
 
 import pytest
 from pymavlink.dialects.v20 import common as M
@@ -41,12 +42,13 @@ def test_link_sets_up_signing_signs_its_sets_and_turns_signing_off(tmp_path):
         registry = sitl.vehicles[0].vehicle.stack.params
         link.setup_signing(1, KEY)
         run(0.1)
-        assert signing.on and signing.signer.key == KEY and link.signer.key == KEY
+        assert signing.on and signing.signer.key == KEY and link.mav.signing.secret_key == KEY
 
         results = []
         link.vehicles[1].params.set("BS_POS_A1", 0.8, clock["t"], lambda ok, why: results.append(ok))
         run(0.1)
         assert results == [True] and registry["BS_POS_A1"] == pytest.approx(0.8)
+        assert link.mav.signing.goodsig_count > 20 and link.mav.signing.badsig_count == 0  # the vehicle signs
 
         stranger.vehicle(1).state.address = sitl.vehicles[0].link.address
         refused = []
@@ -58,8 +60,8 @@ def test_link_sets_up_signing_signs_its_sets_and_turns_signing_off(tmp_path):
 
         link.setup_signing(1, None)
         run(0.1)
-        assert not signing.on and link.signer.key is None
-        sent = link.signer.pack(link.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0), link.mav)
+        assert not signing.on
+        sent = link.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(link.mav)
         assert frame_signature(sent) is None
     finally:
         sitl.close()
