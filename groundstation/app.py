@@ -21,6 +21,7 @@ from groundstation.missions_panel import MissionsPanel
 from groundstation.parameters_panel import ParametersPanel
 from groundstation.positioning_view import PositioningView
 from groundstation.scene import VehicleModel, add_room
+from groundstation.signing_panel import SigningPanel
 from groundstation.tuning_panel import TuningPanel
 
 FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
@@ -66,6 +67,7 @@ class GroundStationApp:
             self.camera_mode = gui.add_dropdown("Camera", options=["free", "top", "follow"], initial_value="free")
             self.camera_mode.on_update(lambda _: self._camera_preset())
             self.log_md = gui.add_markdown("")
+            self.signing = SigningPanel(gui, self)
         with tabs.add_tab("Commands"):
             self.takeoff_alt = gui.add_number("Take-off height (m)", initial_value=1.5, min=0.2, max=3.5, step=0.1)
             for label, action in (("Arm", self._arm), ("Disarm", self._disarm), ("Take off", self._takeoff),
@@ -189,6 +191,7 @@ class GroundStationApp:
         self.tuning.refresh()
         self.missions.refresh()
         self.logs.refresh()
+        self.signing.refresh()
 
     def run(self) -> None:
         """Scene at FRAME_HZ, panels at PANEL_HZ, until `stop`."""
