@@ -70,6 +70,8 @@ class GroundLink:
     def send(self, system_id: int, msg) -> None:
         address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
         if address is not None:
+            if self.mav.signing.sign_outgoing:
+                self._advance_signing_timestamp()
             self.sock.sendto(msg.pack(self.mav), address)
             self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
 
@@ -80,11 +82,10 @@ class GroundLink:
         s = self.mav.signing
         s.secret_key, s.sign_outgoing = key, key is not None
         s.allow_unsigned_callback = None if key is None else (lambda mav, message_id: True)
-        self._advance_signing_timestamp()
 
     def _advance_signing_timestamp(self) -> None:
         """Timestamps at least the wall clock's (pymavlink adds one per frame only), so that a vehicle never
-        takes ours for more than a minute stale (MAVProxy does the same every 10 s)."""
+        takes ours for more than a minute stale (MAVProxy does the same every 10 s; we do it per frame)."""
         s = self.mav.signing
         s.timestamp = max(s.timestamp, int((time.time() - SIGNING_EPOCH_S) * 100_000))
 
@@ -121,8 +122,6 @@ class GroundLink:
             v.logs.tick(now_s)
         if now_s >= self._next_heartbeat_s:
             self._next_heartbeat_s = now_s + 1.0
-            if self.mav.signing.sign_outgoing:
-                self._advance_signing_timestamp()
             hb = self.mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
             for sid in self.vehicles:
                 self.send(sid, hb)

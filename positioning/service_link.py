@@ -35,6 +35,7 @@ SERVICE_SYSTEM_ID = 200
 SERVICE_COMPONENT_ID = M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 HEALTH_PERIOD_NS = 1_000_000_000
 SEEN_PERIOD_NS = 100_000_000
+SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
 _UPPER = np.triu_indices(6)
 
 
@@ -68,10 +69,11 @@ def receive_datagrams(sock: socket.socket):
 
 class ServiceLink:
     """The service's loop: frames from the units on `listen`, poses to `vehicles` (system id -> address),
-    answers to the units, health to `gcs`; clock: ns, monotonic."""
+    answers to the units, health to `gcs`; clock: ns, monotonic. signing_key: the vehicles' 32-byte MAVLink 2
+    key, every message signed with it (pymavlink signs; a vehicle that signs refuses unsigned poses)."""
 
     def __init__(self, core: PositioningService, listen: tuple[str, int], vehicles: dict[int, tuple[str, int]],
-                 gcs: list[tuple[str, int]], clock=time.monotonic_ns):
+                 gcs: list[tuple[str, int]], clock=time.monotonic_ns, signing_key: bytes | None = None):
         self.core, self.vehicles, self.gcs, self.clock = core, dict(vehicles), list(gcs), clock
         self.units_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.units_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -82,6 +84,7 @@ class ServiceLink:
         self.mav_sock.bind((listen[0], 0))
         self.mav_sock.setblocking(False)
         self.mav = M.MAVLink(None, srcSystem=SERVICE_SYSTEM_ID, srcComponent=SERVICE_COMPONENT_ID)
+        self.mav.signing.secret_key, self.mav.signing.sign_outgoing = signing_key, signing_key is not None
         self.health = Health(core.system_ids)
         self.unit_addresses: dict[int, tuple] = {}
         self.bad_datagrams = 0
@@ -91,7 +94,15 @@ class ServiceLink:
         self._next_health_ns = self._next_seen_ns = self._start_ns
 
     # ----- wire -----
+    def _advance_signing_timestamp(self) -> None:
+        """Signing timestamps at least the wall clock's (pymavlink adds one per frame only), so that a vehicle
+        never takes ours for more than a minute stale."""
+        s = self.mav.signing
+        s.timestamp = max(s.timestamp, int((time.time() - SIGNING_EPOCH_S) * 100_000))
+
     def _send(self, msg, addresses) -> None:
+        if self.mav.signing.sign_outgoing:
+            self._advance_signing_timestamp()
         data = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
         for address in addresses:

@@ -406,6 +406,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--data-dir", default="var", help="data directory (default ./var)")
     serve.add_argument("--method", choices=["penalty", "constrained"], default="penalty",
                        help="structure reconstruction of 3.5.2 (default penalty)")
+    serve.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                       help="sign the poses with SHA-256(TEXT), the vehicles' MAVLink 2 key (quadstack signing setup)")
+    serve.add_argument("--signing-key", metavar="FILE", default=None, help="the same, the passphrase on FILE's first line")
     serve.add_argument("--workers", type=int, default=1,
                        help="worker processes sharing the vehicles behind one listening address (default 1)")
     serve.set_defaults(run=_positioning_serve)

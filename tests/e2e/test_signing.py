@@ -215,3 +215,63 @@ def test_quadstack_signing_setup_then_mavproxy_signing_key_sets_a_parameter(star
     assert off.returncode == 0 and "signing off" in off.stdout, off.stdout + off.stderr
     assert not (Path(sitl.data_dir) / "params" / "vehicle-1.key").exists()
     assert sitl.stop()[0] == 0
+
+
+def test_a_signing_vehicle_keeps_fusing_the_signing_positioning_services_poses(tmp_path):
+    """`quadstack sitl --positioning` (POS_SOURCE = 1: the service's poses are the vehicle's only positioning)
+    and `quadstack positioning serve --signing-passphrase P`; `quadstack signing setup --passphrase P` turns
+    the vehicle's signing on. For 15 s after, the ground station (signing with P) sees the vehicle's
+    positioning healthy in every SYS_STATUS, and the vehicle refuses nothing from the service."""
+    from groundstation.link import GroundLink
+
+    link = GroundLink(("127.0.0.1", 0), signing_key=KEY)
+    units, base = free_udp_port(), free_udp_port()
+    gcs = f"udp:127.0.0.1:{link.address[1]}"
+    cli = [sys.executable, "-m", "quadstack.cli"]
+    procs = []
+
+    def start(args: list[str], ready: str) -> None:
+        proc = subprocess.Popen(cli + args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        procs.append(proc)
+        lines = []
+        while not (lines and lines[-1].startswith(ready)):
+            line = proc.stdout.readline()
+            assert line, "".join(lines)
+            lines.append(line)
+
+    def poll_for(seconds: float, predicate=lambda: False) -> bool:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            link.poll()
+            if predicate():
+                return True
+            time.sleep(0.005)
+        return False
+
+    try:
+        start(["positioning", "serve", "--listen", f"udp:127.0.0.1:{units}", "--vehicle",
+               f"1=udp:127.0.0.1:{base + 1}", "--gcs", gcs, "--data-dir", str(tmp_path), "--signing-passphrase",
+               PASSPHRASE], "quadstack positioning: serving")
+        start(["sitl", "--speed", "1", "--base-port", str(base), "--data-dir", str(tmp_path), "--gcs", gcs,
+               "--positioning", f"udp:127.0.0.1:{units}"], "quadstack sitl:")
+        assert poll_for(30, lambda: 1 in link.vehicles and link.vehicles[1].state.positioning_ok), "no positioning"
+        done = subprocess.run(cli + ["signing", "setup", "--vehicle", f"udp:127.0.0.1:{base + 1}", "--passphrase",
+                                     PASSPHRASE, "--timeout", "30"], capture_output=True, text=True, timeout=60)
+        assert done.returncode == 0, done.stdout + done.stderr
+        state = link.vehicles[1].state
+        healthy = []
+        end = time.monotonic() + 15
+        while time.monotonic() < end:
+            received = state.received
+            poll_for(0.5, lambda: state.received > received)
+            healthy.append(state.positioning_ok)
+        assert healthy and all(healthy), healthy
+        texts = [line.text for line in state.statustext]
+        assert any(t.startswith("signing on") for t in texts), texts
+        assert not [t for t in texts if "refused" in t], texts
+    finally:
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            proc.wait(timeout=20)
+        link.close()
