@@ -240,10 +240,13 @@ def _up(args) -> int:
     import subprocess
     import threading
 
+    from quadstack.signing_setup import signing_options
+
     units, mavlink = f"udp:127.0.0.1:{args.positioning_port}", f"udp:127.0.0.1:{args.mavlink_port}"
     service = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", units,
                                 "--gcs", mavlink, "--data-dir", args.data_dir]
-                               + [f"--vehicle={k}=udp:127.0.0.1:{args.base_port + k}" for k in range(1, args.vehicles + 1)])
+                               + [f"--vehicle={k}=udp:127.0.0.1:{args.base_port + k}" for k in range(1, args.vehicles + 1)]
+                               + signing_options(args))
     sitl = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(args.vehicles),
                              "--speed", str(args.speed), "--gcs", mavlink, "--base-port", str(args.base_port),
                              "--data-dir", args.data_dir, "--positioning", units])
@@ -353,6 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--telemetry-log", metavar="FILE", default=None,
                      help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
     up.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
+    up.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                    help="the ground station and the positioning service sign with SHA-256(TEXT)")
+    up.add_argument("--signing-key", metavar="FILE", default=None, help="the same, the passphrase on FILE's first line")
     up.set_defaults(run=_up)
 
     params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")

@@ -22,7 +22,7 @@ from positioning.calibration_file import default_path, load_calibration
 from positioning.service import PositioningService
 from positioning.service_link import Relay, ServiceLink
 from quadstack.positioning_calibrate import ROOM_SEED, run_calibration
-from quadstack.signing_setup import key_from
+from quadstack.signing_setup import key_from, signing_options
 from quadstack.unit_emitter import marker_frequencies
 
 DEFAULT_VEHICLE = "1=udp:127.0.0.1:14601"
@@ -82,13 +82,6 @@ def _vehicles(vehicles: dict) -> str:
     return f"{len(vehicles)} vehicle(s) ({', '.join(f'{k}: udp {h}:{p}' for k, (h, p) in sorted(vehicles.items()))})"
 
 
-def _signing_options(args) -> list[str]:
-    """The signing options a worker is started with: the same as this command's."""
-    if args.signing_key:
-        return ["--signing-key", args.signing_key]
-    return ["--signing-passphrase", args.signing_passphrase] if args.signing_passphrase else []
-
-
 def _serve_with_workers(args, vehicles: dict, path: Path, gcs: list[str]) -> int:
     """W worker processes (this command, one each), vehicles dealt round-robin, behind a Relay on --listen."""
     host = parse_address(args.listen)[0]
@@ -97,7 +90,7 @@ def _serve_with_workers(args, vehicles: dict, path: Path, gcs: list[str]) -> int
     for j in range(min(args.workers, len(items))):
         cmd = [sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", f"udp:{host}:0",
                "--calibration", str(path), "--method", args.method] + [f"--gcs={g}" for g in gcs]
-        cmd += _signing_options(args)
+        cmd += signing_options(args)  # the workers sign as this command would
         cmd += [f"--vehicle={k}=udp:{h}:{p}" for k, (h, p) in items[j::args.workers]]
         workers.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True))
     relay = None

@@ -35,6 +35,14 @@ def key_from(passphrase: str | None, key_file: str | None) -> bytes | None:
     return key_from_passphrase(passphrase)
 
 
+def signing_options(args) -> list[str]:
+    """The command-line options that give another quadstack process the key `args` give (--signing-key FILE
+    or --signing-passphrase TEXT)."""
+    if args.signing_key:
+        return ["--signing-key", args.signing_key]
+    return ["--signing-passphrase", args.signing_passphrase] if args.signing_passphrase else []
+
+
 def set_up(vehicle: tuple[str, int], key: bytes | None, current_key: bytes | None = None,
            timeout_s: float = 10.0) -> str:
     """Send SETUP_SIGNING with `key` (None: the all-zero key, signing off) to the vehicle at `vehicle`
