@@ -1,7 +1,8 @@
 """MAVLink 2 signing end to end against `quadstack sitl` in its own process: pymavlink (mavutil's
 setup_signing) sets a key up and then arms and sets a parameter signed, while the same from an unsigned
 client is refused; MAVProxy's signing module (`signing setup`, `signing key`) sets up signing and sets a
-parameter, an unsigned client's is refused; `quadstack signing setup` gives the key MAVProxy then uses."""
+parameter, an unsigned client's is refused; `quadstack signing setup` gives the key MAVProxy then uses; a
+signing vehicle flying on the positioning service's poses keeps them when the service signs."""
 
 import json
 import math
