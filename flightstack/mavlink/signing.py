@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing: the signer both ends use, and the vehicle's signing state and accept rule.
+"""MAVLink 2 message signing on the vehicle: its signer, its signing state and accept rule, its key file.
 
 A signed frame ends in 13 bytes: the link id, a 48-bit timestamp (10 us units since 2015-01-01 UTC) and the
 first 6 bytes of SHA-256(secret key + the frame up to and including the timestamp). Timestamps come from the
