@@ -4,6 +4,7 @@ the vehicle's own signed frames checked by pymavlink's verifier, the key file ac
 signing off. The signing clock is a fake one that the tests move; the flight stack runs on simulated time."""
 
 import json
+import math
 import stat
 import time
 
@@ -21,10 +22,12 @@ from flightstack.mavlink.signing import (
     signature_valid,
     signing_time,
 )
+from quadstack.lockstep import CONTROL_PERIOD_NS
 
 KEY = key_from_passphrase("correct horse battery staple")
 OTHER_KEY = key_from_passphrase("wrong passphrase")
 LOCAL = ("127.0.0.1", 14550)
+NAN = math.nan
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
 MISSION = [(M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, -1.0),
            (M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0, 0, 10000, 0, -1.0)]
@@ -183,16 +186,27 @@ def test_replayed_stale_and_wrongly_keyed_messages_are_refused(rig, clock):
 
 
 def test_heartbeat_is_accepted_unsigned_but_only_a_signed_one_holds_off_the_failsafe(rig, clock):
-    """The rig's unsigned GCS HEARTBEATs pass the gate (nothing refused) but, with signing on, are not the
-    ground station's word: the link-loss failsafe counts from the last signed one."""
+    """In the air with signing on: 15 s of signed GCS HEARTBEATs (one a second) keep the link-loss failsafe
+    quiet; then the rig's unsigned ones pass the gate (nothing refused) but are not the ground station's
+    word: FS_GCS_TIMEOUT (10 s) after the last signed one the vehicle says the ground station is lost."""
     signer = signed_on(rig, clock)
-    send(rig, rig.gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0), signer)
-    signed_at = rig.commander._last_gcs_ns
-    rig.run(3.0)  # three unsigned heartbeats from the rig
+    takeoff = rig.gcs.command_long_encode(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, NAN, NAN, NAN, NAN)
+    assert [m.result for m in send(rig, takeoff, signer) if m.get_type() == "COMMAND_ACK"] == [
+        M.MAV_RESULT_ACCEPTED]
+    heartbeat = rig.gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+    rig.heartbeats = False
+
+    def signed_heartbeat(r: Rig) -> list:
+        return send(r, heartbeat, signer) if r.vehicle.vehicle.time_ns % 1_000_000_000 < CONTROL_PERIOD_NS else []
+    rig.hooks.append(signed_heartbeat)
+    rig.run(15.0)
+    assert not [t for _, _, t in rig.texts() if "ground station lost" in t], rig.texts()
+    rig.hooks.clear()
+    rig.heartbeats = True
+    last_signed = rig.t
+    lost_at = rig.run_until(lambda: any("ground station lost" in t for _, _, t in rig.texts()), 15, "failsafe")
+    assert 9.9 < lost_at - last_signed < 11.5  # the last signed one went out in the last second of the 15
     assert rig.vehicle.endpoint.signing.refused == 0
-    assert rig.commander._last_gcs_ns == signed_at
-    send(rig, rig.gcs.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0), signer)
-    assert rig.commander._last_gcs_ns > signed_at
 
 
 def test_the_vehicles_own_frames_are_signed_and_pymavlinks_verifier_accepts_them(rig, clock):
