@@ -15,6 +15,7 @@ from groundstation.param_client import ParamClient
 from groundstation.vehicle_state import StatusLine, VehicleState
 
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
+SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
 #: Telemetry the ground station asks each vehicle for when it first hears it (SET_MESSAGE_INTERVAL), as
 #: QGroundControl does: poses above the 3D view's 30 Hz, the tuning plots' series at 25 Hz.
 STREAM_RATES_HZ = {
@@ -42,12 +43,14 @@ class Vehicle:
 class GroundLink:
     def __init__(self, bind: tuple[str, int] = ("127.0.0.1", 14550),
                  on_status: Callable[[int, StatusLine], None] | None = None, recorder=None,
-                 on_component: Callable[[object, float], None] | None = None, target: tuple[str, int] | None = None):
+                 on_component: Callable[[object, float], None] | None = None, target: tuple[str, int] | None = None,
+                 signing_key: bytes | None = None):
         """recorder: a groundstation.telemetry_log.TelemetryRecorder given every message received, or None.
         on_component(message, now_s) takes the messages of components other than an autopilot (component 1),
         e.g. the positioning service's (system 200, component 197): they are not vehicles.
         target: where to send first (udpout:), bind being then an ephemeral port: our heartbeat goes there
-        until a vehicle answers from it; None listens on bind for vehicles to call (udpin:)."""
+        until a vehicle answers from it; None listens on bind for vehicles to call (udpin:).
+        signing_key: see `use_signing_key`."""
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.sock.bind(bind)
@@ -61,6 +64,7 @@ class GroundLink:
         self.recorder = recorder
         self.target = target
         self._next_heartbeat_s = 0.0
+        self.use_signing_key(signing_key)
 
     def vehicle(self, system_id: int) -> Vehicle:
         if system_id not in self.vehicles:
@@ -70,8 +74,32 @@ class GroundLink:
     def send(self, system_id: int, msg) -> None:
         address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
         if address is not None:
+            if self.mav.signing.sign_outgoing:
+                self._advance_signing_timestamp()
             self.sock.sendto(msg.pack(self.mav), address)
             self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
+
+    def use_signing_key(self, key: bytes | None) -> None:
+        """Sign every message sent with the 32-byte MAVLink 2 key (None: unsigned), as mavutil's setup_signing
+        does. Everything received is still accepted, as MAVProxy's default: frames that verify with the key
+        have get_signed(), vehicles that do not sign stay visible."""
+        s = self.mav.signing
+        s.secret_key, s.sign_outgoing = key, key is not None
+        s.allow_unsigned_callback = None if key is None else (lambda mav, message_id: True)
+
+    def _advance_signing_timestamp(self) -> None:
+        """Timestamps at least the wall clock's (pymavlink adds one per frame only), so that a vehicle never
+        takes ours for more than a minute stale (MAVProxy does the same every 10 s; we do it per frame)."""
+        s = self.mav.signing
+        s.timestamp = max(s.timestamp, int((time.time() - SIGNING_EPOCH_S) * 100_000))
+
+    def setup_signing(self, system_id: int, key: bytes | None) -> None:
+        """SETUP_SIGNING to a vehicle (signed with our key, if any, as a vehicle with signing on requires),
+        then sign with `key` from now on; None sends the all-zero key, which turns the vehicle's signing off."""
+        self._advance_signing_timestamp()
+        self.send(system_id, self.mav.setup_signing_encode(system_id, M.MAV_COMP_ID_AUTOPILOT1, list(key or bytes(32)),
+                                                           self.mav.signing.timestamp if key else 0))
+        self.use_signing_key(key)
 
     def poll(self, now_s: float | None = None) -> int:
         """Read and dispatch every waiting datagram, run the clients' timers, send our heartbeat (1 Hz)."""

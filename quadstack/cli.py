@@ -125,6 +125,11 @@ def _bench(args) -> int:
 
         print(json.dumps(bench_log(args.seed)))
         return 0
+    if args.target == "signing":
+        from quadstack.bench_signing import run as bench_signing
+
+        print(json.dumps(bench_signing()))
+        return 0
     if args.target == "replay":
         from quadstack.bench_replay import run as bench_replay
 
@@ -284,19 +289,22 @@ def _gcs(args) -> int:
     from groundstation.app import GroundStationApp
     from groundstation.link import GroundLink
     from groundstation.telemetry_log import TelemetryRecorder, default_path
+    from quadstack.signing_setup import key_from
 
     command = args.command
     address = parse_address(args.connect)
+    signing_key = key_from(getattr(args, "signing_passphrase", None), getattr(args, "signing_key", None))
     try:
         web = socket.create_server((args.host, 0))  # the web server's address exists here (viser would retry)
         web.close()
         if address.direction == LISTEN:
-            link = GroundLink(address.endpoint)
+            link = GroundLink(address.endpoint, signing_key=signing_key)
             where = f"listening for MAVLink on udp {link.address[0]}:{link.address[1]}"
         else:
             target = (socket.gethostbyname(address.host), address.port)
             loopback = ipaddress.ip_address(target[0]).is_loopback
-            link = GroundLink(("127.0.0.1" if loopback else "0.0.0.0", 0), target=target)  # answers come here
+            link = GroundLink(("127.0.0.1" if loopback else "0.0.0.0", 0), target=target,  # answers come here
+                              signing_key=signing_key)
             where = f"sending MAVLink to udp {target[0]}:{target[1]} from udp {link.address[0]}:{link.address[1]}"
     except OSError as err:
         return _refuse(command, f"--connect {args.connect}, --host {args.host}: {err.strerror or err}")
@@ -323,6 +331,23 @@ def _gcs(args) -> int:
     return 0
 
 
+def _signing(args) -> int:
+    from flightstack.mavlink.udp import parse_address
+    from quadstack.signing_setup import SigningSetupError, key_from, set_up
+
+    key = key_from(args.passphrase, args.key_file) if args.action == "setup" else None
+    if args.action == "setup" and key is None:
+        print("quadstack signing setup: give --passphrase or --key-file", file=sys.stderr)
+        return 2
+    current = key_from(args.current_passphrase, args.current_key_file)
+    try:
+        print(f"quadstack signing: {set_up(parse_address(args.vehicle), key, current, args.timeout)}", flush=True)
+    except SigningSetupError as err:
+        print(f"quadstack signing: {err}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _up(args) -> int:
     """The positioning service and the SITL with N vehicles in subprocesses, the ground station here. Ctrl-C
     (or SIGTERM) stops all three; if the SITL or the service dies, the ground station stops too."""
@@ -331,10 +356,13 @@ def _up(args) -> int:
     import subprocess
     import threading
 
+    from quadstack.signing_setup import signing_options
+
     units, mavlink = f"udp:127.0.0.1:{args.positioning_port}", f"udp:127.0.0.1:{args.mavlink_port}"
     service = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", units,
                                 "--gcs", mavlink, "--data-dir", args.data_dir]
-                               + [f"--vehicle={k}=udp:127.0.0.1:{args.base_port + k}" for k in range(1, args.vehicles + 1)])
+                               + [f"--vehicle={k}=udp:127.0.0.1:{args.base_port + k}" for k in range(1, args.vehicles + 1)]
+                               + signing_options(args))
     sitl = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(args.vehicles),
                              "--speed", str(args.speed), "--gcs", mavlink, "--base-port", str(args.base_port),
                              "--data-dir", args.data_dir, "--positioning", units])
@@ -404,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
     bench.add_argument("target", choices=["sim", "mavlink", "gcs", "log", "replay", "positioning",
-                                          "positioning-service", "formation"])
+                                          "positioning-service", "formation", "signing"])
     bench.add_argument("--vehicles", type=_vehicle_counts, default=0,
                        help="vehicles (default: sim 1, mavlink 25, gcs 10; formation: a list, e.g. 25,50,100)")
     bench.add_argument("--seconds", type=float, default=None,
@@ -445,7 +473,22 @@ def build_parser() -> argparse.ArgumentParser:
     gcs.add_argument("--telemetry-log", metavar="FILE", default=None,
                      help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
     gcs.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
+    gcs.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                     help="sign every message sent with SHA-256(TEXT), MAVProxy's key of `signing key TEXT`")
+    gcs.add_argument("--signing-key", metavar="FILE", default=None,
+                     help="the same, the passphrase being FILE's first line (keeps it off the command line)")
     gcs.set_defaults(run=_gcs)
+
+    signing = sub.add_parser("signing", help="MAVLink 2 signing: give a vehicle a key (SETUP_SIGNING) or turn it off")
+    signing.add_argument("action", choices=["setup", "off"])
+    signing.add_argument("--vehicle", required=True, metavar="udp:HOST:PORT", help="the vehicle's UDP address")
+    signing.add_argument("--passphrase", metavar="TEXT", help="setup: the new key is SHA-256(TEXT), as MAVProxy's")
+    signing.add_argument("--key-file", metavar="FILE", help="setup: the passphrase is FILE's first line")
+    signing.add_argument("--current-passphrase", metavar="TEXT",
+                         help="the vehicle's current passphrase, when it signs already (required then)")
+    signing.add_argument("--current-key-file", metavar="FILE", help="the same, from FILE's first line")
+    signing.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the vehicle (default 10)")
+    signing.set_defaults(run=_signing)
 
     up = sub.add_parser("up", help="SITL vehicles and the ground station together")
     up.add_argument("--vehicles", type=int, default=1)
@@ -460,6 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     up.add_argument("--telemetry-log", metavar="FILE", default=None,
                      help="record every MAVLink message received to FILE (default var/telemetry/UTC.mcap)")
     up.add_argument("--no-telemetry-log", action="store_true", help="record no telemetry log")
+    up.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                    help="the ground station and the positioning service sign with SHA-256(TEXT)")
+    up.add_argument("--signing-key", metavar="FILE", default=None, help="the same, the passphrase on FILE's first line")
     up.set_defaults(run=_up)
 
     params = sub.add_parser("params", help="print the parameter registry's metadata as JSON")
@@ -535,6 +581,9 @@ def build_parser() -> argparse.ArgumentParser:
     serve.add_argument("--data-dir", default="var", help="data directory (default ./var)")
     serve.add_argument("--method", choices=["penalty", "constrained"], default="penalty",
                        help="structure reconstruction of 3.5.2 (default penalty)")
+    serve.add_argument("--signing-passphrase", metavar="TEXT", default=None,
+                       help="sign the poses with SHA-256(TEXT), the vehicles' MAVLink 2 key (quadstack signing setup)")
+    serve.add_argument("--signing-key", metavar="FILE", default=None, help="the same, the passphrase on FILE's first line")
     serve.add_argument("--workers", type=int, default=1,
                        help="worker processes sharing the vehicles behind one listening address (default 1)")
     serve.set_defaults(run=_positioning_serve)

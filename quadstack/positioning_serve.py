@@ -22,6 +22,7 @@ from positioning.service import PositioningService
 from positioning.service_link import Relay, ServiceLink
 from quadstack.addresses import listen_address, send_address, vehicle_address
 from quadstack.positioning_calibrate import ROOM_SEED, run_calibration
+from quadstack.signing_setup import key_from, signing_options
 from quadstack.unit_emitter import marker_frequencies
 
 DEFAULT_VEHICLE = "1=udp:127.0.0.1:14601"
@@ -54,7 +55,8 @@ def main(args) -> int:
     core.warm_up()
     try:
         link = ServiceLink(core, listen_address(args.listen), vehicles, [send_address(a) for a in gcs],
-                           console=lambda line: print(f"quadstack positioning: {line}", flush=True))
+                           console=lambda line: print(f"quadstack positioning: {line}", flush=True),
+                           signing_key=key_from(args.signing_passphrase, args.signing_key))
     except OSError as err:
         return _refuse(f"--listen {args.listen}: {err.strerror or err}")
     signal.signal(signal.SIGINT, link.stop)
@@ -91,6 +93,7 @@ def _serve_with_workers(args, vehicles: dict, path: Path, gcs: list[str]) -> int
     for j in range(min(args.workers, len(items))):
         cmd = [sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", f"udp:{host}:0",
                "--calibration", str(path), "--method", args.method] + [f"--gcs={g}" for g in gcs]
+        cmd += signing_options(args)  # the workers sign as this command would
         cmd += [f"--vehicle={k}=udp:{h}:{p}" for k, (h, p) in items[j::args.workers]]
         workers.append(subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True))
     relay = None

@@ -42,14 +42,21 @@ PRIORITY_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_
 
 #: Next message of a bulk transfer, or None when it is over.
 BulkSource = Callable[[], object | None]
+#: Packs a message with a link's MAVLink object (its sequence numbers): bytes on the wire, signed or not.
+Packer = Callable[[object, mavlink.MAVLink], bytes]
+
+
+def plain_pack(msg, mav: mavlink.MAVLink) -> bytes:
+    return msg.pack(mav)
 
 
 class Link:
     """One ground address: its rates, budget, queues and sequence numbers."""
 
     def __init__(self, address, system_id: int, component_id: int, default_intervals_ns: dict[int, int],
-                 budget_bps: int = BUDGET_BPS, configured: bool = False):
+                 budget_bps: int = BUDGET_BPS, configured: bool = False, pack: Packer = plain_pack):
         self.address = address
+        self.pack = pack
         self.configured = configured  # a --gcs target: kept, whoever else is heard
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.default_intervals_ns = default_intervals_ns
@@ -147,7 +154,7 @@ class Link:
         return self._datagrams()
 
     def _pack(self, msg) -> None:
-        data = msg.pack(self.mav)
+        data = self.pack(msg, self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256  # pack() does not advance it (MAVLink.send would)
         self._tokens -= len(data)
         self.sent_bytes += len(data)
@@ -170,8 +177,9 @@ class Links:
     """Every link of one vehicle, by address, and where each client (system, component) was last heard."""
 
     def __init__(self, system_id: int, component_id: int, default_intervals_ns: dict[int, int],
-                 budget_bps: int = BUDGET_BPS):
+                 budget_bps: int = BUDGET_BPS, pack: Packer = plain_pack):
         self.system_id, self.component_id = system_id, component_id
+        self.pack = pack
         self.default_intervals_ns = default_intervals_ns
         self.budget_bps = budget_bps
         self.by_address: dict = {}
@@ -191,7 +199,7 @@ class Links:
             if len(heard) >= MAX_LINKS:
                 self.remove(min(heard, key=lambda k: k.last_heard_ns).address)
             link = Link(address, self.system_id, self.component_id, self.default_intervals_ns, self.budget_bps,
-                        configured)
+                        configured, self.pack)
             self.by_address[address] = link
         link.configured |= configured
         link.last_heard_ns = max(link.last_heard_ns, now_ns)

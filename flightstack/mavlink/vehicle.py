@@ -40,6 +40,7 @@ from flightstack.mavlink.mission_protocol import MissionProtocol, StoredItem
 from flightstack.mavlink.numbers import INT16, INT32, UINT16, clamped, whole, wrapped
 from flightstack.mavlink.params_protocol import ParamProtocol
 from flightstack.mavlink.rejects import RejectCounters
+from flightstack.mavlink.signing import VehicleSigning
 from flightstack.mission import ItemKind, MissionItem
 from frames.ned import (
     GeoOrigin,
@@ -145,7 +146,8 @@ class VehicleEndpoint:
         self.mav.robust_parsing = True
         self.outbox: list[tuple[object, bytes]] = []  # (address, datagram)
         self.links = Links(system_id, M.MAV_COMP_ID_AUTOPILOT1,
-                           {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()})
+                           {mid: int(NS / hz) for mid, hz in DEFAULT_RATES_HZ.items()},
+                           pack=lambda msg, mav: self.signing.pack(msg, mav))  # signed when signing is on
         self._asker: tuple[Link, int, int] | None = None  # (link, system, component) of the message being handled
         self._replies: list | None = None  # the messages sent in answer to the message being handled
         self.external_pose: ExternalPose | None = None
@@ -154,6 +156,7 @@ class VehicleEndpoint:
         self._statustext_id = 0  # last id of a chunked STATUSTEXT
         self.handler_errors = 0  # messages whose handling raised (logged)
         self.rejects = RejectCounters()
+        self.signing = VehicleSigning(system_id, self.statustext)  # off until SETUP_SIGNING or a key file
         self.params = ParamProtocol(self.stack.params, self.mav, self._send, self.statustext,
                                     lambda: self.commander.landed_state is not LandedState.ON_GROUND, on_param_change,
                                     self._bulk_to_asker)
@@ -223,6 +226,8 @@ class VehicleEndpoint:
         for msg in parse_datagram(self.mav, data):
             self.received += 1
             if not self.rejects.admit(msg, self.system_id, M.MAV_COMP_ID_AUTOPILOT1):
+                continue
+            if not self.signing.admit(msg, address):
                 continue
             if link is not None:
                 self.links.heard(link, msg.get_srcSystem(), msg.get_srcComponent(), self.now_ns)
@@ -294,7 +299,7 @@ class VehicleEndpoint:
         return msg.target_system in (0, self.system_id) and msg.target_component in (0, M.MAV_COMP_ID_AUTOPILOT1)
 
     def _on_heartbeat(self, msg) -> None:
-        if msg.type == M.MAV_TYPE_GCS:
+        if msg.type == M.MAV_TYPE_GCS and self.signing.trusted(msg):
             self.commander.gcs_heartbeat(self.now_ns)
 
     def _on_ping(self, msg) -> None:
