@@ -1,11 +1,10 @@
 """Fixtures for multi-process tests: a `quadstack sitl` subprocess on free loopback ports."""
 
 import json
-import subprocess
 import sys
 
 import pytest
-from sitl_helpers import SitlProcess, free_udp_port
+from sitl_helpers import SitlProcess, free_udp_port, start_process
 
 
 @pytest.fixture
@@ -23,10 +22,8 @@ def start_sitl(tmp_path):
                "--seed", str(seed), "--base-port", str(base), "--data-dir", str(data_dir)]
         for port in gcs_ports:
             cmd += ["--gcs", f"udp:127.0.0.1:{port}"]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        line = proc.stdout.readline()
-        assert line.startswith("quadstack sitl:"), line + (proc.stdout.read() if proc.poll() is not None else "")
-        s = SitlProcess(proc, base, data_dir)
+        proc, output = start_process(cmd, "quadstack sitl:")
+        s = SitlProcess(proc, output, base, data_dir)
         started.append(s)
         return s
 

@@ -1,9 +1,20 @@
-"""Helpers for multi-process tests: free loopback ports and a `quadstack sitl` subprocess handle."""
+"""Helpers for multi-process tests: free loopback ports, subprocesses whose output is read with a deadline, a
+`quadstack sitl` subprocess handle, and waits on conditions.
 
+Every wait here ends on its condition (a line printed, a message seen, the vehicle's own time reached) and has a
+wall-clock deadline only as a bound for a failure: generous, because a loaded machine may run a process at a
+tenth of its quiet speed. No test should wait a fixed time for something to have happened."""
+
+import os
 import signal
 import socket
 import subprocess
+import threading
 import time
+
+#: Wall seconds a process may take to print that it is ready: cold numba compilation takes tens of seconds on a
+#: quiet machine, several times that under load.
+STARTUP_S = 300.0
 
 
 def free_udp_port() -> int:
@@ -18,29 +29,96 @@ def free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
+class ProcessOutput:
+    """A subprocess's text stdout, read line by line by a thread: waiting for a line has a deadline (a bare
+    readline() blocks for as long as the process prints nothing), and the pipe never fills up."""
+
+    def __init__(self, proc: subprocess.Popen):
+        self.proc = proc
+        self.lines: list[str] = []
+        self._changed = threading.Condition()
+        self._closed = False
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            with self._changed:
+                self.lines.append(line)
+                self._changed.notify_all()
+        with self._changed:
+            self._closed = True
+            self._changed.notify_all()
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        """The first line (since the start) that contains `text`. AssertionError if the process closed its output
+        without printing it, TimeoutError after `timeout` wall seconds; both carry the output so far."""
+        end = time.monotonic() + timeout
+        with self._changed:
+            seen = 0
+            while True:
+                for line in self.lines[seen:]:
+                    if text in line:
+                        return line
+                seen = len(self.lines)
+                if self._closed:
+                    raise AssertionError(f"the process ended its output without {text!r}:\n{self.text()}")
+                left = end - time.monotonic()
+                if left <= 0:
+                    raise TimeoutError(f"no line with {text!r} within {timeout:g} s:\n{self.text()}")
+                self._changed.wait(left)
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+    def finish(self, timeout: float = 10.0) -> str:
+        """The whole output, once the process has closed it (call after the process ended)."""
+        self._reader.join(timeout)
+        return self.text()
+
+
+def start_process(cmd: list[str], ready: str, timeout: float = STARTUP_S, **popen_args):
+    """Popen(cmd) with stdout and stderr to one text pipe, once it has printed a line containing `ready`;
+    (process, ProcessOutput). A process that fails to get ready is killed (with its session, if it has one)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, **popen_args)
+    output = ProcessOutput(proc)
+    try:
+        output.wait_for(ready, timeout)
+    except BaseException:
+        if popen_args.get("start_new_session"):
+            os.killpg(proc.pid, signal.SIGKILL)
+        else:
+            proc.kill()
+        proc.wait(timeout=30)
+        raise
+    return proc, output
+
+
 class SitlProcess:
-    def __init__(self, proc: subprocess.Popen, base_port: int, data_dir):
-        self.proc, self.base_port, self.data_dir = proc, base_port, data_dir
+    def __init__(self, proc: subprocess.Popen, output: ProcessOutput, base_port: int, data_dir):
+        self.proc, self.output, self.base_port, self.data_dir = proc, output, base_port, data_dir
 
     def vehicle_port(self, system_id: int) -> int:
         return self.base_port + system_id
 
-    def stop(self) -> tuple[int, str]:
-        """SIGTERM, as a service manager would; returns (exit code, stdout)."""
+    def stop(self, timeout: float = 60.0) -> tuple[int, str]:
+        """SIGTERM, as a service manager would; returns (exit code, stdout). Stopping saves the parameters and
+        finishes the flight logs: `timeout` wall seconds, generous for a loaded machine."""
         if self.proc.poll() is None:
             self.proc.send_signal(signal.SIGTERM)
-        out, _ = self.proc.communicate(timeout=20)
-        return self.proc.returncode, out
+        self.proc.wait(timeout=timeout)
+        return self.proc.returncode, self.output.finish()
 
 
-def wait_until(predicate, timeout: float, interval: float = 0.05):
+def wait_until(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):
+    """predicate()'s first true value, polled every `interval` s; TimeoutError after `timeout` wall seconds."""
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         value = predicate()
         if value:
             return value
         time.sleep(interval)
-    raise TimeoutError("condition not met")
+    raise TimeoutError(f"{what} not met within {timeout:g} s")
 
 
 class MavSocket:

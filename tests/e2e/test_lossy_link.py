@@ -29,13 +29,12 @@ ITEM_FIELDS = ("seq", "frame", "command", "current", "autocontinue", "param1", "
 
 class LossyRelay(threading.Thread):
     """Two loopback sockets: `client_port` faces the client, `vehicle_port` the vehicle (the sitl's --gcs).
-    Forwards both ways, dropping each datagram with probability `loss`; stops by itself after max_run_s."""
+    Forwards both ways, dropping each datagram with probability `loss`, until stop()."""
 
-    def __init__(self, loss: float, seed: int, max_run_s: float = 55.0):
+    def __init__(self, loss: float, seed: int):
         super().__init__(daemon=True)
         self.loss = loss
         self.rng = np.random.default_rng(seed)
-        self.max_run_s = max_run_s
         self.client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for s in (self.client_sock, self.vehicle_sock):
@@ -68,9 +67,8 @@ class LossyRelay(threading.Thread):
         return drop
 
     def run(self) -> None:
-        end = time.monotonic() + self.max_run_s
         try:
-            while not self._halt.is_set() and time.monotonic() < end:
+            while not self._halt.is_set():
                 ready, _, _ = select.select([self.client_sock, self.vehicle_sock], [], [], 0.05)
                 for sock in ready:
                     try:
@@ -161,9 +159,9 @@ def test_parameter_download_through_lossy_link(start_sitl):
     count, equals what a loss-free download from the vehicle's own port returns afterwards."""
     relay, sitl, client = _lossy_setup(start_sitl, seed=11)
     try:
-        assert client.wait_type("HEARTBEAT", 10) is not None
+        assert client.wait_type("HEARTBEAT", 60) is not None
         t0 = time.monotonic()
-        got, stats = _download_params(client, 20.0)
+        got, stats = _download_params(client, 60.0)
         took = time.monotonic() - t0
         count = next(iter(got.values())).param_count if got else None
         assert count and sorted(got) == list(range(count)), (count, sorted(got), stats)
@@ -171,7 +169,7 @@ def test_parameter_download_through_lossy_link(start_sitl):
         direct = MavSocket(("127.0.0.1", sitl.vehicle_port(1)), source_component=191)
         direct.send(direct.mav.param_request_list_encode(1, 1))
         clean: dict[int, object] = {}
-        end = time.monotonic() + 10
+        end = time.monotonic() + 60
         while len(clean) < count and time.monotonic() < end:
             for _addr, msg in direct.poll(0.1):
                 if msg.get_type() == "PARAM_VALUE":
@@ -293,20 +291,21 @@ def test_mission_round_trips_through_lossy_link(start_sitl):
     """Five times, with a fresh drop seed and a fresh 10-waypoint mission each: the upload ends with MISSION_ACK
     ACCEPTED, and a download through the same lossy relay returns exactly the uploaded items, every field
     (the client addressed as the target). Nothing is corrupted or reordered by the retransmissions on either
-    side; a transfer that cannot complete would show as None (deadline 15 s each, ample: an item needs a
-    request-answer pair to survive, probability 0.64, retried every 250 ms by the vehicle)."""
+    side; a transfer that cannot complete would show as None (deadline 60 s of wall time each: about 2 s on a
+    quiet machine, where an item needs a request-answer pair to survive, probability 0.64, retried every 250 ms
+    by the vehicle; a loaded machine runs the speed-1 sitl late, then in bursts)."""
     relay, sitl, client = _lossy_setup(start_sitl, seed=100)
     up_log = []
     try:
-        assert client.wait_type("HEARTBEAT", 10) is not None
+        assert client.wait_type("HEARTBEAT", 60) is not None
         for rep in range(5):
             relay.reseed(100 + rep)
             items = _mission(rep)
             t0 = time.monotonic()
-            ack, up_stats = _upload(client, items, 15.0)
+            ack, up_stats = _upload(client, items, 60.0)
             up_log.append(up_stats)
             t1 = time.monotonic()
-            down, down_stats = _download(client, 15.0) if ack == M.MAV_MISSION_ACCEPTED else (None, {})
+            down, down_stats = _download(client, 60.0) if ack == M.MAV_MISSION_ACCEPTED else (None, {})
             t2 = time.monotonic()
             same = down is not None and [{f: getattr(m, f) for f in ITEM_FIELDS} for m in down] == items
             print(f"\nround {rep}: upload {t1 - t0:.2f} s {up_stats}, ack {ack}; download {t2 - t1:.2f} s "

@@ -13,6 +13,8 @@ from sitl_helpers import free_tcp_port, free_udp_port
 from frames.ned import GeoOrigin
 
 SPEED = 4.0  # times real time: MAVSDK's own timeouts run on the wall clock and stay comfortable
+#: Wall seconds for the whole scenario: about 60 on a quiet machine; a loaded one may run the sitl at 1x.
+SCENARIO_S = 900
 ACCEPTANCE_M = 0.08  # each waypoint's acceptance radius (NAV_WAYPOINT param2)
 WAYPOINTS_ENU = [(1.0, 1.0, 1.5), (1.0, -1.0, 1.5), (-1.0, -1.0, 1.5), (-1.0, 1.0, 1.5)]  # m, K_E (y north)
 
@@ -25,13 +27,21 @@ async def _first(aiter, predicate, timeout: float):
     return await asyncio.wait_for(scan(), timeout)
 
 
+async def _vehicle_seconds(drone, seconds: float, timeout: float) -> None:
+    """Returns once `seconds` of the vehicle's own clock have passed (ATTITUDE_QUATERNION's time_boot_ms, which
+    MAVSDK hands over as timestamp_us), however fast the sitl manages to run."""
+    start = await _first(drone.telemetry.attitude_quaternion(), lambda q: True, timeout)
+    await _first(drone.telemetry.attitude_quaternion(),
+                 lambda q: q.timestamp_us >= start.timestamp_us + seconds * 1e6, timeout)
+
+
 async def _scenario(gcs_port: int, grpc_port: int) -> dict:
     drone = mavsdk.System(port=grpc_port)
     await drone.connect(system_address=f"udpin://127.0.0.1:{gcs_port}")
-    await _first(drone.core.connection_state(), lambda s: s.is_connected, 30)
+    await _first(drone.core.connection_state(), lambda s: s.is_connected, 120)
     out = {}
 
-    every = await asyncio.wait_for(drone.param.get_all_params(), 30)
+    every = await asyncio.wait_for(drone.param.get_all_params(), 120)
     out["param_names"] = {p.name for p in every.float_params} | {p.name for p in every.int_params}
     await drone.param.set_param_float("BS_POS_A1", 0.75)
     out["read_back"] = await drone.param.get_param_float("BS_POS_A1")
@@ -46,13 +56,13 @@ async def _scenario(gcs_port: int, grpc_port: int) -> dict:
     out["int_param"] = await drone.param.get_param_int("BS_FULL_MODEL")
 
     await _first(drone.telemetry.health(), lambda h: h.is_global_position_ok and h.is_home_position_ok
-                 and h.is_armable, 60)
+                 and h.is_armable, 120)
     await drone.action.set_takeoff_altitude(1.5)
     await drone.action.arm()
     await drone.action.takeoff()
-    pos = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 1.45, 60)
+    pos = await _first(drone.telemetry.position(), lambda p: p.relative_altitude_m > 1.45, 120)
     out["takeoff_alt"] = pos.relative_altitude_m
-    await asyncio.sleep(8.0 / SPEED)  # settle over the take-off point
+    await _vehicle_seconds(drone, 8.0, 120)  # settle over the take-off point
 
     origin = GeoOrigin()
     items = []
@@ -73,22 +83,22 @@ async def _scenario(gcs_port: int, grpc_port: int) -> dict:
 
     recorder = asyncio.ensure_future(record())
     await drone.mission.start_mission()
-    await _first(drone.mission.mission_progress(), lambda m: m.current == m.total == 4, 240)
+    await _first(drone.mission.mission_progress(), lambda m: m.current == m.total == 4, 480)
     out["finished"] = await drone.mission.is_mission_finished()
-    await asyncio.sleep(4.0 / SPEED)  # holding at the last waypoint
+    await _vehicle_seconds(drone, 4.0, 120)  # holding at the last waypoint
     recorder.cancel()
     out["track"] = track
 
     await drone.action.land()
-    await _first(drone.telemetry.landed_state(), lambda s: s == mavsdk.telemetry.LandedState.ON_GROUND, 120)
-    out["armed_after"] = await _first(drone.telemetry.armed(), lambda a: not a, 30) is False
+    await _first(drone.telemetry.landed_state(), lambda s: s == mavsdk.telemetry.LandedState.ON_GROUND, 240)
+    out["armed_after"] = await _first(drone.telemetry.armed(), lambda a: not a, 60) is False
     return out
 
 
 def test_mavsdk_flies_params_takeoff_mission_land(start_sitl):
     gcs_port = free_udp_port()
     sitl = start_sitl(speed=SPEED, gcs_ports=[gcs_port])
-    out = asyncio.run(asyncio.wait_for(_scenario(gcs_port, free_tcp_port()), 300))
+    out = asyncio.run(asyncio.wait_for(_scenario(gcs_port, free_tcp_port()), SCENARIO_S))
 
     assert {"BS_POS_A1", "MIS_TAKEOFF_ALT", "EKF2_POS_MSD"} <= out["param_names"] and len(out["param_names"]) > 60
     assert out["read_back"] == pytest.approx(0.75)

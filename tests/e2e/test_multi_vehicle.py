@@ -22,7 +22,7 @@ def _poll_all(links: dict, seconds: float):
 def _command(link: MavSocket, system: int, command: int, *params: float):
     p = list(params) + [0.0] * (7 - len(params))
     link.send(link.mav.command_long_encode(system, 1, command, 0, *p))
-    return link.wait_type("COMMAND_ACK", 5, lambda a: a.command == command)
+    return link.wait_type("COMMAND_ACK", 15, lambda a: a.command == command)
 
 
 def test_three_vehicles_are_independent(start_sitl):
@@ -39,12 +39,12 @@ def test_three_vehicles_are_independent(start_sitl):
         for link in links.values():
             link.keep = True
         for k, link in links.items():
-            hb = link.wait_type("HEARTBEAT", 10)
+            hb = link.wait_type("HEARTBEAT", 60)
             assert hb is not None, k
             assert (hb.get_srcSystem(), hb.get_srcComponent()) == (k, 1)
 
         heard: dict[int, set] = {}
-        end = time.monotonic() + 5
+        end = time.monotonic() + 60
         while len(heard) < 3 and time.monotonic() < end:
             for addr, msg in listener.poll(0.1):
                 if msg.get_type() == "HEARTBEAT":
@@ -53,15 +53,15 @@ def test_three_vehicles_are_independent(start_sitl):
 
         for k, link in links.items():
             link.send(link.mav.param_set_encode(k, 1, b"BS_POS_A1", A1[k], M.MAV_PARAM_TYPE_REAL32))
-            echo = link.wait_type("PARAM_VALUE", 5, lambda m: m.param_id == "BS_POS_A1")
+            echo = link.wait_type("PARAM_VALUE", 15, lambda m: m.param_id == "BS_POS_A1")
             assert echo is not None and echo.param_value == A1[k], (k, echo)
         for k, link in links.items():
             link.send(link.mav.param_request_read_encode(k, 1, b"BS_POS_A1", -1))
-            value = link.wait_type("PARAM_VALUE", 5, lambda m: m.param_id == "BS_POS_A1")
+            value = link.wait_type("PARAM_VALUE", 15, lambda m: m.param_id == "BS_POS_A1")
             assert value is not None and value.param_value == A1[k], (k, value)
 
         two = links[2]
-        assert two.wait_type("SYS_STATUS", 20, lambda s: s.onboard_control_sensors_health
+        assert two.wait_type("SYS_STATUS", 60, lambda s: s.onboard_control_sensors_health
                              & M.MAV_SYS_STATUS_PREARM_CHECK) is not None
         ack = _command(two, 2, M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
@@ -70,7 +70,7 @@ def test_three_vehicles_are_independent(start_sitl):
 
         others = {1: [], 3: []}  # (armed, landed_state) reports of vehicles 1 and 3 during 2's flight
         top, in_air_since = 0.0, None
-        for k, msg in _poll_all(links, 30):
+        for k, msg in _poll_all(links, 120):  # ends on vehicle 2's clock
             kind = msg.get_type()
             if k in others and kind == "HEARTBEAT":
                 others[k].append(("armed", bool(msg.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)))
@@ -90,7 +90,7 @@ def test_three_vehicles_are_independent(start_sitl):
             assert landed == {M.MAV_LANDED_STATE_ON_GROUND}, (k, landed)
         print(f"\nvehicle 2 up to {top:.2f} m; reports from 1 / 3 meanwhile: {len(others[1])} / {len(others[3])}; "
               f"datagrams checked per link: {[len(link.received) for link in links.values()]}")
-        hb2 = two.wait_type("HEARTBEAT", 5)
+        hb2 = two.wait_type("HEARTBEAT", 15)
         assert hb2.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
 
         for k, link in links.items():

@@ -6,13 +6,12 @@ there being no calibration file), whose VISION_POSITION_ESTIMATEs are the vehicl
 import json
 import math
 import socket
-import subprocess
 import sys
 import time
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
-from sitl_helpers import SitlProcess, free_udp_port
+from sitl_helpers import SitlProcess, free_udp_port, start_process
 
 from groundstation.link import GroundLink
 from groundstation.mission_plan import pentagon_plan, plan_to_items
@@ -48,16 +47,6 @@ class Tap:
         pass
 
 
-def _start(cmd: list[str], ready: str) -> tuple[subprocess.Popen, list[str]]:
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    lines = []
-    while not (lines and lines[-1].startswith(ready)):
-        line = proc.stdout.readline()
-        assert line, "".join(lines)
-        lines.append(line)
-    return proc, lines
-
-
 def _at(t: np.ndarray, t_truth: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """The true positions (n, 3) at times t (s), interpolated."""
     return np.column_stack([np.interp(t, t_truth, truth[:, k]) for k in range(3)])
@@ -86,13 +75,14 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
     (tmp_path / "params").mkdir()
     (tmp_path / "params" / "vehicle-1.json").write_text(json.dumps(PARAMS))
     gcs = f"udp:127.0.0.1:{link.address[1]}"
-    service, _ = _start([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen",
-                                   f"udp:127.0.0.1:{units}", "--vehicle", f"1=udp:127.0.0.1:{base + 1}", "--gcs", gcs,
-                                   "--data-dir", str(tmp_path)], "quadstack positioning: serving")
-    proc, _ = _start([sys.executable, "-m", "quadstack.cli", "sitl", "--speed", str(SPEED), "--base-port", str(base),
-                      "--data-dir", str(tmp_path), "--log-dir", str(tmp_path / "logs"), "--gcs", gcs,
-                      "--positioning", f"udp:127.0.0.1:{units}"], "quadstack sitl:")
-    sitl = SitlProcess(proc, base, tmp_path)
+    service, service_output = start_process([sys.executable, "-m", "quadstack.cli", "positioning", "serve",
+                                             "--listen", f"udp:127.0.0.1:{units}", "--vehicle",
+                                             f"1=udp:127.0.0.1:{base + 1}", "--gcs", gcs, "--data-dir", str(tmp_path)],
+                                            "quadstack positioning: serving")
+    proc, output = start_process([sys.executable, "-m", "quadstack.cli", "sitl", "--speed", str(SPEED), "--base-port",
+                                  str(base), "--data-dir", str(tmp_path), "--log-dir", str(tmp_path / "logs"), "--gcs",
+                                  gcs, "--positioning", f"udp:127.0.0.1:{units}"], "quadstack sitl:")
+    sitl = SitlProcess(proc, output, base, tmp_path)
     try:
         assert (tmp_path / "positioning" / "calibration.json").exists()
 
@@ -124,7 +114,8 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
         code, sitl_out = sitl.stop()
         if service.poll() is None:
             service.terminate()
-        service_rest, _ = service.communicate(timeout=20)
+        service.wait(timeout=60)
+        service_rest = service_output.finish()
     wall_s = time.monotonic() - start_wall
     assert flown, (tap.reached, texts[-10:], sitl_out[-2000:], service_rest[-2000:])
     assert code == 0, sitl_out
@@ -169,14 +160,15 @@ def test_two_workers_serve_their_vehicles_and_stop(tmp_path):
     unit = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     for s in [unit, *cars.values()]:
         s.bind(("127.0.0.1", 0))
-        s.settimeout(10)
+        s.settimeout(60)  # wall seconds: generous for a loaded machine
     cmd = [sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", "udp:127.0.0.1:0", "--workers",
            "2", "--gcs", "udp:127.0.0.1:9", "--data-dir", str(tmp_path)]
     cmd += [f"--vehicle={k}=udp:127.0.0.1:{s.getsockname()[1]}" for k, s in cars.items()]
-    service, lines = _start(cmd, "quadstack positioning: serving")
+    service, output = start_process(cmd, "quadstack positioning: serving")
     try:
-        assert "2 workers" in lines[-1]
-        port = int(lines[-1].split("units on udp 127.0.0.1:")[1].split(";")[0])
+        ready = output.wait_for("quadstack positioning: serving", 0)
+        assert "2 workers" in ready
+        port = int(ready.split("units on udp 127.0.0.1:")[1].split(";")[0])
         rng = np.random.default_rng(1)
         for u in corner_units():
             readings = [r for k in (1, 2) for r in u.observe(None, thesis_vehicle(k - 1),
@@ -192,7 +184,8 @@ def test_two_workers_serve_their_vehicles_and_stop(tmp_path):
                 kinds |= {m.get_type() for m in mav.parse_buffer(s.recv(65535)) or []}
     finally:
         service.terminate()
-        out, _ = service.communicate(timeout=20)
+        service.wait(timeout=60)
+        out = output.finish()
         for s in [unit, *cars.values()]:
             s.close()
     assert service.returncode == 0 and "stopped after 2 poses (2 workers" in out, out

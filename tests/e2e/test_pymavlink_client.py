@@ -3,6 +3,7 @@ its master (`udpin:`, system 255, component 190), against `quadstack sitl` in it
 
 import math
 import os
+import socket
 import struct
 import subprocess
 import sys
@@ -33,11 +34,15 @@ def _f32(x: float) -> float:
 
 class Gcs:
     """A mavutil connection plus what a GCS does in the background: a HEARTBEAT every second of wall time
-    (without it the vehicle's link-loss failsafe may act) and a log of every STATUSTEXT."""
+    (without it the vehicle's link-loss failsafe may act) and a log of every STATUSTEXT. Its socket holds 2 MiB
+    (the kernel doubles the 1 MiB asked): at speed 8 the vehicle sends about 1500 datagrams per wall second, which
+    the default 208 kB buffer drops once a loaded machine leaves this process unscheduled for a tenth of a second
+    (the losses show as RcvbufErrors in /proc/net/snmp), and the test is about the vehicle, not this socket."""
 
     def __init__(self, port: int):
         self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=GCS_SYS,
                                             source_component=GCS_COMP)
+        self.m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.texts: list[str] = []
         self.last_boot_ms = 0  # the vehicle's clock, from the last message that carried time_boot_ms
         self._beat = -math.inf
@@ -67,13 +72,13 @@ class Gcs:
                 return msg
         return None
 
-    def command(self, command: int, *params: float, timeout: float = 5.0):
+    def command(self, command: int, *params: float, timeout: float = 15.0):
         """COMMAND_LONG to system 1 / component 1; its COMMAND_ACK (or None)."""
         p = list(params) + [0.0] * (7 - len(params))
         self.m.mav.command_long_send(1, 1, command, 0, *p)
         return self.wait("COMMAND_ACK", lambda a: a.command == command, timeout)
 
-    def param_value(self, condition, timeout: float = 3.0):
+    def param_value(self, condition, timeout: float = 10.0):
         return self.wait("PARAM_VALUE", condition, timeout)
 
 
@@ -83,8 +88,8 @@ def gcs_and_sitl(start_sitl):
         port = free_udp_port()
         sitl = start_sitl(speed=speed, gcs_ports=[port])
         gcs = Gcs(port)
-        hb = gcs.m.wait_heartbeat(timeout=15)
-        assert hb is not None, "no HEARTBEAT within 15 s"
+        hb = gcs.m.wait_heartbeat(timeout=60)
+        assert hb is not None, "no HEARTBEAT within 60 s"
         return gcs, sitl, hb
     return start
 
@@ -101,11 +106,13 @@ def test_identity_and_every_parameter(gcs_and_sitl):
     assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     assert mavutil.mode_string_v10(hb) in ("LOITER", "AUTO.LOITER"), mavutil.mode_string_v10(hb)
 
+    # No re-requests by index here (test_lossy_link has them): this is the vehicle's answer to one list request,
+    # which must arrive whole on loopback; a client that filled the gaps would hide a vehicle that drops replies.
     t0 = time.monotonic()
     gcs.m.mav.param_request_list_send(1, 1)
     listed: dict[int, object] = {}
     counts = set()
-    for msg in gcs.messages(10.0):
+    for msg in gcs.messages(60.0):
         if msg.get_type() == "PARAM_VALUE":
             assert msg.param_index not in listed, f"index {msg.param_index} sent twice"
             listed[msg.param_index] = msg
@@ -149,7 +156,7 @@ def test_identity_and_every_parameter(gcs_and_sitl):
     gcs.texts.clear()
     gcs.m.mav.param_set_send(1, 1, b"BS_POS_A1", 1000.0, M.MAV_PARAM_TYPE_REAL32)
     seen = {}
-    for msg in gcs.messages(3.0):
+    for msg in gcs.messages(15.0):
         if msg.get_type() in ("PARAM_VALUE", "PARAM_ERROR") and msg.param_id == "BS_POS_A1":
             seen[msg.get_type()] = msg
         if msg.get_type() == "STATUSTEXT" and "BS_POS_A1" in msg.text:
@@ -178,23 +185,23 @@ def test_commands_and_message_rates(gcs_and_sitl):
 
     ack = gcs.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-    version = gcs.wait("AUTOPILOT_VERSION", timeout=3)
+    version = gcs.wait("AUTOPILOT_VERSION", timeout=15)
     assert version is not None
     for bit in ("MAVLINK2", "MISSION_INT", "COMMAND_INT", "PARAM_ENCODE_BYTEWISE", "SET_POSITION_TARGET_LOCAL_NED"):
         assert version.capabilities & getattr(M, "MAV_PROTOCOL_CAPABILITY_" + bit), bit
 
     gcs.m.mav.ping_send(123_456_789, 42, 0, 0)
-    pong = gcs.wait("PING", lambda m: m.seq == 42, timeout=3)
+    pong = gcs.wait("PING", lambda m: m.seq == 42, timeout=15)
     assert pong is not None and pong.time_usec == 123_456_789
     assert (pong.target_system, pong.target_component) == (GCS_SYS, GCS_COMP)
 
     def rate_window(span_ms: int) -> dict[str, int]:
         """Messages per type whose time_boot_ms falls in [t0, t0 + span_ms) of the vehicle's clock."""
-        first = gcs.wait("ATTITUDE", timeout=3)
+        first = gcs.wait("ATTITUDE", timeout=15)
         assert first is not None, "no ATTITUDE"
         start = first.time_boot_ms + 200  # skip what was already in flight
         counts = {"ATTITUDE": 0, "ATTITUDE_QUATERNION": 0}
-        for msg in gcs.messages(span_ms / 1000 + 10):
+        for msg in gcs.messages(120.0):  # ends on the vehicle's clock; wall time only bounds a failure
             if msg.get_type() in counts and start <= msg.time_boot_ms < start + span_ms:
                 counts[msg.get_type()] += 1
             if msg.get_type() == "ATTITUDE_QUATERNION" and msg.time_boot_ms >= start + span_ms + 100:
@@ -217,9 +224,9 @@ def test_timesync_is_answered(gcs_and_sitl):
     """TIMESYNC with tc1 = 0 is a request: the vehicle answers tc1 = its time in ns, ts1 echoed (MAVSDK and
     MAVProxy use it to estimate the link's delay). The vehicle must also survive the request."""
     gcs, sitl, _ = gcs_and_sitl(8.0)
-    gcs.wait("ATTITUDE", timeout=3)
+    gcs.wait("ATTITUDE", timeout=15)
     gcs.m.mav.timesync_send(0, 987_654_321)
-    reply = gcs.wait("TIMESYNC", lambda m: m.tc1 != 0, timeout=3)
+    reply = gcs.wait("TIMESYNC", lambda m: m.tc1 != 0, timeout=15)
     alive = sitl.proc.poll() is None
     log = "" if alive else sitl.stop()[1]
     assert alive, f"the sitl exited (code {sitl.proc.returncode}) after one TIMESYNC request:\n{log[-1500:]}"
@@ -234,18 +241,18 @@ def test_arm_takeoff_land(gcs_and_sitl):
     overshoot about 6 cm); EXTENDED_SYS_STATE says IN_AIR. NAV_LAND: LANDING, then ON_GROUND, relative_alt
     near 0 and the vehicle disarms by itself. With 1 Hz GCS heartbeats the link-loss failsafe never speaks."""
     gcs, sitl, _ = gcs_and_sitl(4.0)
-    ok = gcs.wait("SYS_STATUS", lambda s: s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 20)
+    ok = gcs.wait("SYS_STATUS", lambda s: s.onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK, 60)
     assert ok is not None, gcs.texts
     ack = gcs.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, gcs.texts
-    assert gcs.wait("HEARTBEAT", lambda h: h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 5) is not None
+    assert gcs.wait("HEARTBEAT", lambda h: h.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED, 15) is not None
 
     ack = gcs.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 1.5)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, gcs.texts
     reached_ms = None
     hover = []
     states = set()
-    for msg in gcs.messages(40.0):
+    for msg in gcs.messages(120.0):  # ends on the vehicle's clock
         if msg.get_type() == "EXTENDED_SYS_STATE":
             states.add(msg.landed_state)
         if msg.get_type() == "GLOBAL_POSITION_INT":
@@ -267,7 +274,7 @@ def test_arm_takeoff_land(gcs_and_sitl):
     states.clear()
     last_alt = None
     disarmed = None
-    for msg in gcs.messages(40.0):
+    for msg in gcs.messages(120.0):  # ends when the vehicle has disarmed
         kind = msg.get_type()
         if kind == "EXTENDED_SYS_STATE":
             states.add(msg.landed_state)
@@ -302,7 +309,7 @@ def test_mavproxy_fetches_every_parameter(start_sitl, tmp_path):
     reader = threading.Thread(target=lambda: lines.extend(proxy.stdout), daemon=True)
     reader.start()
     try:
-        end = time.monotonic() + 30
+        end = time.monotonic() + 180  # wall seconds: MAVProxy starts in several seconds even on a quiet machine
         while not any(line.startswith(f"Saved {len(names)} parameters") for line in lines) and time.monotonic() < end:
             if proxy.poll() is not None:
                 break

@@ -5,34 +5,42 @@ cleanly."""
 import os
 import re
 import signal
-import subprocess
 import sys
-import time
 import urllib.request
 
-from sitl_helpers import free_tcp_port, free_udp_port, wait_until
+from pymavlink.dialects.v20 import common as M
+from sitl_helpers import STARTUP_S, MavSocket, free_tcp_port, free_udp_port, start_process
+
+
+def _poses_arrive(vehicle_port: int, timeout: float) -> bool:
+    """The vehicle on `vehicle_port` reports its positioning healthy (SYS_STATUS: a pose fused within
+    FS_POS_TIMEOUT), the service's poses being its only ones here."""
+    link = MavSocket(("127.0.0.1", vehicle_port), heartbeat_period=1.0)
+    try:
+        return link.wait_type("SYS_STATUS", timeout, lambda s: s.onboard_control_sensors_health
+                              & M.MAV_SYS_STATUS_SENSOR_GPS) is not None
+    finally:
+        link.close()
 
 
 def test_up_serves_the_page_and_ctrl_c_stops_everything(tmp_path):
-    web, mavlink = free_tcp_port(), free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "up", "--vehicles", "2", "--port", str(web),
-                             "--mavlink-port", str(mavlink), "--base-port", str(free_udp_port()), "--data-dir", str(tmp_path),
-                             "--positioning-port", str(free_udp_port())],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
-    lines = []
+    web, mavlink, base = free_tcp_port(), free_udp_port(), free_udp_port()
+    proc, output = start_process([sys.executable, "-m", "quadstack.cli", "up", "--vehicles", "2", "--port", str(web),
+                                  "--mavlink-port", str(mavlink), "--base-port", str(base), "--data-dir",
+                                  str(tmp_path), "--positioning-port", str(free_udp_port())],
+                                 f"open http://127.0.0.1:{web}", start_new_session=True)
     try:
-        wait_until(lambda: lines.append(proc.stdout.readline()) or any("quadstack sitl:" in x for x in lines)
-                   and any(f"open http://127.0.0.1:{web}" in x for x in lines)
-                   and any("quadstack positioning: serving 2 vehicle(s)" in x for x in lines), 60)
-        page = urllib.request.urlopen(f"http://127.0.0.1:{web}", timeout=10).read().decode()
+        output.wait_for("quadstack sitl:", STARTUP_S)
+        output.wait_for("quadstack positioning: serving 2 vehicle(s)", STARTUP_S)
+        page = urllib.request.urlopen(f"http://127.0.0.1:{web}", timeout=60).read().decode()
         assert "<html" in page.lower()
-        time.sleep(2.0)
+        assert _poses_arrive(base + 1, 120), output.text()  # the units reached the service, its poses left
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does
-        assert proc.wait(timeout=30) == 0
+        assert proc.wait(timeout=60) == 0
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    out = "".join(lines) + proc.stdout.read()
+    out = output.finish()
     assert "parameters saved" in out and "quadstack up: stopped" in out, out
     served = re.search(r"quadstack positioning: stopped after (\d+) poses", out)
     assert served and int(served.group(1)) > 0, out  # the SITL's units reached it, its poses left

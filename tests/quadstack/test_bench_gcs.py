@@ -37,13 +37,12 @@ def _produce(batches: list[list[_messages.Message]]) -> list[bytes]:
             for message in batch:
                 buffer.push(message)
             buffer.flush()
-            for _ in range(200):
+            end = time.monotonic() + 30  # wall seconds: the producer is this loop's other task
+            while len(ws.frames) == sent and time.monotonic() < end:
                 await asyncio.sleep(0.005)
-                if len(ws.frames) > sent:
-                    break
             await asyncio.sleep(0.03)  # past the 1/60 s window: the next batch gets its own frame
         buffer.set_done()
-        await asyncio.wait_for(task, 2.0)
+        await asyncio.wait_for(task, 30.0)
         return ws.frames
 
     return asyncio.run(main())
@@ -144,8 +143,9 @@ def test_frames_of_a_live_viser_server_count_each_position_assignment():
         with connect(f"ws://127.0.0.1:{server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None) as ws:
 
-            def receive(seconds: float, until=None) -> None:
-                """Frames for `seconds`, or until one carries position `until` of node 7."""
+            def receive(seconds: float, until=None, created: int | None = None) -> None:
+                """Frames for `seconds`, or until one carries position `until` of node 7, or creates node
+                `created`."""
                 end = time.monotonic() + seconds
                 while (left := end - time.monotonic()) > 0:
                     try:
@@ -154,14 +154,16 @@ def test_frames_of_a_live_viser_server_count_each_position_assignment():
                         return
                     if until is not None and summaries[-1].last_position.get(7) == pytest.approx(until):
                         return
+                    if created is not None and created in summaries[-1].created:
+                        return
 
-            receive(1.0)  # the replayed scene
+            receive(30.0, created=7)  # the replayed scene
             assert 7 in set().union(*(s.created for s in summaries))
             replayed = sum(s.positions[7] for s in summaries)
             for k in range(1, 6):
                 frame.position = (0.1 * k, 0.0, 1.0)
                 frame.position = (0.1 * k, 0.0, 1.0)  # unchanged: viser sends nothing
-                receive(10.0, until=(0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
+                receive(30.0, until=(0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
             receive(0.5)
         assert sum(s.positions[7] for s in summaries) - replayed == 5
         last = [s.last_position[7] for s in summaries if 7 in s.last_position][-1]
