@@ -34,7 +34,8 @@ def _client_measurements(seconds: float) -> dict:
                                  "--duration", str(seconds + 30)], stdout=subprocess.DEVNULL)
         try:
             m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
-            m.wait_heartbeat(timeout=30)
+            m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # a busy client loses nothing queued
+            m.wait_heartbeat(timeout=300)  # the sitl's first heartbeat follows its numba compilation: minutes cold
             sysid = m.target_system
             time.sleep(1.0)
             while m.recv_match(blocking=False) is not None:  # drain what queued meanwhile

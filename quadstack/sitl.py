@@ -28,7 +28,7 @@ from flightstack.mavlink.udp import UdpLink, parse_address
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
 from logs.flight_log import FlightLogger, log_level, start_writers
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.vehicle_model import QuadrotorParams
@@ -229,6 +229,7 @@ class Sitl:
 
 
 def main(args) -> int:
+    compile_kernels()  # the whole flight loop, take-off included: a cold numba cache stalls no vehicle mid-flight
     sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
                 log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
     for v in sitl.vehicles:

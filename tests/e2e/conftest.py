@@ -23,7 +23,7 @@ def start_sitl(tmp_path):
         for port in gcs_ports:
             cmd += ["--gcs", f"udp:127.0.0.1:{port}"]
         proc, output = start_process(cmd, "quadstack sitl:")
-        s = SitlProcess(proc, output, base, data_dir)
+        s = SitlProcess(proc, base, data_dir, output)
         started.append(s)
         return s
 

@@ -12,9 +12,9 @@ import subprocess
 import threading
 import time
 
-#: Wall seconds a process may take to print that it is ready: cold numba compilation takes tens of seconds on a
-#: quiet machine, several times that under load.
-STARTUP_S = 300.0
+#: Wall seconds a process may take to print that it is ready: the sitl compiles its numba kernels first, which
+#: with a cold cache takes tens of seconds on a quiet machine and took 460 s at load average 10 on 2 cores.
+STARTUP_S = 900.0
 
 
 def free_udp_port() -> int:
@@ -95,8 +95,10 @@ def start_process(cmd: list[str], ready: str, timeout: float = STARTUP_S, **pope
 
 
 class SitlProcess:
-    def __init__(self, proc: subprocess.Popen, output: ProcessOutput, base_port: int, data_dir):
-        self.proc, self.output, self.base_port, self.data_dir = proc, output, base_port, data_dir
+    def __init__(self, proc: subprocess.Popen, base_port: int, data_dir, output: ProcessOutput | None = None):
+        """`output`: the reader of proc's stdout, if one is reading it already."""
+        self.proc, self.base_port, self.data_dir = proc, base_port, data_dir
+        self.output = output or ProcessOutput(proc)
 
     def vehicle_port(self, system_id: int) -> int:
         return self.base_port + system_id

@@ -27,6 +27,14 @@ PLAN = pentagon_plan()  # take-off at the centre to 3 m, the five vertices, vert
 #: matched to the service's poses (1.4 deg per attitude axis, 2.5 mm per position axis, measured) instead of
 #: the built-in positioning's defaults (0.67 deg, 6.7 mm), as one tunes a vehicle for its positioning system.
 PARAMS = {"FS_GCS_ACTION": 0}  # the EKF noise for the service comes with --positioning (sitl.SERVICE_PARAMS)
+#: Wall seconds for the flight, take-off to disarmed: 211 s of vehicle time, flown slower than real time on a
+#: loaded machine (the whole test took 385 s of wall time at load average 10 on 2 cores).
+FLIGHT_S = 1200
+#: Answers that say a request or its answer was not in time, not that it was refused: at speed 0 the vehicle's
+#: 1.5 s of simulated patience for a mission item is a few wall milliseconds, which a loaded machine can leave
+#: unmet, as it can the command client's 2 s of retries; the request is sent again, as a pilot would.
+NOT_IN_TIME = ("no answer", "timed out", "upload failed: MAV_MISSION_OPERATION_CANCELLED")
+ATTEMPTS = 5
 
 
 class Tap:
@@ -82,7 +90,7 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
     proc, output = start_process([sys.executable, "-m", "quadstack.cli", "sitl", "--speed", str(SPEED), "--base-port",
                                   str(base), "--data-dir", str(tmp_path), "--log-dir", str(tmp_path / "logs"), "--gcs",
                                   gcs, "--positioning", f"udp:127.0.0.1:{units}"], "quadstack sitl:")
-    sitl = SitlProcess(proc, output, base, tmp_path)
+    sitl = SitlProcess(proc, base, tmp_path, output)
     try:
         assert (tmp_path / "positioning" / "calibration.json").exists()
 
@@ -95,18 +103,28 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
                 time.sleep(0.002)
             return False
 
-        assert run_until(lambda: 1 in link.vehicles and link.vehicles[1].state.prearm_ok, 20), "never armable"
+        def answered(start) -> list[str]:
+            """start(done) sends a request whose done(result, text) reports the answer; sent again while the
+            answer is one of NOT_IN_TIME, at most ATTEMPTS times. Every attempt's text."""
+            texts: list[str] = []
+            while len(texts) < ATTEMPTS and (not texts or texts[-1].startswith(NOT_IN_TIME)):
+                answer = []
+                start(lambda _result, text: answer.append(text))
+                assert run_until(lambda: answer, 120), texts
+                texts.append(answer[0])
+            return texts
+
+        assert run_until(lambda: 1 in link.vehicles and link.vehicles[1].state.prearm_ok, 120), "never armable"
         v = link.vehicles[1]
-        results = []
-        v.missions.upload(plan_to_items(PLAN), time.monotonic(), lambda ok, text: results.append((ok, text)))
-        assert run_until(lambda: results, 10) and results[0][0], results
-        v.commands.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], time.monotonic(), lambda r, t: results.append(t))
-        assert run_until(lambda: len(results) == 2, 5) and results[1] == "accepted", results
-        v.commands.command(M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4], time.monotonic(),
-                           lambda r, t: results.append(t))  # PX4 AUTO.MISSION
-        assert run_until(lambda: len(results) == 3, 5) and results[2] == "accepted", results
-        assert run_until(lambda: v.state.armed, 5)
-        flown = run_until(lambda: not v.state.armed and v.state.landed == "on ground", 120)
+        upload = answered(lambda done: v.missions.upload(plan_to_items(PLAN), time.monotonic(), done))
+        assert upload[-1] == "uploaded 8 items", upload
+        arm = answered(lambda done: v.commands.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], time.monotonic(), done))
+        assert arm[-1] == "accepted", arm
+        mission = answered(lambda done: v.commands.command(  # PX4 AUTO.MISSION
+            M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4, 4], time.monotonic(), done))
+        assert mission[-1] == "accepted", mission
+        assert run_until(lambda: v.state.armed, 60)
+        flown = run_until(lambda: not v.state.armed and v.state.landed == "on ground", FLIGHT_S)
         texts = [line.text for line in v.state.statustext]
         service_health = (health.rate_hz, health.latency_ms, health.vehicles.get(1))
     finally:
@@ -118,6 +136,7 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
         service_rest = service_output.finish()
     wall_s = time.monotonic() - start_wall
     assert flown, (tap.reached, texts[-10:], sitl_out[-2000:], service_rest[-2000:])
+    print(f"\nattempts: upload {upload}, arm {arm}, mission mode {mission}")
     assert code == 0, sitl_out
     assert service.returncode == 0 and "quadstack positioning: stopped after" in service_rest, service_rest
 
