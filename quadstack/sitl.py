@@ -38,6 +38,10 @@ _log = logging.getLogger(__name__)
 DEFAULT_BASE_PORT = 14600
 DEFAULT_GCS = "udp:127.0.0.1:14550"
 SPAWN_SPACING = 1.0  # m between vehicles on the floor
+#: Wall seconds the loop may fall behind its real-time schedule and make up by running flat out. A loaded machine
+#: slows simulated time down instead: a burst through the lost time would pass tens of simulated seconds between
+#: two of a ground station's wall-clock heartbeats and trip the link-loss failsafe.
+MAX_LAG_S = 0.25
 
 
 def spawn_positions(n: int) -> list[tuple[float, float]]:
@@ -216,6 +220,8 @@ class Sitl:
                     time.sleep(wait)
                 elif wait < -dt:
                     self.late_steps += 1
+                    if wait < -MAX_LAG_S:  # fallen behind: slow down from here rather than burst to catch up
+                        start, first = time.monotonic(), self.steps
         self.running = False
 
     def stop(self, *_args) -> None:
