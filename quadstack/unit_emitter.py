@@ -32,7 +32,11 @@ from sim import dynamics
 from sim.sensor_units import SensorUnit, UnitSpec, Vehicle, box_hit, thesis_vehicle
 
 FRAME_PERIOD_NS = 20_000_000  # 50 Hz, the units' frame rate
-SYNC_TIMEOUT_S = 0.5  # wall time the units wait for the service's answer to a frame (lockstep)
+#: Wall seconds the units wait for the service's answer to a frame (lockstep). Generous: a loaded machine can
+#: leave the service unscheduled for half a second, and giving up then lets a speed-0 simulation run ahead of its
+#: poses (46 poses per simulated second instead of 50, seen at load average 13); a service that is down costs
+#: one such wait, after which the units stop waiting until it answers again.
+SYNC_TIMEOUT_S = 5.0
 
 
 def marker_frequencies(system_id: int) -> tuple[int, ...]:

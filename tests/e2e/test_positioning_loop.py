@@ -151,7 +151,7 @@ def test_pentagon_with_the_positioning_service_in_the_loop(tmp_path):
     _, external = log.column(topics.POSITIONING, "external")
     assert external.all() and len(measured) > 0
     rate_hz = len(t_pos) / (t_truth[-1] - t_truth[0])
-    assert rate_hz > 0.95 * 50, rate_hz
+    assert rate_hz > 0.95 * 50, (rate_hz, [line for line in sitl_out.splitlines() if "did not answer" in line])
     est_err = np.linalg.norm(estimate - _at(t_est, t_truth, truth), axis=1)
     pos_err = np.linalg.norm(measured - _at(t_pos, t_truth, truth), axis=1)
     est_rms, pos_rms = math.sqrt(np.mean(est_err**2)), math.sqrt(np.mean(pos_err**2))

@@ -35,9 +35,10 @@ def _f32(x: float) -> float:
 class Gcs:
     """A mavutil connection plus what a GCS does in the background: a HEARTBEAT every second of wall time
     (without it the vehicle's link-loss failsafe may act) and a log of every STATUSTEXT. Its socket holds 2 MiB
-    (the kernel doubles the 1 MiB asked): at speed 8 the vehicle sends about 1500 datagrams per wall second, which
-    the default 208 kB buffer drops once a loaded machine leaves this process unscheduled for a tenth of a second
-    (the losses show as RcvbufErrors in /proc/net/snmp), and the test is about the vehicle, not this socket."""
+    (the kernel doubles the 1 MiB asked): at speed 8 the vehicle sends about 700 datagrams per wall second (89 per
+    simulated second, measured), which the default 208 kB buffer holds for a fraction of a second of this process
+    left unscheduled on a loaded machine (the losses show as RcvbufErrors in /proc/net/snmp); the test is about
+    the vehicle, not this socket."""
 
     def __init__(self, port: int):
         self.m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=GCS_SYS,
