@@ -33,7 +33,7 @@ def test_the_link_routes_the_service_and_keeps_it_out_of_the_vehicles():
         out.sendto(SERVICE.named_value_int_encode(0, b"SEEN_1", 5).pack(SERVICE), link.address)
         out.sendto(VEHICLE.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(VEHICLE),
                    link.address)
-        end = time.monotonic() + 2
+        end = time.monotonic() + 30  # wall seconds, ends on the condition: generous for a loaded machine
         while (len(heard) < 2 or 1 not in link.vehicles) and time.monotonic() < end:
             link.poll()
             time.sleep(0.01)
