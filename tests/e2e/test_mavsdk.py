@@ -13,7 +13,8 @@ from sitl_helpers import free_tcp_port, free_udp_port
 from frames.ned import GeoOrigin
 
 SPEED = 4.0  # times real time: MAVSDK's own timeouts run on the wall clock and stay comfortable
-#: Wall seconds for the whole scenario: about 60 on a quiet machine; a loaded one may run the sitl at 1x.
+#: Wall seconds for the whole scenario: 42-111 s measured at load average 9-17 on 2 cores, where the sitl ran at
+#: less than its 4x (its MAVSDK waits are on the vehicle's clock or end on a condition).
 SCENARIO_S = 900
 ACCEPTANCE_M = 0.08  # each waypoint's acceptance radius (NAV_WAYPOINT param2)
 WAYPOINTS_ENU = [(1.0, 1.0, 1.5), (1.0, -1.0, 1.5), (-1.0, -1.0, 1.5), (-1.0, 1.0, 1.5)]  # m, K_E (y north)
