@@ -30,7 +30,7 @@ from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
 from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.addresses import send_address
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.vehicle_model import QuadrotorParams
@@ -40,6 +40,10 @@ _log = logging.getLogger(__name__)
 DEFAULT_BASE_PORT = 14600
 DEFAULT_GCS = "udp:127.0.0.1:14550"
 SPAWN_SPACING = 1.0  # m between vehicles on the floor
+#: Wall seconds the loop may fall behind its real-time schedule and make up by running flat out. A loaded machine
+#: slows simulated time down instead: a burst through the lost time would pass tens of simulated seconds between
+#: two of a ground station's wall-clock heartbeats and trip the link-loss failsafe.
+MAX_LAG_S = 0.25
 
 
 def spawn_positions(n: int) -> list[tuple[float, float]]:
@@ -220,6 +224,8 @@ class Sitl:
                     time.sleep(wait)
                 elif wait < -dt:
                     self.late_steps += 1
+                    if wait < -MAX_LAG_S:  # fallen behind: slow down from here rather than burst to catch up
+                        start, first = time.monotonic(), self.steps
         self.running = False
 
     def stop(self, *_args) -> None:
@@ -233,6 +239,7 @@ class Sitl:
 
 
 def main(args) -> int:
+    compile_kernels()  # the whole flight loop, take-off included: a cold numba cache stalls no vehicle mid-flight
     sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
                 log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
     for v in sitl.vehicles:
