@@ -21,7 +21,7 @@ fly: install
 	$(BIN)/quadstack fly pentagon --seed 1 --json var/pentagon.json --plot var/plots
 
 test: install
-	$(BIN)/ruff check sim flightstack frames quadstack groundstation logs positioning tests
+	$(BIN)/ruff check sim flightstack frames quadstack groundstation logs positioning formation tests
 	$(BIN)/python -m pytest -n 2 -q
 
 bench: install

@@ -332,7 +332,6 @@ def _gcs(args) -> int:
 
 
 def _signing(args) -> int:
-    from flightstack.mavlink.udp import parse_address
     from quadstack.signing_setup import SigningSetupError, key_from, set_up
 
     key = key_from(args.passphrase, args.key_file) if args.action == "setup" else None
@@ -341,7 +340,7 @@ def _signing(args) -> int:
         return 2
     current = key_from(args.current_passphrase, args.current_key_file)
     try:
-        print(f"quadstack signing: {set_up(parse_address(args.vehicle), key, current, args.timeout)}", flush=True)
+        print(f"quadstack signing: {set_up(args.vehicle, key, current, args.timeout)}", flush=True)
     except SigningSetupError as err:
         print(f"quadstack signing: {err}", file=sys.stderr)
         return 1
@@ -481,7 +480,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     signing = sub.add_parser("signing", help="MAVLink 2 signing: give a vehicle a key (SETUP_SIGNING) or turn it off")
     signing.add_argument("action", choices=["setup", "off"])
-    signing.add_argument("--vehicle", required=True, metavar="udp:HOST:PORT", help="the vehicle's UDP address")
+    signing.add_argument("--vehicle", required=True, metavar="udp:HOST:PORT", type=_checked(send_address), help="the vehicle's UDP address")
     signing.add_argument("--passphrase", metavar="TEXT", help="setup: the new key is SHA-256(TEXT), as MAVProxy's")
     signing.add_argument("--key-file", metavar="FILE", help="setup: the passphrase is FILE's first line")
     signing.add_argument("--current-passphrase", metavar="TEXT",

@@ -31,7 +31,8 @@ def fuzz_vehicle(datagrams: int, seed: int, hang_s: float = 1.0) -> dict:
     print(file=sys.stderr)
     violations, reproducers = _findings(r.findings, "vehicle")
     return {"sent": dict(r.sent), "rejected": dict(r.rejected), "handler_errors": r.handler_errors,
-            "take_offs": r.take_offs, "replacements": r.replacements, "simulated_s": round(r.simulated_s, 2),
+            "take_offs": r.take_offs, "replacements": r.replacements, "signing_resets": r.signing_resets,
+            "simulated_s": round(r.simulated_s, 2),
             "slowest_step_ms": round(r.slowest_step_ms, 2), "slowest_input_ms": round(r.slowest_input_ms, 2),
             "violations": violations, "reproducers": reproducers}
 

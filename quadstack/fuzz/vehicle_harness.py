@@ -122,6 +122,7 @@ class VehicleReport:
     handler_errors: int = 0
     take_offs: int = 0  # flown up again over MAVLink after a commanded or failsafe landing
     replacements: int = 0  # new vehicles after a fatal violation
+    signing_resets: int = 0  # SETUP_SIGNING with a key obeyed (it comes from this machine), turned off again
     simulated_s: float = 0.0
     slowest_step_ms: float = 0.0  # of the steps and inputs that did not hang
     slowest_input_ms: float = 0.0
@@ -263,6 +264,9 @@ class VehicleHarness:
             self._violation("hang", f"receive: {hang} | handling: {str(culprit)[:300]} | input: {describe(d.data)}",
                             None if culprit is None else _signature_of(culprit))
         replies = self._drain()
+        if ep.signing.on:  # a SETUP_SIGNING from this machine is obeyed by design; it would refuse all that follows
+            ep.signing.signer.key = None
+            self.report.signing_resets += 1
         said = describe(d.data, 160)
         if said != "no valid frame":
             self._recent = (self._recent + [f"#{d.index} {said}"])[-6:]

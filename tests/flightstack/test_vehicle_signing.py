@@ -10,7 +10,7 @@ import time
 
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import Rig, upload_mission
+from vehicle_rig import GCS_ADDRESS, Rig, upload_mission
 
 from flightstack.mavlink.signing import (
     NEW_STREAM_WINDOW,
@@ -26,7 +26,7 @@ from quadstack.lockstep import CONTROL_PERIOD_NS
 
 KEY = key_from_passphrase("correct horse battery staple")
 OTHER_KEY = key_from_passphrase("wrong passphrase")
-LOCAL = ("127.0.0.1", 14550)
+LOCAL = GCS_ADDRESS  # loopback: where SETUP_SIGNING may come from
 NAN = math.nan
 ARM = M.MAV_CMD_COMPONENT_ARM_DISARM
 MISSION = [(M.MAV_FRAME_LOCAL_NED, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, -1.0),
@@ -87,7 +87,7 @@ def raw_frames(rig: Rig, steps: int, clock: Clock | None = None) -> list[bytes]:
     frames = []
     for _ in range(steps):
         rig.vehicle.step()
-        frames += rig.vehicle.endpoint.outbox
+        frames += [datagram for address, datagram in rig.vehicle.endpoint.outbox if address == GCS_ADDRESS]
         rig.vehicle.endpoint.outbox.clear()
         if clock is not None:
             clock.t += 0.01
@@ -217,10 +217,11 @@ def test_the_vehicles_own_frames_are_signed_and_pymavlinks_verifier_accepts_them
     verifier.robust_parsing = True
     verifier.signing.secret_key = KEY
     stamps, parsed = [], []
-    for frame in raw_frames(rig, 200, clock):
-        stamps.append(frame_signature(frame)[1])
-        parsed += verifier.parse_buffer(frame) or []
-    assert len(parsed) > 150 and len(parsed) == len(stamps)
+    for datagram in raw_frames(rig, 200, clock):  # a link packs a period's frames into one datagram
+        for m in verifier.parse_buffer(datagram) or []:
+            parsed.append(m)
+            stamps.append(frame_signature(bytes(m.get_msgbuf()))[1])
+    assert len(parsed) > 150
     assert all(m.get_type() != "BAD_DATA" and m.get_signed() for m in parsed)
     assert all(b > a for a, b in zip(stamps, stamps[1:]))
     assert verifier.signing.goodsig_count == len(parsed)
