@@ -340,7 +340,7 @@ def _signing(args) -> int:
         return 2
     current = key_from(args.current_passphrase, args.current_key_file)
     try:
-        print(f"quadstack signing: {set_up(args.vehicle, key, current, args.timeout)}", flush=True)
+        print(f"quadstack signing: {set_up(send_address(args.vehicle), key, current, args.timeout)}", flush=True)
     except SigningSetupError as err:
         print(f"quadstack signing: {err}", file=sys.stderr)
         return 1
