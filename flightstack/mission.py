@@ -33,7 +33,7 @@ def unwrap_toward(angle: float, reference: float) -> float:
 
 @dataclass(frozen=True)
 class Pentagon:
-    """The section 2.6 mission. Defaults fit the 6 m x 6 m x 4 m room of DESIGN.md: circumradius 2 m
+    """The section 2.6 mission. Defaults fit the default 6 m x 6 m x 4 m room (ARCHITECTURE.md): circumradius 2 m
     (side 2.35 m) centred over the room's origin, 3 m above the floor, 1 m from every wall."""
 
     centre: tuple[float, float] = (0.0, 0.0)

@@ -1,1 +1,1 @@
-"""The ground station: MAVLink link and vehicle state (here), the viser app (next)."""
+"""The ground station: the MAVLink link and its clients, vehicle state, the viser app and the replay view."""

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import viser
 
-ROOM = (6.0, 6.0, 4.0)  # m: floor 6 x 6 centred on the origin, 4 m high (DESIGN.md)
+ROOM = (6.0, 6.0, 4.0)  # m: floor 6 x 6 centred on the origin, 4 m high (the default room, ARCHITECTURE.md)
 SENSOR_UNITS = [(sx * 2.9, sy * 2.9, 3.9) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
 ROOM_CENTRE = np.array([0.0, 0.0, 2.0])
 #: Table 3.2: an 8.64 cm high panel 6.1 cm from the phototransistor sees 2 atan(4.32 / 6.1) = 70.6 deg.

@@ -73,8 +73,8 @@ class Camera(NamedTuple):
 
 def default_units(room=(6.0, 6.0, 4.0), inset: float = 0.1, ceiling_unit: bool = False,
                   K: np.ndarray = NOMINAL_K) -> list[Camera]:
-    """DESIGN.md's room: four units at the upper corners (inset from the walls and the ceiling) pointing at
-    the room's centre; optionally a fifth at the middle of the ceiling pointing down."""
+    """The default room (ARCHITECTURE.md): four units at the upper corners (inset from the walls and the
+    ceiling) pointing at the room's centre; optionally a fifth at the middle of the ceiling pointing down."""
     w, d, h = room
     target = np.array([0.0, 0.0, h / 2])
     units = []

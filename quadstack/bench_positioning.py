@@ -1,7 +1,7 @@
 """`quadstack bench positioning`: Table 3.3 reproduced, the pose methods of 3.5.2 against the ML fit.
 
-Random poses of the thesis's quadrotor (sim.sensor_units.thesis_vehicle) in DESIGN.md's room: the CoG uniform
-in x, y in [-2, 2] m (the pentagon's circle, 1 m from the walls), z in [0.5, 3.5] m; roll and pitch uniform
+Random poses of the thesis's quadrotor (sim.sensor_units.thesis_vehicle) in the default room
+(ARCHITECTURE.md): the CoG uniform in x, y in [-2, 2] m (the pentagon's circle, 1 m from the walls), z in [0.5, 3.5] m; roll and pitch uniform
 in +-30 deg, any yaw. The four corner units read every pose once, steadily tracking (no losses). For each
 method of positioning.pose: the mean time per pose (ms, Table 3.3's Delta t_tot; `time_markers_ms` up to
 the markers' positions, Delta t_mar), the RMS of the 3D position error (cm) and of the attitude error angle

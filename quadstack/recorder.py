@@ -1,7 +1,8 @@
 """Per-step record of a lockstep flight: truth, measurements, estimates, references and control signals.
 
 Arrays are indexed by control step (100 Hz). Positioning measurements are stored at their own rate with
-their own times. This is an in-memory record for metrics and plots; the MCAP flight log comes later.
+their own times. This is an in-memory record for metrics and plots; the MCAP flight log
+(logs/flight_log.py) is the record on disk.
 """
 
 from dataclasses import dataclass, field

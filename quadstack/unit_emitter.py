@@ -3,8 +3,8 @@
 (positioning/readings_wire.py), to the positioning service; the predicted windows the service sends back are
 applied at the units' next frame.
 
-- The room: the four corner units of DESIGN.md with the intrinsics of the simulated calibration's room,
-  quadstack.positioning_calibrate.room_units(ROOM_SEED), so that the service's calibration is of this room.
+- The room: the four corner units of the default room (ARCHITECTURE.md) with the intrinsics of the simulated
+  calibration's room, quadstack.positioning_calibrate.room_units(ROOM_SEED), so that the service's calibration is of this room.
 - The LEDs: vehicle K (system id) carries sim.sensor_units.thesis_vehicle(K - 1)'s markers, PWM frequencies
   2000 + 100 (4 (K - 1) + j) Hz for j = 0..3, its front, left, rear and right markers (`marker_frequencies`).
 - Visibility: each unit's own model (panel, range, the vehicle's own body) and the other vehicles' bodies: a

@@ -195,8 +195,8 @@ class SensorUnit(NamedTuple):
 
 def corner_units(room=(6.0, 6.0, 4.0), inset: float = 0.1, ceiling_unit: bool = False, K=None,
                  spec: UnitSpec = UnitSpec()) -> list[SensorUnit]:
-    """DESIGN.md's room: four units at the upper corners (inset from the walls and the ceiling, m) pointing at
-    the room's centre, optionally a fifth on the ceiling pointing down; the same poses as
+    """The default room (ARCHITECTURE.md): four units at the upper corners (inset from the walls and the
+    ceiling, m) pointing at the room's centre, optionally a fifth on the ceiling pointing down; the same poses as
     positioning.camera.default_units. K defaults to the middle of Table 3.2's ranges."""
     K = np.array([[169.98, 0.3, 160.08], [0.0, 170.6, 113.28], [0.0, 0.0, 1.0]]) if K is None else np.asarray(K)
     w, d, h = room

@@ -1,4 +1,5 @@
-"""Single-marker reconstruction (3.5.1, positioning/marker.py) on the corner units of DESIGN.md's room."""
+"""Single-marker reconstruction (3.5.1, positioning/marker.py) on the corner units of the default room
+(ARCHITECTURE.md)."""
 
 import numpy as np
 import pytest
