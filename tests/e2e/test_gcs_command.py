@@ -30,7 +30,7 @@ def _gcs(tmp_path, *args) -> subprocess.Popen:
 def _stop(proc: subprocess.Popen) -> None:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=30)
+    proc.communicate(timeout=120)  # a loaded machine: viser's shutdown took over 30 s
 
 
 def _open_line(proc: subprocess.Popen, timeout: float = 120.0) -> str:

@@ -30,8 +30,9 @@ UNREADABLE = {"empty": "empty file", "text": "not an MCAP file", "missing": "No 
 
 
 def _rechunk(src: Path, dst: Path) -> None:
-    """src rewritten in 128 KiB chunks: the flight log's writer also cuts one every second of wall time, so
-    how many it writes depends on the machine's load."""
+    """src rewritten in 128 KiB chunks, its messages in log-time order: the flight log's writer also cuts a
+    chunk every second of wall time and frames its rows in batches as large as the writer fell behind, so both
+    the chunks and the order of topics within them depend on the machine's load."""
     writer = McapWriter(dst, chunk_size=1 << 17, flush_interval_s=math.inf)
     writer.start("x-quadstack")
     schemas, channels = {}, {}
@@ -39,7 +40,7 @@ def _rechunk(src: Path, dst: Path) -> None:
         reader = make_reader(f)
         for record in reader.iter_metadata():
             writer.add_metadata(record.name, dict(record.metadata))
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
             if channel.id not in channels:
                 if schema.id not in schemas:
                     schemas[schema.id] = writer.register_schema(schema.name, schema.encoding, schema.data)
