@@ -112,6 +112,19 @@ class SitlProcess:
         return self.proc.returncode, self.output.finish()
 
 
+def stop_process(proc: subprocess.Popen, reader: threading.Thread | None = None) -> None:
+    """SIGTERM, 10 s to exit, then SIGKILL; then the thread that read its output."""
+    if proc.poll() is None:
+        proc.terminate()
+    try:
+        proc.wait(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(timeout=10)
+    if reader is not None:
+        reader.join(timeout=5)
+
+
 def wait_until(predicate, timeout: float, interval: float = 0.05, what: str = "condition"):
     """predicate()'s first true value, polled every `interval` s; TimeoutError after `timeout` wall seconds."""
     end = time.monotonic() + timeout

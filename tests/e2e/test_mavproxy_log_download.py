@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 from pymavlink import mavutil
-from sitl_helpers import free_udp_port
+from sitl_helpers import free_udp_port, stop_process
 
 from flightstack.params import PARAMETERS
 
@@ -78,13 +78,7 @@ def test_mavproxy_log_download_rate(start_sitl, tmp_path):
                 proxy.stdin.flush()
                 wait_for("Finished downloading", 240)
     finally:
-        proxy.terminate()
-        try:
-            proxy.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proxy.kill()
-            proxy.wait(timeout=10)
-        reader.join(timeout=5)
+        stop_process(proxy, reader)
     out = "".join(lines)
     finished = [line for line in lines if line.startswith("Finished downloading")]
     assert finished, out[-3000:]

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink import mavutil
-from sitl_helpers import free_udp_port
+from sitl_helpers import free_udp_port, stop_process
 
 from flightstack.params import PARAMETERS
 
@@ -316,13 +316,7 @@ def test_mavproxy_fetches_every_parameter(start_sitl, tmp_path):
                 break
             time.sleep(0.1)
     finally:
-        proxy.terminate()
-        try:
-            proxy.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proxy.kill()
-            proxy.wait(timeout=10)
-        reader.join(timeout=5)
+        stop_process(proxy, reader)
     out = "".join(lines)
     assert "Detected vehicle 1:1" in out and "Mode LOITER" in out, out
     assert f"Received {len(names)} parameters" in out, out

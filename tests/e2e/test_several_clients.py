@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from sitl_helpers import free_tcp_port, free_udp_port
+from sitl_helpers import free_tcp_port, free_udp_port, stop_process
 
 from flightstack.params import PARAMETERS
 
@@ -151,13 +151,7 @@ def test_mavsdk_and_mavproxy_each_keep_their_rates_and_answers(start_sitl, tmp_p
         client = _grpc_client if binding == "grpc" else _native_client
         out = asyncio.run(asyncio.wait_for(client(sdk_port), 120))
     finally:
-        proxy.terminate()
-        try:
-            proxy.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proxy.kill()
-            proxy.wait(timeout=10)
-        reader.join(timeout=5)
+        stop_process(proxy, reader)
         tap.stop()
     heard = [(t, m) for t, m in tap.heard if out["window_start"] <= t <= out["window_end"]]
     proxy_attitude = [m.time_boot_ms for _, m in heard if m.get_type() == "ATTITUDE"]

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
-from sitl_helpers import MavSocket, free_udp_port, wait_until
+from sitl_helpers import MavSocket, free_udp_port, stop_process, wait_until
 
 from flightstack.mavlink.signing import key_from_passphrase, signing_time
 
@@ -138,14 +138,7 @@ class MavProxy:
         self.proc.stdin.flush()
 
     def close(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-        self.reader.join(timeout=5)
+        stop_process(self.proc, self.reader)
 
 
 def saved_param(sitl, name: str) -> float:
