@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import Rig, upload_mission
+from vehicle_rig import Rig, hover, upload_mission
 
 from flightstack.geofence import Geofence, outside_room
 from flightstack.params import ParamRegistry
@@ -64,15 +64,6 @@ def rig(tmp_path):
     yield r
     assert r.vehicle.endpoint.handler_errors == 0
     r.close()
-
-
-def hover(rig: Rig) -> np.ndarray:
-    rig.run(3.0)
-    assert rig.acks(rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN), M.MAV_CMD_NAV_TAKEOFF) == [
-        M.MAV_RESULT_ACCEPTED]
-    rig.run_until(lambda: rig.commander.mode.value == "HOLD", 15, "take-off done")
-    rig.run(2.0)
-    return rig.true_pos
 
 
 def texts_with(rig: Rig, since: float, words: str) -> list[str]:

@@ -9,7 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import Rig, upload_mission
+from vehicle_rig import Rig, hover, upload_mission
 
 from flightstack.mission import ItemKind, MissionItem
 from flightstack.params import ParamError, ParamRegistry
@@ -34,16 +34,6 @@ def rig(tmp_path):
     yield r
     assert r.vehicle.endpoint.handler_errors == 0
     r.close()
-
-
-def hover(rig: Rig) -> np.ndarray:
-    """3 s on the floor, NAV_TAKEOFF to 1 m, HOLD; returns the true position 2 s later."""
-    rig.run(3.0)
-    assert rig.acks(rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN), M.MAV_CMD_NAV_TAKEOFF) == [
-        M.MAV_RESULT_ACCEPTED]
-    rig.run_until(lambda: rig.commander.mode.value == "HOLD", 15, "take-off done")
-    rig.run(2.0)
-    return rig.true_pos
 
 
 def still_hovering(rig: Rig, where: np.ndarray, seconds: float = 2.0, tolerance: float = 0.1) -> None:

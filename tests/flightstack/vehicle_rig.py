@@ -2,6 +2,8 @@
 endpoint) and a ground station written here that packs MAVLink 2 into `endpoint.receive` and parses
 `endpoint.outbox`. Time is simulated: 100 steps are 1 s."""
 
+import math
+
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
@@ -162,3 +164,14 @@ def upload_mission(rig: Rig, items) -> int:
                 return m.type
         pending = replies or rig.step()
     raise AssertionError("no MISSION_ACK")
+
+
+def hover(rig: Rig) -> np.ndarray:
+    """3 s on the floor, NAV_TAKEOFF to 1 m, HOLD; returns the true position 2 s later."""
+    rig.run(3.0)
+    nan = math.nan
+    takeoff = rig.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, nan, nan, nan, nan)
+    assert rig.acks(takeoff, M.MAV_CMD_NAV_TAKEOFF) == [M.MAV_RESULT_ACCEPTED]
+    rig.run_until(lambda: rig.commander.mode.value == "HOLD", 15, "take-off done")
+    rig.run(2.0)
+    return rig.true_pos
