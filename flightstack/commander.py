@@ -21,6 +21,7 @@ import numpy as np
 
 from flightstack import geofence
 from flightstack.geofence import Geofence
+from flightstack.guidance.flight_plan import flight_plan, leg, min_cruise_speed, takeoff_from_floor
 from flightstack.mission import ItemKind, MissionItem, unwrap_toward
 from flightstack.navigator import Phase
 from flightstack.onboard import FlightStack
@@ -76,21 +77,10 @@ def landed_state(stack: FlightStack) -> LandedState:
 
 ACCEPTED = Verdict(True)
 NS = 1_000_000_000
-#: Cruise speed per waypoint spacing of the (2.92) stepping with lambda = 3/4 and T_f = 0.5 s, measured on a
-#: 4 m leg: 0.86 1/s for spacings of 0.2-0.8 m; above 0.7 m/s the position loop saturates (0.76 m/s at 1.2 m).
-SPEED_PER_SPACING = 0.86
-MAX_CRUISE_SPEED = 0.7  # m/s
 #: Fastest offboard velocity setpoint accepted (m/s): the position loop saturates at about 0.76 m/s, and a
 #: faster target would run into the fence before the vehicle could follow it.
 MAX_OFFBOARD_SPEED = 2.0
-#: A guard on the leg planner: no leg inside the room needs more waypoints (9.4 m at 0.05 m spacing is 188).
-MAX_LEG_WAYPOINTS = 1000
 REFUSAL_NOTICE_NS = NS  # repeated refusals of streamed inputs are noticed at most once a second
-
-
-def min_cruise_speed(params) -> float:
-    """Slowest cruise speed (m/s): the smallest NAV_WP_SPACING times SPEED_PER_SPACING."""
-    return params.declaration("NAV_WP_SPACING").min * SPEED_PER_SPACING
 
 
 class Commander:
@@ -165,7 +155,7 @@ class Commander:
             return "estimator not running: no positioning received"
         if airborne(self.stack):
             return f"in the air ({float(est.position[2]):.2f} m above the floor)"
-        if self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
+        if self.pose_age_s() > self._param("FS_POS_TIMEOUT"):
             return "positioning lost"
         pos_std = float(np.sqrt(np.max(np.diag(st.p2)[6:9])))
         att_std = float(np.sqrt(np.max(np.diag(st.p1)[0:3])))
@@ -179,7 +169,8 @@ class Commander:
             return f"battery low ({b:.2f} V)"
         return None
 
-    def _pose_age_s(self) -> float:
+    def pose_age_s(self) -> float:
+        """Simulated seconds since the last positioning sample was fused; inf before the first."""
         return math.inf if self._last_pose_ns is None else (self.now_ns - self._last_pose_ns) / NS
 
     # ----- requests -----
@@ -263,7 +254,8 @@ class Commander:
             return Verdict(False, f"yaw {yaw} is not a finite angle")
         ref_yaw = float(self.stack.prefilter.state[0, 3])
         target_yaw = ref_yaw if yaw is None else unwrap_toward(yaw, ref_yaw)
-        self.stack.start_mission(self._leg(self.stack.prefilter.state[0, :3], np.asarray(position, float), target_yaw))
+        self.stack.start_mission(leg(self.stack.prefilter.state[0, :3], np.asarray(position, float), target_yaw,
+                                     self._param("NAV_WP_SPACING")))
         self._set_mode(Mode.HOLD)
         return ACCEPTED
 
@@ -384,58 +376,17 @@ class Commander:
         }[mode]()
 
     # ----- the mission as the navigator flies it -----
-    def _leg(self, start, end, yaw: float, tag: int = -1, speed: float = math.nan,
-             radius: float = math.nan) -> list[MissionItem]:
-        """Waypoints from start to end (the last one tagged), NAV_WP_SPACING apart or speed / 0.86 1/s apart
-        for a leg with a speed: the thesis's stepping with lambda = 3/4 then keeps the motion continuous, at
-        a speed set by the spacing (SPEED_PER_SPACING)."""
-        spacing = self._param("NAV_WP_SPACING")
-        if math.isfinite(speed) and speed > 0:
-            spacing = min(max(speed, min_cruise_speed(self.stack.params)), MAX_CRUISE_SPEED) / SPEED_PER_SPACING
-        distance = float(np.linalg.norm(end - start))
-        if not distance / spacing <= MAX_LEG_WAYPOINTS:
-            raise ValueError(f"a leg of {distance} m: targets must have been checked against the geofence")
-        n = max(1, math.ceil(distance / spacing))
-        items = [MissionItem.waypoint(*(start + (end - start) * k / n), yaw) for k in range(1, n)]
-        items.append(MissionItem.waypoint(*end, yaw, tag, radius=radius))
-        return items
-
     def _flight_plan(self, mission: list[MissionItem]) -> list[MissionItem]:
-        """Mission items to navigator items: a take-off first when on the floor, each leg split into
-        waypoints, a turn on the spot before each leg when the waypoint leaves the yaw free (NaN)."""
-        out: list[MissionItem] = []
-        if self.landed_state is LandedState.ON_GROUND:  # the prefilter is stale on the floor: start from here
+        """Mission items to navigator items (flightstack.guidance.flight_plan), from the floor with a take-off
+        first (the prefilter is stale there: the plan starts from the estimate), in the air from the reference."""
+        spacing, slowest = self._param("NAV_WP_SPACING"), min_cruise_speed(self.stack.params)
+        if self.landed_state is LandedState.ON_GROUND:
             est = self.stack.estimate
-            yaw = float(est.attitude[2])
-            takeoff = mission[0] if mission and mission[0].kind is ItemKind.TAKEOFF else None
-            h = takeoff.position[2] if takeoff else self._param("MIS_TAKEOFF_ALT")
-            out.append(MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), yaw, takeoff.tag if takeoff else -1))
-            ref = np.array([est.position[0], est.position[1], self.home[2] + h])
-        else:
-            ref = self.stack.prefilter.state[0, :3].copy()
-            yaw = float(self.stack.prefilter.state[0, 3])
-        for item in mission:
-            if item.kind is ItemKind.TAKEOFF:
-                continue
-            if item.kind is ItemKind.LAND:
-                target = np.array(item.position, dtype=float)
-                target[2] = ref[2]
-                out += self._leg(ref, target, yaw)
-                out.append(MissionItem(ItemKind.LAND, tuple(target), yaw, item.tag))
-                break
-            end = np.array(item.position, dtype=float)
-            heading = yaw
-            if float(np.linalg.norm((end - ref)[:2])) > 0.05:
-                heading = unwrap_toward(math.atan2(end[1] - ref[1], end[0] - ref[0]), yaw)
-            if math.isnan(item.yaw):
-                out.append(MissionItem.waypoint(*ref, heading))  # face the leg, then fly it
-                out += self._leg(ref, end, heading, item.tag, item.speed, item.radius)
-                yaw = heading
-            else:
-                yaw = unwrap_toward(item.yaw, yaw)
-                out += self._leg(ref, end, yaw, item.tag, item.speed, item.radius)
-            ref = end
-        return out
+            takeoff, start = takeoff_from_floor(mission, est.position, float(est.attitude[2]), self.home[2],
+                                                self._param("MIS_TAKEOFF_ALT"))
+            return [takeoff] + flight_plan(mission, start, takeoff.yaw, spacing, slowest)
+        ref = self.stack.prefilter.state
+        return flight_plan(mission, ref[0, :3].copy(), float(ref[0, 3]), spacing, slowest)
 
     # ----- per step -----
     def update(self, now_ns: int) -> None:
@@ -508,7 +459,7 @@ class Commander:
             return
         if self.mode is Mode.LAND:
             return
-        if self._param("FS_POS_ACTION") > 0 and self._pose_age_s() > self._param("FS_POS_TIMEOUT"):
+        if self._param("FS_POS_ACTION") > 0 and self.pose_age_s() > self._param("FS_POS_TIMEOUT"):
             self._trigger("positioning lost: landing on dead reckoning", Mode.LAND)
             return
         b = self._battery_filtered

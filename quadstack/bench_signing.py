@@ -1,14 +1,14 @@
 """`quadstack bench signing`: what MAVLink 2 signing costs per frame, best of 5 runs of `frames` frames each:
 an ATTITUDE packed unsigned and signed (the vehicle's send path; pymavlink signs), and the vehicle's accept
 rule on a signed HEARTBEAT (SHA-256 and the stream's timestamp); and what the signing costs a vehicle that
-sends the default telemetry (flightstack/mavlink/vehicle.py DEFAULT_RATES_HZ), in percent of one core."""
+sends the default telemetry (flightstack/mavlink/telemetry/streams.py DEFAULT_RATES_HZ), in percent of one core."""
 
 import timeit
 
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.signing import Signer, VehicleSigning, key_from_passphrase
-from flightstack.mavlink.vehicle import DEFAULT_RATES_HZ
+from flightstack.mavlink.telemetry.streams import DEFAULT_RATES_HZ
 
 
 def run(frames: int = 20_000) -> dict:

@@ -25,8 +25,8 @@ from typing import Callable
 import numpy as np
 
 from flightstack.commander import Commander
+from flightstack.mavlink.endpoint import VehicleEndpoint
 from flightstack.mavlink.udp import UdpLink
-from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
 from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.addresses import send_address

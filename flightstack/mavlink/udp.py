@@ -5,7 +5,7 @@ Each datagram goes to its own link's address."""
 import errno
 import socket
 
-from flightstack.mavlink.vehicle import VehicleEndpoint
+from flightstack.mavlink.endpoint import VehicleEndpoint
 
 #: Bytes read per `poll` (once per control step) at most: a flooding client cannot stall the lockstep loop;
 #: what is left waits in the socket's buffer, which the kernel bounds (and drops from when full).

@@ -23,7 +23,7 @@ from typing import Iterator
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.datagrams import parse_datagram
-from flightstack.mavlink.vehicle import VehicleEndpoint
+from flightstack.mavlink.endpoint import VehicleEndpoint
 from flightstack.params import ParamRegistry
 from frames.ned import GeoOrigin
 
@@ -34,7 +34,7 @@ INT_RANGES = {"int8_t": (-2**7, 2**7 - 1), "uint8_t": (0, 2**8 - 1), "int16_t": 
               "uint16_t": (0, 2**16 - 1), "int32_t": (-2**31, 2**31 - 1), "uint32_t": (0, 2**32 - 1),
               "int64_t": (-2**63, 2**63 - 1), "uint64_t": (0, 2**64 - 1)}
 
-#: The commands VehicleEndpoint._command handles (the rest of the uint16 range is drawn too).
+#: The commands CommandHandler.command handles (the rest of the uint16 range is drawn too).
 COMMANDS = (M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
             M.MAV_CMD_DO_SET_MODE, M.MAV_CMD_MISSION_START, M.MAV_CMD_DO_SET_MISSION_CURRENT, M.MAV_CMD_DO_REPOSITION,
             M.MAV_CMD_DO_CHANGE_SPEED, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAV_CMD_REQUEST_MESSAGE,

@@ -27,8 +27,8 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.commander import Commander, LandedState, Mode
 from flightstack.mavlink.datagrams import parse_datagram
+from flightstack.mavlink.endpoint import VehicleEndpoint
 from flightstack.mavlink.log_protocol import MAX_QUEUED
-from flightstack.mavlink.vehicle import VehicleEndpoint
 from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, Datagram, MavlinkInputs, addressed_commands
 from quadstack.fuzz.violations import Findings, Violation, describe, message_signature
 from quadstack.fuzz.watchdog import Hang, Watchdog
@@ -49,7 +49,7 @@ TAKEOFF_TIMEOUT_S = 20.0
 #: After REPEAT_HANGS hangs of datagrams whose first message has one signature, such datagrams get
 #: REPEAT_HANG_S (s, still 1000 times a handler's normal time): a known hang costs the run little.
 REPEAT_HANGS, REPEAT_HANG_S = 3, 0.05
-_ENDPOINT_LOG = "flightstack.mavlink.vehicle"
+_ENDPOINT_LOG = "flightstack.mavlink.endpoint"
 
 
 def _message_in_hand(exc: BaseException):

@@ -10,6 +10,7 @@ from pymavlink.dialects.v20 import common as M
 from vehicle_rig import Rig, hover, upload_mission
 
 from flightstack.geofence import Geofence, outside_room
+from flightstack.mavlink.telemetry.status import sys_status
 from flightstack.params import ParamRegistry
 from frames.ned import GeoOrigin, enu_to_ned
 
@@ -170,7 +171,7 @@ def test_sys_status_reports_what_mavsdk_health_all_ok_needs_once_ready(rig):
     HOME_POSITION. Here the magnetometer is the positioning system's heading; the geofence is present,
     enabled and healthy (MAVProxy prints "fence breach" when it is not). Once the estimator has converged
     (about 3 s) all hold; before the first pose the heading and position bits are unhealthy."""
-    before = rig.vehicle.endpoint._sys_status()  # no step yet: no pose
+    before = sys_status(rig.vehicle.endpoint)  # no step yet: no pose
     assert not before.onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_3D_MAG
     rig.run(4.0)
     status = rig.of("SYS_STATUS")[-1][1]

@@ -1,11 +1,10 @@
-"""External poses' own covariance in the EKFs: the estimator's per-measurement variances, the MAVLink
-covariance's conversion to K_E, and EKF_EV_NOISE_MD."""
+"""External poses' own covariance in the EKFs: the estimator's per-measurement variances and EKF_EV_NOISE_MD
+(the MAVLink covariance's conversion to K_E: mavlink/test_external_pose.py)."""
 
 import numpy as np
 
 from flightstack.config import estimator_config, estimator_initial_std, imu_mounting
 from flightstack.estimation.estimator import StateEstimator
-from flightstack.mavlink.vehicle import pose_variance_from_mavlink
 from flightstack.onboard import FlightStack
 from flightstack.params import ParamRegistry
 
@@ -40,16 +39,6 @@ def test_a_larger_variance_moves_the_estimate_less_on_its_axis_only():
     trusted, doubted = _fly(None), _fly(doubtful_east)
     assert 0 < doubted[0] < 0.5 * trusted[0]
     np.testing.assert_allclose(doubted[1:], trusted[1:], atol=1e-12)
-
-
-def test_mavlink_covariance_converts_to_k_e_and_unknown_is_none():
-    full = np.diag([1.0, 2.0, 3.0, 4.0, 5.0, 6.0])  # NED x, y, z; FRD roll, pitch, yaw
-    full[0, 1] = full[1, 0] = 0.5
-    upper = full[np.triu_indices(6)]
-    # ENU x is NED y (east), ENU y is NED x (north), up is -down; roll, pitch, yaw variances are unchanged
-    np.testing.assert_allclose(pose_variance_from_mavlink(upper), [2.0, 1.0, 3.0, 4.0, 5.0, 6.0])
-    assert pose_variance_from_mavlink([np.nan] + [0.0] * 20) is None  # MAVLink's "unknown"
-    assert pose_variance_from_mavlink([0.0] * 21) is None  # what senders that fill nothing send
 
 
 def test_ev_noise_mode_0_uses_the_variances_and_1_keeps_the_parameters():

@@ -10,7 +10,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.mavlink.vehicle import VehicleEndpoint
+from flightstack.mavlink.commands import CommandHandler
+from flightstack.mavlink.endpoint import VehicleEndpoint
 from positioning.service import PositioningService
 from quadstack.cli import main
 from quadstack.fuzz.mavlink_inputs import COMMANDS, KINDS, MavlinkInputs, handled_messages
@@ -66,7 +67,7 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
         return [v for v in report.findings.first if v.invariant == invariant and v.signature == signature]
 
     clean = VehicleHarness(1, hang_s=SUITE_HANG_S).run(1200)
-    original = VehicleEndpoint._command
+    original = CommandHandler.command
 
     def drop_home(self, msg, p, frame):
         if msg.command != M.MAV_CMD_GET_HOME_POSITION:
@@ -79,7 +80,7 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
         while True:
             time.sleep(0.001)
 
-    monkeypatch.setattr(VehicleEndpoint, "_command", drop_home)
+    monkeypatch.setattr(CommandHandler, "command", drop_home)
     monkeypatch.setattr(VehicleEndpoint, "_on_timesync", raise_timesync)
     monkeypatch.setattr(VehicleEndpoint, "_on_ping", spin)
     faulty = VehicleHarness(1, hang_s=SUITE_HANG_S).run(1200)

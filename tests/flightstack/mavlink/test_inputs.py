@@ -11,7 +11,7 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from vehicle_rig import Rig, hover, upload_mission
 
-from flightstack.mission import ItemKind, MissionItem
+from flightstack.mission import MissionItem
 from flightstack.params import ParamError, ParamRegistry
 from frames.ned import enu_to_ned, euler_enu_to_ned
 
@@ -323,11 +323,3 @@ def test_a_vehicle_killed_in_the_air_is_in_the_air_and_cannot_be_armed_there(rig
     rig.run(3.0)
     assert rig.commander.landed_state.name == "ON_GROUND"
     assert rig.of("EXTENDED_SYS_STATE")[-1][1].landed_state == M.MAV_LANDED_STATE_ON_GROUND
-
-
-def test_the_leg_planner_refuses_legs_no_room_has(rig):
-    """A guard under the checks: a 1e30 m leg raises instead of building 2.5e30 waypoints."""
-    hover(rig)
-    with pytest.raises(ValueError, match="geofence"):
-        rig.commander._leg(np.zeros(3), np.array([1e30, 0.0, 0.0]), 0.0)
-    assert rig.commander._leg(np.zeros(3), np.array([1.0, 0.0, 0.0]), 0.0, speed=1e-30)[-1].kind is ItemKind.WAYPOINT

@@ -1,4 +1,4 @@
-"""The vehicle's MAVLink endpoint (flightstack/mavlink/vehicle.py) inside a whole `SitlVehicle`, in process:
+"""The vehicle's MAVLink endpoint (flightstack/mavlink/endpoint.py) inside a whole `SitlVehicle`, in process:
 a ground station written here packs MAVLink 2 into `endpoint.receive` and parses `endpoint.outbox` after
 every control period. Telemetry rates, frame conversions, identity messages, small services, external
 poses and a mission's speed change, all on simulated time (100 steps = 1 s).
@@ -11,7 +11,8 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 from vehicle_rig import STEPS_PER_S, Rig, upload_mission
 
-from flightstack.mavlink.vehicle import DEFAULT_RATES_HZ, FTP_NAK
+from flightstack.mavlink.ftp import FTP_NAK
+from flightstack.mavlink.telemetry.streams import DEFAULT_RATES_HZ
 from frames.ned import GeoOrigin, enu_to_ned, quat_enu_to_ned
 from frames.rotations import quat_from_euler
 
