@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as M
 from flightstack.commander import Verdict
 from flightstack.guidance.flight_plan import MAX_CRUISE_SPEED, SPEED_PER_SPACING, min_cruise_speed
 from flightstack.mavlink import modes
-from flightstack.mavlink.home import home_height
+from flightstack.mavlink.home import RELATIVE_ALT_FRAMES, home_height
 from flightstack.mavlink.numbers import whole
 from flightstack.mavlink.telemetry import position, status
 from flightstack.mavlink.telemetry.streams import BY_ID
@@ -26,7 +26,6 @@ MESSAGE_ID_MAX = 2**24 - 1  # MAVLink 2 message ids are 24 bits
 MISSION_SEQ_MAX = 2**16 - 1
 GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 class CommandHandler:
@@ -133,7 +132,7 @@ class CommandHandler:
         if math.isnan(altitude):
             return None
         home_alt = self.endpoint.origin.alt_m + home_height(self.endpoint.commander)
-        if frame in RELATIVE_FRAMES or altitude < home_alt:
+        if frame in RELATIVE_ALT_FRAMES or altitude < home_alt:
             return altitude
         return altitude - home_alt
 
@@ -149,7 +148,7 @@ class CommandHandler:
             target[:2] = ep.origin.to_local(lat, lon, ep.origin.alt_m)[:2]
         if math.isfinite(alt):
             home_z = home_height(ep.commander)
-            target[2] = home_z + alt if frame in RELATIVE_FRAMES else alt - ep.origin.alt_m
+            target[2] = home_z + alt if frame in RELATIVE_ALT_FRAMES else alt - ep.origin.alt_m
         if math.isinf(alt) or not (math.isnan(p[3]) or abs(p[3]) <= 360):
             self._denied(msg, f"altitude {alt} m or yaw {p[3]} deg out of range")
             return

@@ -45,6 +45,8 @@ log = logging.getLogger(__name__)
 
 
 class VehicleEndpoint:
+    """The MAVLink endpoint of one vehicle's commander and flight stack (system `system_id`, component 1)."""
+
     def __init__(self, system_id: int, commander: Commander, origin: GeoOrigin = GeoOrigin(),
                  on_param_change: Callable[[str, float], None] = lambda name, value: None):
         self.system_id = system_id

@@ -1,8 +1,12 @@
 """Home as the vehicle advertises it (HOME_POSITION) and counts relative altitudes from."""
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from flightstack.commander import Commander
+
+#: The frames whose altitudes count from home.
+RELATIVE_ALT_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 def home_point(commander: Commander) -> np.ndarray | None:

@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.commander import Commander
 from flightstack.guidance.flight_plan import min_cruise_speed
-from flightstack.mavlink.home import home_height
+from flightstack.mavlink.home import RELATIVE_ALT_FRAMES, home_height
 from flightstack.mavlink.mission_protocol import StoredItem
 from flightstack.mission import ItemKind, MissionItem
 from frames.ned import GeoOrigin, euler_ned_to_enu, ned_to_enu
@@ -23,7 +23,6 @@ SUPPORTED_COMMANDS = {M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_N
 POSITION_COMMANDS = (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_LAND)
 POSITION_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
                    M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_MISSION)
-RELATIVE_FRAMES = (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
 def parameter_error(item: StoredItem, slowest_speed: float) -> tuple[int, str]:
@@ -60,7 +59,7 @@ def item_position(item: StoredItem, previous: np.ndarray, origin: GeoOrigin, hom
         east_north = previous[:2]
     else:
         east_north = origin.to_local(item.x / 1e7, item.y / 1e7, origin.alt_m)[:2]
-    z = home_z + item.z if f in RELATIVE_FRAMES else item.z - origin.alt_m
+    z = home_z + item.z if f in RELATIVE_ALT_FRAMES else item.z - origin.alt_m
     return np.array([east_north[0], east_north[1], z])
 
 
@@ -107,7 +106,7 @@ class MissionItems:
             return [MissionItem.waypoint(*pos, yaw, item.seq, speed, radius)], pos, speed
         if item.command == M.MAV_CMD_NAV_TAKEOFF:
             home_z = home_height(self.commander)
-            h = item.z if item.frame in RELATIVE_FRAMES else (
+            h = item.z if item.frame in RELATIVE_ALT_FRAMES else (
                 item_position(item, previous, self.origin, home_z)[2] - home_z)
             return [MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, h), math.nan, item.seq)], previous, speed
         if item.command == M.MAV_CMD_NAV_LAND:
