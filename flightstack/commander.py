@@ -170,7 +170,7 @@ class Commander:
         return None
 
     def pose_age_s(self) -> float:
-        """Simulated seconds since the last positioning sample was fused; inf before the first."""
+        """Simulated seconds since the flight stack last received a positioning sample; inf before the first."""
         return math.inf if self._last_pose_ns is None else (self.now_ns - self._last_pose_ns) / NS
 
     # ----- requests -----
