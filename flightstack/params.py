@@ -190,3 +190,9 @@ class ParamRegistry:
 
     def values(self) -> dict[str, float]:
         return dict(self._values)
+
+    def metadata(self) -> list[dict]:
+        """Every declaration as plain data, in index order: what ground stations get (`quadstack params`)."""
+        return [{"name": p.name, "type": p.kind.__name__, "default": p.default, "min": p.min, "max": p.max,
+                 "unit": p.unit, "in_flight": p.in_flight, "description": p.description}
+                for p in self._params.values()]

@@ -14,7 +14,7 @@ import pytest
 from pymavlink import mavutil
 from sitl_helpers import free_tcp_port, free_udp_port, start_process, wait_until
 
-from quadstack.cli import param_metadata
+from flightstack.params import ParamRegistry
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 ARTIFACTS = Path(__file__).resolve().parents[2] / "test-artifacts"
@@ -94,7 +94,7 @@ def test_page_tunes_and_flies_the_vehicle(system):
 
     sitl, url = system
     ARTIFACTS.mkdir(exist_ok=True)
-    names = [m["name"] for m in param_metadata()]
+    names = [m["name"] for m in ParamRegistry().metadata()]
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
         page = browser.new_page(viewport={"width": 1400, "height": 900})

@@ -14,7 +14,7 @@ from flightstack.mission import ItemKind, MissionItem
 from groundstation.replay_track import ReplayTrack
 from logs.flight_log import FlightLogger
 from logs.reader import FlightLog
-from quadstack.bench_gcs import decode_frame
+from quadstack.bench.viser_frames import decode_frame
 from quadstack.lockstep import LockstepVehicle
 
 

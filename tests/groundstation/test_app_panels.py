@@ -8,11 +8,11 @@ import socket
 import numpy as np
 import pytest
 
+from flightstack.params import ParamRegistry
 from groundstation.app import GroundStationApp
 from groundstation.link import GroundLink
 from groundstation.mission_plan import pentagon_plan
 from groundstation.param_file import format_qgc, parse
-from quadstack.cli import param_metadata
 from quadstack.sitl import Sitl
 
 
@@ -27,7 +27,7 @@ class Harness:
         self.link = GroundLink(("127.0.0.1", 0))
         self.sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{self.link.address[1]}"], base_port=free_port(),
                          data_dir=tmp_path)
-        self.app = GroundStationApp(self.link, param_metadata(), port=free_port(socket.SOCK_STREAM))
+        self.app = GroundStationApp(self.link, ParamRegistry().metadata(), port=free_port(socket.SOCK_STREAM))
         self.t = 0.0
         self.app.clock = lambda: self.t
 

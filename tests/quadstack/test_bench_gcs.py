@@ -14,7 +14,8 @@ from viser import _messages
 from viser.infra._async_message_buffer import AsyncMessageBuffer
 from viser.infra._infra import _message_producer
 
-from quadstack.bench_gcs import FrameSummary, decode_frame, pose_rates, summarize_frame
+from quadstack.bench.gcs import FrameSummary, pose_rates, summarize_frame
+from quadstack.bench.viser_frames import decode_frame
 
 
 class _RecordingSocket:

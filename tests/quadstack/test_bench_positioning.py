@@ -2,11 +2,11 @@
 
 import json
 
-from quadstack.bench_positioning import SWEEP_PX, run
+from quadstack.bench.positioning import SWEEP_PX, measure
 
 
 def test_bench_positioning_fields():
-    result = json.loads(json.dumps(run(poses=20, seed=3)))
+    result = json.loads(json.dumps(measure(poses=20, seed=3)))
     assert result["poses"] == 20 and result["poses_resolved"] <= 20
     for figures in list(result["methods"].values()) + [result["independent"], result["ml"]]:
         assert figures["time_ms"] > 0 and figures["pos_rms_cm"] > 0 and figures["att_rms_deg"] > 0

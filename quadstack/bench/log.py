@@ -7,6 +7,7 @@ Wall time on this shared machine only ever gains from noise (other work, the hos
 cost is estimated by its fastest run, as `timeit` does: `overhead_pct` compares the two minima. The median of
 the runs' pairwise ratios, `overhead_pct_median_pair`, is reported beside it as the typical single run."""
 
+import json
 import statistics
 import tempfile
 from pathlib import Path
@@ -21,7 +22,7 @@ TARGET_OVERHEAD_PCT = 10
 REPEATS = 15  # pairs: on this shared VM a pentagon flight's wall time varies by +-30 ms from run to run
 
 
-def bench_log(seed: int = 1, repeats: int = REPEATS) -> dict:
+def measure(seed: int = 1, repeats: int = REPEATS) -> dict:
     compile_kernels()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "pentagon.mcap"
@@ -49,3 +50,12 @@ def bench_log(seed: int = 1, repeats: int = REPEATS) -> dict:
         "target_overhead_pct": TARGET_OVERHEAD_PCT,
         "met": overhead <= TARGET_OVERHEAD_PCT,
     }
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--seed", type=int, default=1, help="seed of the flight (default 1)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.seed)))
+    return 0

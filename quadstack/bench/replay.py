@@ -4,12 +4,14 @@ A log of `minutes` of flight is written first (the pentagon flown over and over,
 logged) unless one is given. The replay app then serves it and a headless chromium opens the page. For
 random times: the server's seek (find the step, move the vehicle, its trail, setpoint, status table and
 tuning plot, queue the scene messages) is timed, and so is the time until the browser has received the
-vehicle's new position (decoded from viser's websocket frames, quadstack.bench_gcs). Target: <= 0.2 s.
+vehicle's new position (decoded from viser's websocket frames, quadstack.bench.viser_frames). Target: <= 0.2 s.
 Also reported: the time to load the log.
 """
 
+import json
 import math
 import shutil
+import socket
 import statistics
 import tempfile
 import threading
@@ -18,7 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from quadstack.bench_gcs import BROWSER_ARGS, decode_frame
+from quadstack.bench.harness import free_port, launch_chromium
+from quadstack.bench.viser_frames import decode_frame
 
 SEEKS = 20
 TARGET_S = 0.2
@@ -49,11 +52,10 @@ def long_flight_log(path: Path, minutes: float, seed: int = 1) -> Path:
     return path
 
 
-def run(minutes: float = 10.0, log: Path | None = None, seed: int = 1) -> dict:
+def measure(minutes: float = 10.0, log: Path | None = None, seed: int = 1) -> dict:
     from playwright.sync_api import sync_playwright
 
     from groundstation.replay import ReplayApp
-    from quadstack.bench_gcs import _free_port
 
     tmp = Path(tempfile.mkdtemp(prefix="quadstack-bench-replay-"))
     try:
@@ -64,7 +66,7 @@ def run(minutes: float = 10.0, log: Path | None = None, seed: int = 1) -> dict:
         else:
             write_s = None
         started = time.perf_counter()
-        port = _free_port(__import__("socket").SOCK_STREAM)
+        port = free_port(socket.SOCK_STREAM)
         app = ReplayApp([log], port=port)
         load_s = time.perf_counter() - started
         threading.Thread(target=app.run, daemon=True).start()
@@ -83,8 +85,7 @@ def run(minutes: float = 10.0, log: Path | None = None, seed: int = 1) -> dict:
         rng = np.random.default_rng(seed)
         server_s, browser_s = [], []
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=shutil.which("chromium") or "/usr/bin/chromium",
-                                        args=BROWSER_ARGS)
+            browser = launch_chromium(p)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.on("websocket", lambda ws: ws.on("framereceived", on_frame))
             page.goto(f"http://127.0.0.1:{port}")
@@ -117,3 +118,14 @@ def run(minutes: float = 10.0, log: Path | None = None, seed: int = 1) -> dict:
                 "target_ms": 1000 * TARGET_S, "met": max(browser_s) <= TARGET_S}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--minutes", type=float, default=10.0, help="minutes of flight log (default 10)")
+    parser.add_argument("--log", metavar="FILE", help="a flight log to seek in instead of a new one")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the flight and the seek times (default 1)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.minutes, Path(args.log) if args.log else None, args.seed)))
+    return 0

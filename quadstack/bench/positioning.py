@@ -16,6 +16,7 @@ same figures per window-edge jitter (UnitSpec.jitter_px, px for a 10 px window),
 measured RMS error per axis (whole-pixel rounding included: it floors at about 0.26 px).
 """
 
+import json
 import time
 
 import numpy as np
@@ -125,7 +126,7 @@ def _centre_rms_px(units, vehicle, positions, rotations, rng) -> float:
     return _rms(np.array(err))
 
 
-def run(poses: int = 2000, seed: int = 1, noise_px: float | None = None) -> dict:
+def measure(poses: int = 2000, seed: int = 1, noise_px: float | None = None) -> dict:
     """Table 3.3 on `poses` random poses (seeded), the single-marker test and the noise sweep."""
     rng = np.random.default_rng(seed)
     spec = UnitSpec() if noise_px is None else UnitSpec(jitter_px=noise_px)
@@ -159,3 +160,15 @@ def run(poses: int = 2000, seed: int = 1, noise_px: float | None = None) -> dict
             "independent": main["independent"], "ml": main["ml"], "single_marker_rms_cm": single["plain"],
             "single_marker": single, "noise_sweep": sweep,
             "targets": {"time_ms_max": TIME_LIMIT_MS, "rms_ratio_to_ml_max": RATIO_LIMIT, "met": met}}
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--poses", type=int, default=2000, help="random poses (default 2000)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the poses and the noise (default 1)")
+    parser.add_argument("--noise-px", type=float, default=None,
+                        help="window-edge jitter, px for a 10 px window (default: the units' 0.4)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.poses, args.seed, args.noise_px)))
+    return 0

@@ -6,6 +6,7 @@ the step counts, and the same for CAPT; for 25 vehicles, the clique search again
 `max_weight_clique` on the first step's dual graphs (networkx is a test dependency; without it, None).
 """
 
+import json
 import math
 import multiprocessing
 import statistics
@@ -85,7 +86,7 @@ def _phase_times(plans, phase: str, field: str) -> float:
     return statistics.median(sum(getattr(s, field) for s in p.steps if s.phase == phase) for p in plans)
 
 
-def bench_size(vehicles: int) -> dict:
+def measure(vehicles: int) -> dict:
     """The line for one group size."""
     seeds = SEEDS.get(vehicles, range(5))
     instances = [scattered_instance(vehicles, seed) for seed in seeds]
@@ -120,3 +121,19 @@ def bench_size(vehicles: int) -> dict:
                  "makespan_s": statistics.median(c.makespan for c in capts),
                  "path_length_m": statistics.median(c.path_length for c in capts)},
     }
+
+
+def _vehicle_counts(text: str) -> tuple[int, ...]:
+    """--vehicles: one count, or several separated by commas."""
+    return tuple(int(part) for part in text.split(","))
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--vehicles", type=_vehicle_counts, default=(25,),
+                        help="group sizes, e.g. 25,50,100 (default 25)")
+
+
+def run(args) -> int:
+    for vehicles in args.vehicles:
+        print(json.dumps(measure(vehicles)), flush=True)
+    return 0

@@ -9,29 +9,24 @@
   UDP sockets to a sink: the simulated/wall time ratio (target >= 1 for 25).
 """
 
+import json
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 
 from pymavlink import mavutil
 
+from quadstack.bench.harness import free_port, quadstack_command
 from quadstack.sitl import Sitl
 
 
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def _client_measurements(seconds: float) -> dict:
-    gcs_port, base = _free_port(), _free_port()
+    gcs_port, base = free_port(), free_port()
     with tempfile.TemporaryDirectory() as data_dir:
-        proc = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "sitl", "--speed", "1", "--base-port", str(base),
-                                 "--gcs", f"udp:127.0.0.1:{gcs_port}", "--data-dir", data_dir,
-                                 "--duration", str(seconds + 30)], stdout=subprocess.DEVNULL)
+        proc = subprocess.Popen(quadstack_command("sitl", "--speed", "1", "--base-port", str(base),
+                                                  "--gcs", f"udp:127.0.0.1:{gcs_port}", "--data-dir", data_dir,
+                                                  "--duration", str(seconds + 30)), stdout=subprocess.DEVNULL)
         try:
             m = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
             m.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)  # a busy client loses nothing queued
@@ -85,7 +80,7 @@ def _fleet_realtime_factor(vehicles: int, sim_seconds: float) -> float:
     sink.bind(("127.0.0.1", 0))
     sink.setblocking(False)
     with tempfile.TemporaryDirectory() as data_dir:
-        sitl = Sitl(vehicles, speed=0.0, gcs=[f"udp:127.0.0.1:{sink.getsockname()[1]}"], base_port=_free_port(),
+        sitl = Sitl(vehicles, speed=0.0, gcs=[f"udp:127.0.0.1:{sink.getsockname()[1]}"], base_port=free_port(),
                     data_dir=data_dir)
         try:
             sitl.run(1.0)  # compiles or loads every kernel
@@ -105,9 +100,19 @@ def _fleet_realtime_factor(vehicles: int, sim_seconds: float) -> float:
     return sim_seconds / wall
 
 
-def bench_mavlink(vehicles: int = 25, seconds: float = 60.0) -> dict:
+def measure(vehicles: int = 25, seconds: float = 60.0) -> dict:
     result = {"bench": "mavlink"}
     result.update(_client_measurements(seconds))
     result["fleet_vehicles"] = vehicles
     result["fleet_realtime_factor"] = round(_fleet_realtime_factor(vehicles, 20.0), 2)
     return result
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--vehicles", type=int, default=25, help="vehicles of the fleet measurement (default 25)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="seconds of 100 Hz ATTITUDE (default 60)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.vehicles, args.seconds)))
+    return 0

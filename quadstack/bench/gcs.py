@@ -20,27 +20,20 @@ own processes, as a user starts them; a headless Chromium driven by Playwright o
 """
 
 import contextlib
+import json
 import math
-import queue
 import re
-import shutil
 import socket
 import statistics
-import subprocess
-import sys
 import tempfile
-import threading
 import time
 from collections import Counter
 from dataclasses import dataclass, field
 
-import msgspec.msgpack
-import zstandard
+from quadstack.bench.harness import Process, free_port, launch_chromium, quadstack_command, quietly
+from quadstack.bench.viser_frames import decode_frame
 
 VEHICLE_PREFIX = "/vehicles/"
-HEADER_BYTES = 16  # two little-endian uint64: decompressed and compressed msgpack sizes
-BROWSER_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", "--no-first-run"]
 PARAM = "WPT_RADIUS"
 PARAM_VALUES = [0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6]  # default 0.1, step 0.01
 TAKEOFF_M = 1.5
@@ -49,24 +42,7 @@ CONFIRM_TARGET_MS = 300.0
 CONFIRM_TIMEOUT_S = 5.0
 
 
-# ----- viser's wire format (pure) -----
-def decode_frame(frame: bytes) -> list[dict]:
-    """The messages of one viser websocket frame (viser.infra._infra._message_producer): a 16-byte header
-    (decompressed and compressed size of the msgpack, uint64 little-endian), zstd-compressed msgpack of
-    {"messages": [...], "timestampSec": ..., "binaryBufferLengths": [...]}, then the raw numpy buffers the
-    messages refer to by {"__binary_index": i}. Each message is a dict with its class name in "type"."""
-    if len(frame) < HEADER_BYTES:
-        raise ValueError(f"a viser frame has a {HEADER_BYTES}-byte header, got {len(frame)} bytes")
-    size = int.from_bytes(frame[0:8], "little")
-    compressed = int.from_bytes(frame[8:16], "little")
-    if HEADER_BYTES + compressed > len(frame):
-        raise ValueError(f"frame of {len(frame)} bytes announces {compressed} compressed bytes")
-    inner = zstandard.ZstdDecompressor().decompress(frame[HEADER_BYTES:HEADER_BYTES + compressed],
-                                                    max_output_size=size)
-    payload = msgspec.msgpack.decode(inner)
-    return list(payload["messages"])
-
-
+# ----- what the frames carry for the vehicles (pure) -----
 def _vehicle_id(name) -> int | None:
     """System id of the vehicle's own scene node "/vehicles/{id}" (not its children), else None."""
     if not isinstance(name, str) or not name.startswith(VEHICLE_PREFIX):
@@ -134,62 +110,6 @@ def pose_rates(frames: list[tuple[float, FrameSummary]], t0: float, t1: float, v
         "ws_messages_per_s": round(sum(s.messages for s in window) / span, 1),
         "ws_kbytes_per_s": round(sum(s.nbytes for s in window) / span / 1000, 1),
     }
-
-
-# ----- processes -----
-def _free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _Process:
-    """A subprocess whose merged stdout/stderr is drained by a thread (a full pipe would stall it)."""
-
-    def __init__(self, name: str, cmd: list[str]):
-        self.name = name
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
-        self.lines: queue.Queue = queue.Queue()
-        self.tail: list[str] = []
-        threading.Thread(target=self._drain, daemon=True).start()
-
-    def _drain(self) -> None:
-        for line in self.proc.stdout:
-            self.tail = (self.tail + [line.rstrip()])[-40:]
-            self.lines.put(line)
-
-    def wait_for_line(self, prefix: str, timeout: float) -> str:
-        end = time.monotonic() + timeout
-        while (left := end - time.monotonic()) > 0:
-            try:
-                line = self.lines.get(timeout=min(left, 0.5))
-            except queue.Empty:
-                if self.proc.poll() is not None:
-                    break
-                continue
-            if line.startswith(prefix):
-                return line.strip()
-        raise RuntimeError(f"{self.name} did not print {prefix!r} (exit {self.proc.poll()}):\n" + "\n".join(self.tail))
-
-    def check(self) -> None:
-        if self.proc.poll() is not None:
-            raise RuntimeError(f"{self.name} exited ({self.proc.returncode}):\n" + "\n".join(self.tail))
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.terminate()
-            try:
-                self.proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=10)
-
-
-def _quietly(close) -> None:
-    try:
-        close()
-    except Exception:
-        pass
 
 
 # ----- MAVLink: arm and take off every vehicle -----
@@ -337,13 +257,12 @@ def _param_confirm_times(page, repeats: int) -> tuple[list[float], list[float], 
     return page_ms, app_ms, lost
 
 
-def run(vehicles: int = 10, seconds: float = 10.0) -> dict:
+def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
     from playwright.sync_api import sync_playwright
 
     if vehicles < 1 or seconds <= 0:
         raise ValueError("bench gcs wants at least one vehicle and a positive number of seconds")
-    chromium = shutil.which("chromium") or "/usr/bin/chromium"
-    mavlink_port, web_port, base_port = _free_port(), _free_port(socket.SOCK_STREAM), _free_port()
+    mavlink_port, web_port, base_port = free_port(), free_port(socket.SOCK_STREAM), free_port()
     ids = list(range(1, vehicles + 1))
     frames: list[tuple[float, FrameSummary]] = []
     errors: list[str] = []
@@ -356,20 +275,20 @@ def run(vehicles: int = 10, seconds: float = 10.0) -> dict:
 
     with contextlib.ExitStack() as stack:
         data_dir = stack.enter_context(tempfile.TemporaryDirectory(prefix="quadstack-bench-gcs-"))
-        sitl = _Process("sitl", [sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(vehicles),
-                                 "--speed", "1", "--base-port", str(base_port),
-                                 "--gcs", f"udp:127.0.0.1:{mavlink_port}", "--data-dir", data_dir])
+        sitl = Process("sitl", quadstack_command("sitl", "--vehicles", str(vehicles), "--speed", "1",
+                                                 "--base-port", str(base_port),
+                                                 "--gcs", f"udp:127.0.0.1:{mavlink_port}", "--data-dir", data_dir))
         stack.callback(sitl.stop)
-        gcs = _Process("gcs", [sys.executable, "-m", "quadstack.cli", "gcs", "--connect",
-                               f"udpin:127.0.0.1:{mavlink_port}", "--port", str(web_port)])
+        gcs = Process("gcs", quadstack_command("gcs", "--connect", f"udpin:127.0.0.1:{mavlink_port}",
+                                               "--port", str(web_port)))
         stack.callback(gcs.stop)
         gcs.wait_for_line("quadstack gcs: open", 60)
         sitl.wait_for_line("quadstack sitl:", 180)  # numba kernels compile on a cold cache
 
         gcs.check()
         p = stack.enter_context(sync_playwright())
-        browser = p.chromium.launch(executable_path=chromium, args=BROWSER_ARGS)
-        stack.callback(_quietly, browser.close)  # a crashed browser must not hide the first error
+        browser = launch_chromium(p)
+        stack.callback(quietly, browser.close)  # a crashed browser must not hide the first error
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.on("websocket", lambda ws: ws.on("framereceived", on_frame))
         page.goto(f"http://127.0.0.1:{web_port}")
@@ -426,3 +345,14 @@ def run(vehicles: int = 10, seconds: float = 10.0) -> dict:
     if lost:
         result["param_not_confirmed"] = lost
     return result
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--vehicles", type=int, default=10, help="vehicles (default 10)")
+    parser.add_argument("--seconds", type=float, default=10.0,
+                        help="seconds of pose counting in the browser (default 10)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.vehicles, args.seconds)))
+    return 0

@@ -1,6 +1,7 @@
 """`quadstack bench sim`: real-time factor of the full stack (physics, sensors, both EKFs, controller,
 guidance) flying headless, N vehicles in one process, in lockstep."""
 
+import json
 import time
 
 import numpy as np
@@ -11,7 +12,7 @@ from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kerne
 SETTLE_S = 2.0  # s on the ground before take-off, as the pentagon flight does (shorter)
 
 
-def bench_sim(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict:
+def measure(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict:
     """Fly N independent vehicles (seeds seed..seed+N-1) through take-off and the pentagon's first legs."""
     fleet = [LockstepVehicle(np.random.SeedSequence([seed, k])) for k in range(vehicles)]
     compile_kernels()
@@ -36,3 +37,14 @@ def bench_sim(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> di
         "vehicle_steps_per_second": round(vehicles * steps / wall),
         "airborne_at_end": airborne,
     }
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--vehicles", type=int, default=1, help="vehicles (default 1)")
+    parser.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the first vehicle's flight (default 1)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.vehicles, args.seconds, args.seed)))
+    return 0

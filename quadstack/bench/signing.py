@@ -3,6 +3,7 @@ an ATTITUDE packed unsigned and signed (the vehicle's send path; pymavlink signs
 rule on a signed HEARTBEAT (SHA-256 and the stream's timestamp); and what the signing costs a vehicle that
 sends the default telemetry (flightstack/mavlink/vehicle.py DEFAULT_RATES_HZ), in percent of one core."""
 
+import json
 import timeit
 
 from pymavlink.dialects.v20 import common as M
@@ -11,7 +12,7 @@ from flightstack.mavlink.signing import Signer, VehicleSigning, key_from_passphr
 from flightstack.mavlink.vehicle import DEFAULT_RATES_HZ
 
 
-def run(frames: int = 20_000) -> dict:
+def measure(frames: int = 20_000) -> dict:
     key = key_from_passphrase("bench")
     vehicle_mav = M.MAVLink(None, srcSystem=1, srcComponent=1)
     attitude = vehicle_mav.attitude_encode(1, 0.1, 0.2, 0.3, 0.01, 0.02, 0.03)
@@ -34,3 +35,12 @@ def run(frames: int = 20_000) -> dict:
     return {"pack_unsigned_us": round(pack_unsigned * 1e6, 2), "pack_signed_us": round(pack_signed * 1e6, 2),
             "admit_signed_us": round(admit * 1e6, 2), "default_telemetry_hz": telemetry_hz,
             "signing_core_percent_per_vehicle": round((pack_signed - pack_unsigned) * telemetry_hz * 100, 3)}
+
+
+def add_arguments(parser) -> None:
+    """No arguments."""
+
+
+def run(args) -> int:
+    print(json.dumps(measure()))
+    return 0

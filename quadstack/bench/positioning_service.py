@@ -18,12 +18,12 @@ measured in the same run), and runs the same code 2-6 times slower after a sleep
 """
 
 import gc
+import json
 import os
 import re
 import select
 import socket
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import common as M
 
 from frames.rotations import quat_from_euler
 from positioning.readings_wire import encode
+from quadstack.bench.harness import quadstack_command
 from quadstack.unit_emitter import FRAME_PERIOD_NS, UnitEmitter, room_sensor_units
 from sim import dynamics
 
@@ -80,16 +81,16 @@ def _cpu_s(pid: int) -> float:
     return total
 
 
-def run(vehicles: int = 10, seconds: float = 10.0, workers: int = 1) -> dict:
+def measure(vehicles: int = 10, seconds: float = 10.0, workers: int = 1) -> dict:
     """The JSON line's figures; workers: the service's --workers."""
     count = int(round(seconds * 1e9 / FRAME_PERIOD_NS))
     frames = _frames(vehicles, count)
     units, gcs = _udp(), _udp()
     cars = {k: _udp() for k in range(1, vehicles + 1)}
     with tempfile.TemporaryDirectory() as data_dir:
-        cmd = [sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", "udp:127.0.0.1:0",
-               "--gcs", f"udp:127.0.0.1:{gcs.getsockname()[1]}", "--data-dir", data_dir,
-               "--workers", str(workers)]
+        cmd = quadstack_command("positioning", "serve", "--listen", "udp:127.0.0.1:0",
+                                "--gcs", f"udp:127.0.0.1:{gcs.getsockname()[1]}", "--data-dir", data_dir,
+                                "--workers", str(workers))
         cmd += [f"--vehicle={k}=udp:127.0.0.1:{s.getsockname()[1]}" for k, s in cars.items()]
         service = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
@@ -185,3 +186,14 @@ def _result(vehicles: int, seconds: float, count: int, arrivals, sent, late, hea
     result["targets"]["met"] = bool(result["rate_hz_min"] >= 0.99 * TARGET_RATE_HZ
                                     and result["latency_ms_median"] < TARGET_LATENCY_MS)
     return result
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--vehicles", type=int, default=10, help="vehicles (default 10)")
+    parser.add_argument("--seconds", type=float, default=10.0, help="seconds of frames sent (default 10)")
+    parser.add_argument("--workers", type=int, default=1, help="the service's --workers (default 1)")
+
+
+def run(args) -> int:
+    print(json.dumps(measure(args.vehicles, args.seconds, args.workers)))
+    return 0

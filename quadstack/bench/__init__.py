@@ -1,0 +1,23 @@
+"""`quadstack bench NAME`: the benchmarks, one module each (its arguments, its measurement, its one JSON line),
+and what those that run the system from outside share (`harness.py`, `viser_frames.py`)."""
+
+from quadstack.commands.parser import Command, add_commands
+
+BENCHMARKS = [
+    Command("sim", "quadstack.bench.sim", "real-time factor of N vehicles flying headless in one process"),
+    Command("mavlink", "quadstack.bench.mavlink", "parameter download, 100 Hz ATTITUDE and a fleet's telemetry, "
+                                                  "from a MAVLink client in another process"),
+    Command("gcs", "quadstack.bench.gcs", "the ground station in headless Chromium: pose rate, parameter "
+                                          "confirmation"),
+    Command("log", "quadstack.bench.log", "what the on-board flight log costs the pentagon flight"),
+    Command("replay", "quadstack.bench.replay", "seeking in a long flight log, on the server and in the browser"),
+    Command("positioning", "quadstack.bench.positioning", "Table 3.3: every pose method against the ML fit"),
+    Command("positioning-service", "quadstack.bench.positioning_service",
+            "the positioning service's rate and latency under N vehicles"),
+    Command("formation", "quadstack.bench.formation", "the formation planner and CAPT on seeded instances"),
+    Command("signing", "quadstack.bench.signing", "what MAVLink 2 signing costs per frame"),
+]
+
+
+def add_arguments(parser) -> None:
+    add_commands(parser, BENCHMARKS, dest="target")
