@@ -3,7 +3,7 @@ as PX4 names them, the largest horizontal and vertical distances from home (GF_M
 GF_MAX_VER_DIST; 0 = no limit). Pure checks on K_E points (m, z up, origin on the floor at the room's
 centre); the commander refuses targets outside it and enforces it in flight (GF_ACTION).
 
-The room is the one sim/, positioning/ and groundstation/scene.py use: a 6 m x 6 m floor, 4 m high.
+The room is frames/room.py's, the one sim/, positioning/ and groundstation/scene.py use.
 """
 
 import math
@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROOM_SIZE = (6.0, 6.0, 4.0)  # m: x (east) and y (north) extent of the floor, height of the ceiling
+from frames import room
+
 #: Lowest target above the floor (m): below it a vehicle would sit on the floor, armed, in HOLD.
 MIN_TARGET_HEIGHT = 0.2
 #: Airborne when the estimate is this far above the floor (m); the vehicle stands at 0.08 m on it.
@@ -31,8 +32,8 @@ def outside_room(point, slack: float = 0.0) -> str | None:
     p = np.asarray(point, dtype=float)
     if p.shape != (3,) or not np.isfinite(p).all():
         return "not a finite point"
-    half = (ROOM_SIZE[0] / 2, ROOM_SIZE[1] / 2)
-    if abs(p[0]) > half[0] + slack or abs(p[1]) > half[1] + slack or not -slack <= p[2] <= ROOM_SIZE[2] + slack:
+    half = (room.SIZE_M[0] / 2, room.SIZE_M[1] / 2)
+    if abs(p[0]) > half[0] + slack or abs(p[1]) > half[1] + slack or not -slack <= p[2] <= room.SIZE_M[2] + slack:
         return f"({p[0]:.3g}, {p[1]:.3g}, {p[2]:.3g}) m is more than {slack} m outside the room"
     return None
 
@@ -48,7 +49,7 @@ class Geofence:
     @staticmethod
     def from_params(params, home=None) -> "Geofence":
         m = params["GF_MARGIN"]
-        half_x, half_y, height = ROOM_SIZE[0] / 2, ROOM_SIZE[1] / 2, ROOM_SIZE[2]
+        half_x, half_y, height = room.SIZE_M[0] / 2, room.SIZE_M[1] / 2, room.SIZE_M[2]
         return Geofence(np.array([-half_x + m, -half_y + m, 0.0]), np.array([half_x - m, half_y - m, height - m]),
                         None if home is None else np.asarray(home, float), params["GF_MAX_HOR_DIST"],
                         params["GF_MAX_VER_DIST"])

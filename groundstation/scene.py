@@ -7,9 +7,11 @@ import math
 import numpy as np
 import viser
 
-ROOM = (6.0, 6.0, 4.0)  # m: floor 6 x 6 centred on the origin, 4 m high (the default room, ARCHITECTURE.md)
-SENSOR_UNITS = [(sx * 2.9, sy * 2.9, 3.9) for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
-ROOM_CENTRE = np.array([0.0, 0.0, 2.0])
+from frames import room
+
+ROOM = room.SIZE_M  # m (frames/room.py)
+SENSOR_UNITS = [tuple(c.tolist()) for c, _ in room.unit_poses()]  # m, K_E
+ROOM_CENTRE = np.array(room.CENTRE_M)
 #: Table 3.2: an 8.64 cm high panel 6.1 cm from the phototransistor sees 2 atan(4.32 / 6.1) = 70.6 deg.
 UNIT_VERTICAL_FOV = 2.0 * math.atan(4.32 / 6.1)
 ARM = 0.23  # m, motor axes from the centre (Table 2.6)

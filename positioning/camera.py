@@ -9,6 +9,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from frames.room import SIZE_M, UNIT_INSET_M, unit_poses
+
 #: Table 3.2's panel: 320 x 240 pixels on 11.52 x 8.64 cm.
 IMAGE_SIZE_PX = (320, 240)
 PANEL_SIZE_M = (0.1152, 0.0864)
@@ -22,19 +24,6 @@ def calibration_matrix(alpha_x: float, alpha_y: float, x0: float, y0: float, ske
 
 #: The middle of Table 3.2's ranges: alpha 169.98 / 170.6 px (f = 6.12 cm), centre (160.1, 113.3), s 0.3.
 NOMINAL_K = calibration_matrix(169.98, 170.6, 160.08, 113.28, 0.3)
-
-
-def look_at_rotation(position, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """R whose camera +z points from `position` to `target` (K_E, m), image rows (+y) pointing as far
-    down as possible (so the picture is upright). Looking straight along `up`, a fixed +x is chosen."""
-    z = np.asarray(target, float) - np.asarray(position, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, float))  # right, seen along z with up above
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
-    x /= np.linalg.norm(x)
-    y = np.cross(z, x)
-    return np.vstack([x, y, z])
 
 
 class Camera(NamedTuple):
@@ -71,17 +60,8 @@ class Camera(NamedTuple):
         return self.c.copy(), d / np.linalg.norm(d)
 
 
-def default_units(room=(6.0, 6.0, 4.0), inset: float = 0.1, ceiling_unit: bool = False,
+def default_units(room=SIZE_M, inset: float = UNIT_INSET_M, ceiling_unit: bool = False,
                   K: np.ndarray = NOMINAL_K) -> list[Camera]:
-    """The default room (ARCHITECTURE.md): four units at the upper corners (inset from the walls and the
-    ceiling) pointing at the room's centre; optionally a fifth at the middle of the ceiling pointing down."""
-    w, d, h = room
-    target = np.array([0.0, 0.0, h / 2])
-    units = []
-    for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1)):
-        c = np.array([sx * (w / 2 - inset), sy * (d / 2 - inset), h - inset])
-        units.append(Camera(K.copy(), look_at_rotation(c, target), c))
-    if ceiling_unit:
-        c = np.array([0.0, 0.0, h - inset])
-        units.append(Camera(K.copy(), look_at_rotation(c, [0.0, 0.0, 0.0]), c))
-    return units
+    """The room's sensor units as cameras (frames/room.py: four at the upper corners, `inset` m from the walls
+    and the ceiling, pointing at the centre; optionally a fifth at the middle of the ceiling pointing down)."""
+    return [Camera(K.copy(), R, c) for c, R in unit_poses(room, inset, ceiling_unit)]

@@ -39,6 +39,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from frames.room import SIZE_M, UNIT_INSET_M, unit_poses
+
 IMAGE_SIZE_PX = (320, 240)  # Table 3.2's panel, columns x rows
 
 
@@ -98,17 +100,6 @@ class Track(NamedTuple):
 
 
 UNTRACKED = Track((), 0.0, -1)
-
-
-def look_at_rotation(position, target, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """R (K_E -> camera) whose +z points from `position` to `target`, image rows pointing down (upright)."""
-    z = np.asarray(target, float) - np.asarray(position, float)
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, float))
-    if np.linalg.norm(x) < 1e-9:
-        x = np.cross(z, np.array([0.0, 1.0, 0.0]))
-    x /= np.linalg.norm(x)
-    return np.vstack([x, np.cross(z, x), z])
 
 
 def box_hit(start: np.ndarray, end: np.ndarray, half: np.ndarray) -> np.ndarray:
@@ -193,18 +184,10 @@ class SensorUnit(NamedTuple):
         return Reading(self.unit_id, marker_id, (left + right) / 2, (top + bottom) / 2, (right - left) * (bottom - top))
 
 
-def corner_units(room=(6.0, 6.0, 4.0), inset: float = 0.1, ceiling_unit: bool = False, K=None,
+def corner_units(room=SIZE_M, inset: float = UNIT_INSET_M, ceiling_unit: bool = False, K=None,
                  spec: UnitSpec = UnitSpec()) -> list[SensorUnit]:
-    """The default room (ARCHITECTURE.md): four units at the upper corners (inset from the walls and the
-    ceiling, m) pointing at the room's centre, optionally a fifth on the ceiling pointing down; the same poses as
-    positioning.camera.default_units. K defaults to the middle of Table 3.2's ranges."""
+    """The room's sensor units (frames/room.py: four at the upper corners, `inset` m from the walls and the
+    ceiling, pointing at the centre; optionally a fifth on the ceiling pointing down), unit id = index. K
+    defaults to the middle of Table 3.2's ranges."""
     K = np.array([[169.98, 0.3, 160.08], [0.0, 170.6, 113.28], [0.0, 0.0, 1.0]]) if K is None else np.asarray(K)
-    w, d, h = room
-    target = np.array([0.0, 0.0, h / 2])
-    centres = [np.array([sx * (w / 2 - inset), sy * (d / 2 - inset), h - inset])
-               for sx, sy in ((1, 1), (-1, 1), (-1, -1), (1, -1))]
-    units = [SensorUnit(i, K.copy(), look_at_rotation(c, target), c, spec) for i, c in enumerate(centres)]
-    if ceiling_unit:
-        c = np.array([0.0, 0.0, h - inset])
-        units.append(SensorUnit(len(units), K.copy(), look_at_rotation(c, [0.0, 0.0, 0.0]), c, spec))
-    return units
+    return [SensorUnit(i, K.copy(), R, c, spec) for i, (c, R) in enumerate(unit_poses(room, inset, ceiling_unit))]

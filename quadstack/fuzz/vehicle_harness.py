@@ -29,6 +29,7 @@ from flightstack.commander import Commander, LandedState, Mode
 from flightstack.mavlink.datagrams import parse_datagram
 from flightstack.mavlink.log_protocol import MAX_QUEUED
 from flightstack.mavlink.vehicle import VehicleEndpoint
+from frames import room
 from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, Datagram, MavlinkInputs, addressed_commands
 from quadstack.fuzz.violations import Findings, Violation, describe, message_signature
 from quadstack.fuzz.watchdog import Hang, Watchdog
@@ -37,7 +38,7 @@ from sim import dynamics
 from sim.vehicle_model import QuadrotorParams
 from sim.world import World
 
-ROOM = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 4.0))  # m, K_E: 6 m x 6 m floor centred on the origin, 4 m high
+ROOM = room.BOUNDS_M  # m, K_E: (low, high) of x, y, z
 ROOM_TOLERANCE = 0.05  # m: floor contact may sink the CoG a little
 ADDRESS = ("127.0.0.1", 9)  # where the fuzzer's datagrams come from
 SYSTEM_ID = 1
