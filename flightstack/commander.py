@@ -18,12 +18,14 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from flightstack import geofence
 from flightstack.geofence import Geofence
 from flightstack.mission import ItemKind, MissionItem, unwrap_toward
 from flightstack.navigator import Phase
 from flightstack.onboard import FlightStack
+from frames.constants import NS
 
 
 class Mode(Enum):
@@ -75,7 +77,6 @@ def landed_state(stack: FlightStack) -> LandedState:
 
 
 ACCEPTED = Verdict(True)
-NS = 1_000_000_000
 #: Cruise speed per waypoint spacing of the (2.92) stepping with lambda = 3/4 and T_f = 0.5 s, measured on a
 #: 4 m leg: 0.86 1/s for spacings of 0.2-0.8 m; above 0.7 m/s the position loop saturates (0.76 m/s at 1.2 m).
 SPEED_PER_SPACING = 0.86
@@ -139,7 +140,7 @@ class Commander:
         last = self._refusal_noticed_ns.get(kind)
         if last is None or self.now_ns - last >= REFUSAL_NOTICE_NS:
             self._refusal_noticed_ns[kind] = self.now_ns
-            self._notify(4, text)
+            self._notify(M.MAV_SEVERITY_WARNING, text)
 
     def fence(self, home=None) -> Geofence:
         """The geofence now; its distance limits count from `home` (default: the home of this flight)."""
@@ -148,7 +149,7 @@ class Commander:
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self.mode:
             self.mode = mode
-            self._notify(6, f"mode {mode.value}")
+            self._notify(M.MAV_SEVERITY_INFO, f"mode {mode.value}")
 
     # ----- inputs -----
     def gcs_heartbeat(self, now_ns: int) -> None:
@@ -194,7 +195,7 @@ class Commander:
         self.stack.arm()  # idling on the floor until a take-off or a mission
         self.failsafe = None
         self._set_mode(Mode.HOLD)
-        self._notify(6, "armed")
+        self._notify(M.MAV_SEVERITY_INFO, "armed")
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> Verdict:
@@ -203,7 +204,7 @@ class Commander:
         if self.landed_state is not LandedState.ON_GROUND and not force:
             return Verdict(False, "in the air")
         self.stack.disarm()
-        self._notify(6, "disarmed")
+        self._notify(M.MAV_SEVERITY_INFO, "disarmed")
         return ACCEPTED
 
     def takeoff(self, height: float | None = None) -> Verdict:
@@ -274,7 +275,7 @@ class Commander:
         self.mission_start = 0
         self.mission_finished = False
         if self.mode is Mode.MISSION and self.armed:
-            self._notify(4, "mission changed in flight: hold")
+            self._notify(M.MAV_SEVERITY_WARNING, "mission changed in flight: hold")
             self.hold()
 
     def start_mission(self, first: int | None = None) -> Verdict:
@@ -451,7 +452,7 @@ class Commander:
             self._battery_filtered = b if self._battery_filtered is None else self._battery_filtered + alpha * (
                 b - self._battery_filtered)
         if self._was_armed and not self.armed:
-            self._notify(6, "disarmed (landed)")
+            self._notify(M.MAV_SEVERITY_INFO, "disarmed (landed)")
         self._was_armed = self.armed
         if not self.armed:
             self.failsafe = None
@@ -461,7 +462,7 @@ class Commander:
         if nav is not None and nav.phase in (Phase.HOLD, Phase.LANDED) and self.mode in (Mode.TAKEOFF, Mode.MISSION):
             if self.mode is Mode.MISSION:
                 self.mission_finished = True
-                self._notify(6, "mission complete")
+                self._notify(M.MAV_SEVERITY_INFO, "mission complete")
             self._set_mode(Mode.HOLD)
         if self.mode is Mode.OFFBOARD:
             self._offboard_step()
@@ -471,7 +472,7 @@ class Commander:
     def _offboard_step(self) -> None:
         age = (self.now_ns - (self._offboard_ns or 0)) / NS
         if not self._offboard_fresh():
-            self._notify(4, f"offboard setpoints stopped for {age:.1f} s: hold")
+            self._notify(M.MAV_SEVERITY_WARNING, f"offboard setpoints stopped for {age:.1f} s: hold")
             self.hold()
             return
         nav = self.stack.navigator
@@ -490,17 +491,17 @@ class Commander:
             return
         self._fence_breached = True
         if action == geofence.ACTION_WARN:
-            self._notify(2, f"geofence breached: {why}")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}")
             return
         self.failsafe = "geofence"
         if action == geofence.ACTION_HOLD:
-            self._notify(2, f"geofence breached: {why}: hold inside")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: hold inside")
             self.reposition(self.fence().clamp_target(est.position, geofence.BREACH_HOLD_INSET), None)
         elif action == geofence.ACTION_RETURN and self.home is not None:
-            self._notify(2, f"geofence breached: {why}: return to launch")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: return to launch")
             self.return_to_launch()
         else:
-            self._notify(2, f"geofence breached: {why}: landing")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: landing")
             self.land()
 
     def _check_failsafes(self) -> None:
@@ -522,13 +523,13 @@ class Commander:
                 self._trigger(f"ground station lost for {silent:.0f} s: landing", Mode.LAND)
             elif silent > timeout and self.failsafe is None:
                 self.failsafe = "gcs"
-                self._notify(2, f"ground station lost for {silent:.0f} s: hold")
+                self._notify(M.MAV_SEVERITY_CRITICAL, f"ground station lost for {silent:.0f} s: hold")
                 self.hold()
             elif silent <= timeout and self.failsafe == "gcs":
                 self.failsafe = None
-                self._notify(6, "ground station back")
+                self._notify(M.MAV_SEVERITY_INFO, "ground station back")
 
     def _trigger(self, text: str, mode: Mode) -> None:
         self.failsafe = text
-        self._notify(2, text)
+        self._notify(M.MAV_SEVERITY_CRITICAL, text)
         self.land() if mode is Mode.LAND else self.hold()

@@ -10,7 +10,7 @@ the hover point).
 
 from typing import NamedTuple
 
-GRAVITY = 9.81  # m/s^2, |G| of (2.9)
+from frames.constants import GRAVITY
 
 #: Spin direction of each rotor about body +z: motors 1 and 3 turn counter-clockwise seen from above,
 #: 2 and 4 clockwise. This is the direction for which tau_z of (2.8) is the rotors' drag reaction.

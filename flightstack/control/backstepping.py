@@ -16,9 +16,8 @@ import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
+from frames.constants import GRAVITY
 from frames.rotations import cross, rates_to_body, rates_to_body_dot, rot_body_to_world
-
-GRAVITY = 9.81
 
 
 class ControlConfig(NamedTuple):

@@ -8,9 +8,8 @@ real one, measures specific force (+g up at rest) where (2.61) models it as read
 
 from numba import njit
 
+from frames.constants import GRAVITY
 from frames.rotations import cross
-
-GRAVITY = 9.81
 
 
 @njit(cache=True)

@@ -99,7 +99,7 @@ class ParamProtocol:
     def _set(self, msg) -> None:
         name = _name(msg.param_id)
         if name not in self._names:
-            self.statustext(4, f"param {name}: no such parameter")
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"param {name}: no such parameter")
             self._error(msg, name, -1, mavlink.MAV_PARAM_ERROR_DOES_NOT_EXIST)
             return
         p = self.registry.declaration(name)
@@ -117,7 +117,7 @@ class ParamProtocol:
                 error = mavlink.MAV_PARAM_ERROR_PERMISSION_DENIED
             new = self.registry.set(name, value, in_flight=self.in_flight())
         except ParamError as err:
-            self.statustext(4, f"param refused: {err}")
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"param refused: {err}")
             self._error(msg, name, self._names.index(name), error)
             self.send(self._value_msg(name), msg.get_srcSystem(), msg.get_srcComponent())
             return
