@@ -161,6 +161,7 @@ def test_recover_salvages_damaged_logs_and_refuses_empty_ones(logs, tmp_path, ca
         assert not out.exists() and not list(tmp_path.glob("*.partial"))
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("argv, status, says", [
     (["log", "info", "{truncated}"], 1, "damaged: no readable summary"),
     (["log", "info", "{empty}"], 2, "empty file (0 bytes)"),

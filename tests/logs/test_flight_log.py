@@ -253,6 +253,7 @@ os.kill(os.getpid(), signal.SIGKILL)
 """
 
 
+@pytest.mark.e2e
 def test_a_killed_flight_process_leaves_a_complete_log_with_every_row_it_published(tmp_path):
     """SIGKILL: the writer sees the pipe end, drains the shared ring and finishes the file; no row the flight
     published (each step publishes its row) is lost."""
@@ -334,6 +335,7 @@ def test_a_flight_waits_for_a_stalled_writer_instead_of_losing_rows(tmp_path):
     assert np.all(np.diff(times) == CONTROL_PERIOD_NS)
 
 
+@pytest.mark.e2e
 def test_quadstack_processes_run_blas_single_threaded():
     """Importing quadstack (before numpy) keeps OpenBLAS from starting worker threads, which spun on the
     other core after every flight stack's set-up; nothing else starts a thread either."""

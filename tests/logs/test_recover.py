@@ -167,6 +167,7 @@ while True:
 """
 
 
+@pytest.mark.e2e
 def test_a_log_killed_with_sigkill(tmp_path):
     """The writer logs ~10k messages/s (each payload starts with its own sequence number) and reports on a
     pipe which it has added when; killed 1.5 s in, its log recovers with every message it had added 0.5 s

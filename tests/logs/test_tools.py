@@ -122,6 +122,7 @@ def test_params_against_defaults_and_against_itself(flight):
     assert param_differences(log.params_final(), log.params_final()) == []
 
 
+@pytest.mark.e2e
 def test_cli_info_params_and_recover(flight, tmp_path):
     log, _ = flight
     run = [sys.executable, "-m", "quadstack.cli", "log"]

@@ -45,6 +45,7 @@ def test_bench_prints_a_json_line(capsys):
     assert line["vehicles"] == 2 and line["realtime_factor"] > 0 and line["airborne_at_end"] == 2
 
 
+@pytest.mark.e2e
 def test_bench_mavlink_prints_a_json_line(capsys):
     """A short run: the parameter download is complete and the 100 Hz ATTITUDE stream has no gap in the
     vehicle's own time_boot_ms (gaps are a property of the vehicle's scheduler, not of wall time)."""

@@ -80,6 +80,7 @@ def test_busy_ports_are_one_line_and_exit_2(tmp_path, capsys):
         busy.close()
 
 
+@pytest.mark.e2e
 def test_the_real_command_line_says_one_line(tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     run = subprocess.run([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--vehicle", "1=udp:host"],

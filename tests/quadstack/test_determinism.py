@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 WALL_FIELDS = {"wall_seconds", "realtime_factor"}
 
 
@@ -13,6 +15,7 @@ def _fly(seed: int) -> dict:
     return {k: v for k, v in json.loads(out.strip().splitlines()[-1]).items() if k not in WALL_FIELDS}
 
 
+@pytest.mark.e2e
 def test_same_seed_same_json_in_separate_processes():
     """Two processes, seed 4: every field except wall time is identical (floats compared exactly);
     seed 5 differs, so the comparison can fail."""
