@@ -15,8 +15,8 @@ from flightstack.mavlink import links as links_module
 from flightstack.mavlink.links import BULK_MAX, BURST_S, DATAGRAM_BYTES, MAX_LINKS, PRIORITY_MAX, REPLY_MAX, Link, Links
 from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink
 from flightstack.params import PARAMETERS
+from frames.constants import NS
 
-NS = 1_000_000_000
 PERIOD_NS = 10_000_000
 
 

@@ -7,7 +7,6 @@ from pymavlink.dialects.v20 import common as M
 from flightstack.mavlink.rejects import SUMMARY_PERIOD_NS, is_refusal
 from quadstack.fuzz.vehicle_harness import FuzzedVehicle
 
-NS = 1_000_000_000
 ADDRESS = ("127.0.0.1", 9)
 
 

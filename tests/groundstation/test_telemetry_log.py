@@ -90,9 +90,8 @@ def recorded(tmp_path_factory):
                          link.address)
             other.sendto(unknown_frame(7, 42, step // 100), link.address)
         polled += link.poll(t)
-    for _ in range(20):  # what is still on its way
-        time.sleep(0.005)
-        polled += link.poll(t)
+    while more := link.poll(t):  # what is still queued on loopback, until the socket is empty
+        polled += more
     end_ns = time.time_ns()
     received = {sid: v.state.received for sid, v in link.vehicles.items()}
     recorder.close()

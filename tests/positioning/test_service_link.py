@@ -52,6 +52,20 @@ def _drain(sock) -> list[bytes]:
             return out
 
 
+def _serve_instant(link: ServiceLink, unit, n: int) -> list:
+    """Send instant n's four unit frames and step the service until it has answered each (the answers, decoded);
+    a wall-clock deadline bounds only a failure."""
+    frames = _frames(n)
+    for data in frames:
+        unit.sendto(data, link.address)
+    answers, end = [], time.monotonic() + 60
+    while len(answers) < len(frames):
+        assert time.monotonic() < end, f"instant {n}: {len(answers)} of {len(frames)} frames answered"
+        link.step(max_wait_s=0.05)
+        answers += [decode(d) for d in _drain(unit)]
+    return answers
+
+
 def _service(vehicles: dict, gcs) -> ServiceLink:
     core = PositioningService(default_units(), {sid: thesis_vehicle(sid - 1).marker_ids for sid in vehicles})
     return ServiceLink(core, ("127.0.0.1", 0), {sid: s.getsockname() for sid, s in vehicles.items()},
@@ -63,11 +77,7 @@ def test_poses_answers_and_health_on_loopback():
     link = _service(cars, gcs)
     mav = M.MAVLink(None)
     try:
-        for n in range(3):
-            for data in _frames(n):
-                unit.sendto(data, link.address)
-            time.sleep(0.01)
-            link.step(max_wait_s=0.05)
+        answers = [a for n in range(3) for a in _serve_instant(link, unit, n)]
         for sid, car in cars.items():
             got = [m for d in _drain(car) for m in mav.parse_buffer(d) or []]
             assert sorted(m.get_type() for m in got) == ["HEARTBEAT"] + ["VISION_POSITION_ESTIMATE"] * 3
@@ -82,7 +92,6 @@ def test_poses_answers_and_health_on_loopback():
             cov = np.array(vpe.covariance)
             assert len(cov) == 21 and np.all(cov[[0, 6, 11, 15, 18, 20]] > 0)  # the diagonal of the triangle
             assert np.sqrt(cov[[0, 6, 11]]).max() < 0.01 and np.sqrt(cov[[15, 18, 20]]).max() < np.radians(5)
-        answers = [decode(d) for d in _drain(unit)]
         assert sorted((a.frame, a.unit_id) for a in answers) == [(n, s) for n in range(3) for s in range(4)]
         assert all(isinstance(a, WindowsFrame) and not a.windows for a in answers)  # every marker reported
         health = {m.name: m.value for d in _drain(gcs) for m in mav.parse_buffer(d) or []

@@ -2,10 +2,8 @@
 the key in pymavlink's verifier, and a vehicle that signs with that key admits them while it refuses the
 unsigned poses of a service without the key."""
 
-import time
-
 from pymavlink.dialects.v20 import common as M
-from test_service_link import _drain, _frames, _socket
+from test_service_link import _drain, _serve_instant, _socket
 
 from flightstack.mavlink.signing import VehicleSigning, key_from_passphrase
 from positioning.camera import default_units
@@ -24,10 +22,7 @@ def _poses(signing_key: bytes | None) -> list[bytes]:
                        [gcs.getsockname()], signing_key=signing_key)
     try:
         for n in range(3):
-            for data in _frames(n):
-                unit.sendto(data, link.address)
-            time.sleep(0.01)
-            link.step(max_wait_s=0.05)
+            _serve_instant(link, unit, n)
         return _drain(car)
     finally:
         link.close()
