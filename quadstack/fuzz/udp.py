@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.datagrams import parse_datagram
+from quadstack.addresses import send_address
 from quadstack.fuzz.mavlink_inputs import GCS_COMPONENT, GCS_SYSTEM, MavlinkInputs, addressed_commands
 from quadstack.fuzz.violations import Findings, Violation
 
@@ -34,11 +35,12 @@ class UdpReport:
 
 
 def loopback_address(text: str) -> tuple[str, int]:
-    """HOST:PORT (or udp:HOST:PORT) of a loopback address; ValueError for anything else."""
-    host, _, port = text.removeprefix("udp:").rpartition(":")
+    """(host, port) of HOST:PORT (or udp:HOST:PORT, quadstack/addresses.py) with HOST a loopback IPv4 address;
+    ValueError for anything else."""
+    host, port = send_address(text)
     if not ipaddress.ip_address(host).is_loopback:
         raise ValueError(f"{host}: the fuzzer sends to loopback addresses only")
-    return host, int(port)
+    return host, port
 
 
 class UdpFuzzer:

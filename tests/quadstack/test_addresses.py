@@ -72,3 +72,13 @@ def test_vehicle_addresses():
                  "x=udp:127.0.0.1:1", "1=udpin:127.0.0.1:1", "1=udp:127.0.0.1"):
         with pytest.raises(AddressError):
             vehicle_address(text)
+
+
+def test_the_fuzzer_s_target_goes_through_the_same_parser():
+    from quadstack.fuzz.udp import loopback_address
+
+    assert loopback_address("127.0.0.1:14601") == loopback_address("udp:127.0.0.1:14601") == ("127.0.0.1", 14601)
+    for text, says in (("192.0.2.1:14601", "loopback addresses only"), ("127.0.0.1:99999", "0..65535"),
+                       ("udpin:127.0.0.1:14601", "udpin: listens"), ("127.0.0.1:0", "port 0")):
+        with pytest.raises(ValueError, match=says):
+            loopback_address(text)
