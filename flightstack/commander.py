@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
+from pymavlink.dialects.v20 import common as M
 
 from flightstack import geofence
 from flightstack.geofence import Geofence
@@ -25,6 +26,7 @@ from flightstack.guidance.flight_plan import flight_plan, leg, min_cruise_speed,
 from flightstack.mission import ItemKind, MissionItem, unwrap_toward
 from flightstack.navigator import Phase
 from flightstack.onboard import FlightStack
+from frames.constants import NS
 
 
 class Mode(Enum):
@@ -76,7 +78,6 @@ def landed_state(stack: FlightStack) -> LandedState:
 
 
 ACCEPTED = Verdict(True)
-NS = 1_000_000_000
 #: Fastest offboard velocity setpoint accepted (m/s): the position loop saturates at about 0.76 m/s, and a
 #: faster target would run into the fence before the vehicle could follow it.
 MAX_OFFBOARD_SPEED = 2.0
@@ -129,7 +130,7 @@ class Commander:
         last = self._refusal_noticed_ns.get(kind)
         if last is None or self.now_ns - last >= REFUSAL_NOTICE_NS:
             self._refusal_noticed_ns[kind] = self.now_ns
-            self._notify(4, text)
+            self._notify(M.MAV_SEVERITY_WARNING, text)
 
     def fence(self, home=None) -> Geofence:
         """The geofence now; its distance limits count from `home` (default: the home of this flight)."""
@@ -138,7 +139,7 @@ class Commander:
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self.mode:
             self.mode = mode
-            self._notify(6, f"mode {mode.value}")
+            self._notify(M.MAV_SEVERITY_INFO, f"mode {mode.value}")
 
     # ----- inputs -----
     def gcs_heartbeat(self, now_ns: int) -> None:
@@ -185,7 +186,7 @@ class Commander:
         self.stack.arm()  # idling on the floor until a take-off or a mission
         self.failsafe = None
         self._set_mode(Mode.HOLD)
-        self._notify(6, "armed")
+        self._notify(M.MAV_SEVERITY_INFO, "armed")
         return ACCEPTED
 
     def disarm(self, force: bool = False) -> Verdict:
@@ -194,7 +195,7 @@ class Commander:
         if self.landed_state is not LandedState.ON_GROUND and not force:
             return Verdict(False, "in the air")
         self.stack.disarm()
-        self._notify(6, "disarmed")
+        self._notify(M.MAV_SEVERITY_INFO, "disarmed")
         return ACCEPTED
 
     def takeoff(self, height: float | None = None) -> Verdict:
@@ -266,7 +267,7 @@ class Commander:
         self.mission_start = 0
         self.mission_finished = False
         if self.mode is Mode.MISSION and self.armed:
-            self._notify(4, "mission changed in flight: hold")
+            self._notify(M.MAV_SEVERITY_WARNING, "mission changed in flight: hold")
             self.hold()
 
     def start_mission(self, first: int | None = None) -> Verdict:
@@ -402,7 +403,7 @@ class Commander:
             self._battery_filtered = b if self._battery_filtered is None else self._battery_filtered + alpha * (
                 b - self._battery_filtered)
         if self._was_armed and not self.armed:
-            self._notify(6, "disarmed (landed)")
+            self._notify(M.MAV_SEVERITY_INFO, "disarmed (landed)")
         self._was_armed = self.armed
         if not self.armed:
             self.failsafe = None
@@ -412,7 +413,7 @@ class Commander:
         if nav is not None and nav.phase in (Phase.HOLD, Phase.LANDED) and self.mode in (Mode.TAKEOFF, Mode.MISSION):
             if self.mode is Mode.MISSION:
                 self.mission_finished = True
-                self._notify(6, "mission complete")
+                self._notify(M.MAV_SEVERITY_INFO, "mission complete")
             self._set_mode(Mode.HOLD)
         if self.mode is Mode.OFFBOARD:
             self._offboard_step()
@@ -422,7 +423,7 @@ class Commander:
     def _offboard_step(self) -> None:
         age = (self.now_ns - (self._offboard_ns or 0)) / NS
         if not self._offboard_fresh():
-            self._notify(4, f"offboard setpoints stopped for {age:.1f} s: hold")
+            self._notify(M.MAV_SEVERITY_WARNING, f"offboard setpoints stopped for {age:.1f} s: hold")
             self.hold()
             return
         nav = self.stack.navigator
@@ -441,17 +442,17 @@ class Commander:
             return
         self._fence_breached = True
         if action == geofence.ACTION_WARN:
-            self._notify(2, f"geofence breached: {why}")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}")
             return
         self.failsafe = "geofence"
         if action == geofence.ACTION_HOLD:
-            self._notify(2, f"geofence breached: {why}: hold inside")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: hold inside")
             self.reposition(self.fence().clamp_target(est.position, geofence.BREACH_HOLD_INSET), None)
         elif action == geofence.ACTION_RETURN and self.home is not None:
-            self._notify(2, f"geofence breached: {why}: return to launch")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: return to launch")
             self.return_to_launch()
         else:
-            self._notify(2, f"geofence breached: {why}: landing")
+            self._notify(M.MAV_SEVERITY_CRITICAL, f"geofence breached: {why}: landing")
             self.land()
 
     def _check_failsafes(self) -> None:
@@ -473,13 +474,13 @@ class Commander:
                 self._trigger(f"ground station lost for {silent:.0f} s: landing", Mode.LAND)
             elif silent > timeout and self.failsafe is None:
                 self.failsafe = "gcs"
-                self._notify(2, f"ground station lost for {silent:.0f} s: hold")
+                self._notify(M.MAV_SEVERITY_CRITICAL, f"ground station lost for {silent:.0f} s: hold")
                 self.hold()
             elif silent <= timeout and self.failsafe == "gcs":
                 self.failsafe = None
-                self._notify(6, "ground station back")
+                self._notify(M.MAV_SEVERITY_INFO, "ground station back")
 
     def _trigger(self, text: str, mode: Mode) -> None:
         self.failsafe = text
-        self._notify(2, text)
+        self._notify(M.MAV_SEVERITY_CRITICAL, text)
         self.land() if mode is Mode.LAND else self.hold()

@@ -50,7 +50,7 @@ class CommandHandler:
         ep.send(ep.mav.command_ack_encode(msg.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()),
                 msg.get_srcSystem(), msg.get_srcComponent())
         if text:
-            ep.statustext(4 if result != M.MAV_RESULT_ACCEPTED else 6, text)
+            ep.statustext(M.MAV_SEVERITY_WARNING if result != M.MAV_RESULT_ACCEPTED else M.MAV_SEVERITY_INFO, text)
 
     def _verdict(self, msg, verdict: Verdict, what: str) -> None:
         if verdict.accepted:

@@ -37,9 +37,9 @@ from flightstack.mavlink.rejects import RejectCounters
 from flightstack.mavlink.signing import VehicleSigning
 from flightstack.mavlink.telemetry.mission import mission_current
 from flightstack.mavlink.telemetry.streams import BY_ID, DEFAULT_RATES_HZ, STREAM_GROUPS
+from frames.constants import NS
 from frames.ned import GeoOrigin
 
-NS = 1_000_000_000
 M = mavlink
 log = logging.getLogger(__name__)
 
@@ -232,7 +232,7 @@ class VehicleEndpoint:
         if not self._for_us(msg):
             return
         if msg.coordinate_frame not in offboard.FRAMES:
-            self.statustext(4, f"offboard: frame {msg.coordinate_frame} unsupported (LOCAL_NED only)")
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"offboard: frame {msg.coordinate_frame} unsupported (LOCAL_NED only)")
             return
         setpoint = offboard.setpoint_from_mavlink(msg, self.stack.prefilter.state[0, :3])
         if isinstance(setpoint, str):

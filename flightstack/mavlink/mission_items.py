@@ -75,10 +75,10 @@ class MissionItems:
     def result(self, item: StoredItem) -> int:
         """The MISSION_ACK result of one uploaded item, with a STATUSTEXT saying why when it is refused."""
         if item.command not in SUPPORTED_COMMANDS:
-            self.statustext(4, f"mission refused: item {item.seq} has unsupported command {item.command}")
+            self.statustext(M.MAV_SEVERITY_WARNING, f"mission refused: item {item.seq} has unsupported command {item.command}")
             return M.MAV_MISSION_UNSUPPORTED
         if item.command in POSITION_COMMANDS and item.frame not in POSITION_FRAMES:
-            self.statustext(4, f"mission refused: item {item.seq} has unsupported frame {item.frame}")
+            self.statustext(M.MAV_SEVERITY_WARNING, f"mission refused: item {item.seq} has unsupported frame {item.frame}")
             return M.MAV_MISSION_UNSUPPORTED_FRAME
         result, why = parameter_error(item, min_cruise_speed(self.stack.params))
         if result == M.MAV_MISSION_ACCEPTED:
@@ -86,7 +86,7 @@ class MissionItems:
             why = self.commander.mission_violation(plan)
             result = M.MAV_MISSION_DENIED if why else M.MAV_MISSION_ACCEPTED
         if why:
-            self.statustext(4, f"mission refused: item {item.seq}: {why}")
+            self.statustext(M.MAV_SEVERITY_WARNING, f"mission refused: item {item.seq}: {why}")
         return result
 
     def here(self) -> np.ndarray:
@@ -126,7 +126,7 @@ class MissionItems:
             converted, previous, speed = self.plan_items(item, previous, speed)
             plan += converted
         self.commander.set_mission(plan)
-        self.statustext(6, f"mission of {len(items)} items stored")
+        self.statustext(M.MAV_SEVERITY_INFO, f"mission of {len(items)} items stored")
 
     def set_current(self, seq: int) -> None:
         """MISSION_SET_CURRENT: the commander's mission restarts at the first K_E item of item `seq`."""
