@@ -18,6 +18,7 @@ from flightstack.guidance.prefilter import Prefilter, prefilter_step
 from flightstack.mission import MissionItem
 from flightstack.navigator import Navigator, Phase
 from flightstack.params import ParamRegistry
+from packing.layout import Layout
 
 
 @dataclass
@@ -32,26 +33,37 @@ class ControlOutput:
     reference: np.ndarray | None = None  # prefilter state (3, 4): value, rate, accel of x, y, z, yaw
 
 
+#: FlightStack.out, as _reference_and_control writes it: motor voltages (V), lift f (N), torque (N m, K_h),
+#: attitude reference (rad).
+OUT = Layout([("volts", 4), ("lift", 1), ("torque", 3), ("attitude_ref", 3)], size=11)
+OUT_VOLTS, OUT_TORQUE, OUT_ATT_REF = OUT["volts"], OUT["torque"], OUT["attitude_ref"]
+OUT_LIFT = OUT.start("lift")
+#: _reference_and_control's config: the packed ControlConfig, then the prefilter's a (4x3x3) and b (3x4).
+CONFIG = Layout([("control", backstepping.N_CONFIG), ("prefilter_a", (4, 3, 3)), ("prefilter_b", (3, 4))])
+_CONTROL, _PREFILTER_A, _PREFILTER_B = (CONFIG[name] for name in CONFIG)
+_MEMORY_SPEED_REF, _MEMORY_SPEED_REF_RATE = backstepping.MEMORY["speed_ref"], backstepping.MEMORY["speed_ref_rate"]
+_PREFILTER_A_SHAPE, _PREFILTER_B_SHAPE = CONFIG.shapes["prefilter_a"], CONFIG.shapes["prefilter_b"]
+#: The estimate rows (Estimate's order) the cascades read.
+_EST_ATTITUDE, _EST_ATTITUDE_RATE, _EST_POSITION, _EST_VELOCITY = (Estimate._fields.index(name) for name in (
+    "attitude", "attitude_rate", "position", "velocity"))
+
+
 @njit(cache=True)
 def _reference_and_control(est, rotor_speeds, pf_state, target, memory, config, out, dt):
     """Prefilter one step toward the target, then run the cascades on the estimate rows `est`.
 
-    config: packed ControlConfig, then the prefilter's a (4x3x3) and b (3x4); memory: ControlMemory's
-    buffer; out: volts (4), lift, torque (3), attitude reference (3).
+    config: the CONFIG layout; memory: ControlMemory's buffer; out: the OUT layout.
     """
-    n = backstepping.N_CONFIG
-    prefilter_step(pf_state, config[n:n + 36].reshape((4, 3, 3)), config[n + 36:n + 48].reshape((3, 4)), target)
-    c = backstepping.unpack(config[0:n])
+    prefilter_step(pf_state, config[_PREFILTER_A].reshape(_PREFILTER_A_SHAPE),
+                   config[_PREFILTER_B].reshape(_PREFILTER_B_SHAPE), target)
+    c = backstepping.unpack(config[_CONTROL])
     volts, lift, torque, att_ref = backstepping.control_step(
-        est[4], est[5], est[0], est[1], rotor_speeds, pf_state, memory[0:4], memory[4:8], dt, c)
-    out[0:4] = volts
-    out[4] = lift
-    out[5:8] = torque
-    out[8:11] = att_ref
-
-
-#: Layout of FlightStack.out, as _reference_and_control writes it.
-OUT_VOLTS, OUT_LIFT, OUT_TORQUE, OUT_ATT_REF = slice(0, 4), 4, slice(5, 8), slice(8, 11)
+        est[_EST_POSITION], est[_EST_VELOCITY], est[_EST_ATTITUDE], est[_EST_ATTITUDE_RATE], rotor_speeds, pf_state,
+        memory[_MEMORY_SPEED_REF], memory[_MEMORY_SPEED_REF_RATE], dt, c)
+    out[OUT_VOLTS] = volts
+    out[OUT_LIFT] = lift
+    out[OUT_TORQUE] = torque
+    out[OUT_ATT_REF] = att_ref
 
 
 class FlightStack:
@@ -64,7 +76,7 @@ class FlightStack:
         self.memory = ControlMemory()
         self.navigator: Navigator | None = None
         self.armed = False
-        self.out = np.zeros(11)  # the cascades' last output (OUT_* layout): V, N, N m (K_h), rad
+        self.out = np.zeros(OUT.size)  # the cascades' last output (OUT layout): V, N, N m (K_h), rad
         self.target = np.zeros(4)  # the navigator's last target: x, y, z (m, K_E), yaw (rad)
         self.last_gyro: np.ndarray | None = None  # last IMU sample, K_s
         self.last_accel: np.ndarray | None = None
@@ -81,8 +93,8 @@ class FlightStack:
         self.control = control_config(self.params)
         self.estimator.configure(estimator_config(self.params), *imu_mounting(self.params))
         self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
-        self._packed_control = np.concatenate([backstepping.pack(self.control), self.prefilter.a.ravel(),
-                                               self.prefilter.b.ravel()])
+        self._packed_control = CONFIG.pack(control=backstepping.pack(self.control), prefilter_a=self.prefilter.a,
+                                           prefilter_b=self.prefilter.b)
         self._apply_voltage_limit()
         self._config_version = self.params.version
 
@@ -178,7 +190,7 @@ class FlightStack:
         if self.navigator is None:
             return np.full(4, self.params["MOT_V_IDLE"])
         p, nav, est = self.params, self.navigator, self.estimator.out
-        nav.update(est[4], float(est[0, 2]), est[5], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
+        nav.update(est[_EST_POSITION], float(est[_EST_ATTITUDE, 2]), est[_EST_VELOCITY], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
                    p["LND_SPEED"], p["LND_DETECT_T"])
         self.target[:3] = nav.target
         self.target[3] = nav.target_yaw
@@ -187,6 +199,6 @@ class FlightStack:
         return self.out[OUT_VOLTS].copy()
 
 
-_VOLTS_MAX = backstepping.ControlConfig._fields.index("volts_max")
+_VOLTS_MAX = _CONTROL.start + backstepping.ControlConfig._fields.index("volts_max")
 _MOTORS_OFF = np.zeros(4)
 _MOTORS_OFF.flags.writeable = False

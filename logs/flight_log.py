@@ -32,9 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 import orjson
-from llvmlite import ir
 from numba import carray, njit, types
-from numba.extending import intrinsic
 
 from flightstack.estimation.estimator import Estimate
 from flightstack.navigator import Phase
@@ -54,6 +52,7 @@ from logs.json_batch import (
     rows_field,
 )
 from logs.mcap_writer import McapWriter
+from logs.native import float64_pointer, int64_pointer, load_acquire, store_release
 from sim import dynamics
 
 NS = 1_000_000_000
@@ -125,37 +124,6 @@ _ROW_BYTES = ROW_SIZE * 8
 RING_BYTES = ROWS_AT + RING_ROWS * _ROW_BYTES
 
 
-def _pointer(element):
-    """An intrinsic: the int64 address as a pointer to element, for carray (addresses of memory the caller
-    keeps alive)."""
-    @intrinsic
-    def pointer(typingctx, address):
-        def codegen(context, builder, signature, args):
-            return builder.inttoptr(args[0], context.get_value_type(types.CPointer(element)))
-        return types.CPointer(element)(types.int64), codegen
-    return pointer
-
-
-_float64_pointer, _int64_pointer = _pointer(types.float64), _pointer(types.int64)
-
-
-@intrinsic
-def _load_acquire(typingctx, address):
-    """The int64 at address, read with acquire ordering (the other process's count)."""
-    def codegen(context, builder, signature, args):
-        return builder.load_atomic(builder.inttoptr(args[0], ir.IntType(64).as_pointer()), "acquire", 8)
-    return types.int64(types.int64), codegen
-
-
-@intrinsic
-def _store_release(typingctx, address, value):
-    """*address = value with release ordering: every store before it is visible to a process that sees it."""
-    def codegen(context, builder, signature, args):
-        builder.store_atomic(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), "release", 8)
-        return context.get_dummy_value()
-    return types.void(types.int64, types.int64), codegen
-
-
 _F8 = types.Array(types.float64, 1, "C", readonly=True)
 
 
@@ -169,12 +137,12 @@ def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, po
     gathered arrays, then m triples (address, size, stride in elements) of float64 arrays. Addresses in one
     table instead of arguments: numba converts an argument in 20-75 ns, about the cost of the whole copy.
     """
-    head = carray(_int64_pointer(table), 2)
+    head = carray(int64_pointer(table), 2)
     ring, gathered = head[0], head[1]
-    written = carray(_int64_pointer(ring + WRITTEN_AT), 1)[0]  # only this process writes it
-    if written - _load_acquire(ring + CONSUMED_AT) >= RING_ROWS:
+    written = carray(int64_pointer(ring + WRITTEN_AT), 1)[0]  # only this process writes it
+    if written - load_acquire(ring + CONSUMED_AT) >= RING_ROWS:
         return -1
-    row = carray(_float64_pointer(ring + ROWS_AT + (written % RING_ROWS) * _ROW_BYTES), ROW_SIZE)
+    row = carray(float64_pointer(ring + ROWS_AT + (written % RING_ROWS) * _ROW_BYTES), ROW_SIZE)
     row[0] = time_ns
     row[1] = state
     row[2] = tag
@@ -183,18 +151,18 @@ def _publish_row(table, tachometer, volts, time_ns, state, tag, pose_time_ns, po
     row[5] = power_time_ns
     row[6] = voltage
     row[7] = current
-    gather = carray(_int64_pointer(table + 16), (gathered, 3))
+    gather = carray(int64_pointer(table + 16), (gathered, 3))
     i = 8
     for g in range(gathered):
         size, stride = gather[g, 1], gather[g, 2]
-        src = carray(_float64_pointer(gather[g, 0]), (size - 1) * stride + 1)
+        src = carray(float64_pointer(gather[g, 0]), (size - 1) * stride + 1)
         for j in range(size):
             row[i + j] = src[j * stride]
         i += size
     for j in range(4):
         row[i + j] = tachometer[j]
         row[i + 4 + j] = volts[j]
-    _store_release(ring + WRITTEN_AT, written + 1)
+    store_release(ring + WRITTEN_AT, written + 1)
     return written + 1
 
 

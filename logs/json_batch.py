@@ -20,14 +20,12 @@ from typing import NamedTuple, Sequence
 
 import numpy as np
 import orjson
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
+from numba import njit
 
 from logs.mcap_writer import MESSAGE_RECORD_HEAD, OP_MESSAGE
+from logs.native import WORD, copy_word, store_word
 
 HOLE = "\x00"  # a template value that is a hole
-WORD = 8  # bytes the frame kernel copies at a time: its sources must be readable this far past their texts' ends
 _OPT = orjson.OPT_SERIALIZE_NUMPY
 _COMMA, _OPEN, _CLOSE = ord(","), ord("["), ord("]")
 
@@ -81,32 +79,12 @@ def record_payloads(records: np.ndarray, offsets: np.ndarray) -> list[bytes]:
     return [data[a + MESSAGE_RECORD_HEAD:b] for a, b in zip(bounds, bounds[1:])]
 
 
-@intrinsic
-def _copy_word(typingctx, destination, source):
-    """Copy the WORD bytes at address source to address destination (neither aligned)."""
-    def codegen(context, builder, signature, args):
-        word = ir.IntType(8 * WORD).as_pointer()
-        value = builder.load(builder.inttoptr(args[1], word), align=1)
-        builder.store(value, builder.inttoptr(args[0], word), align=1)
-        return context.get_dummy_value()
-    return types.void(types.int64, types.int64), codegen
-
-
-@intrinsic
-def _store_word(typingctx, destination, value):
-    """Store the int64 value at address destination (not aligned; little-endian, as MCAP's integers)."""
-    def codegen(context, builder, signature, args):
-        builder.store(args[1], builder.inttoptr(args[0], ir.IntType(64).as_pointer()), align=1)
-        return context.get_dummy_value()
-    return types.void(types.int64, types.int64), codegen
-
-
 @njit(cache=True)
 def _copy(destination, source, size):
     """size bytes from address source to address destination, a word at a time: up to WORD - 1 bytes past
     both ends are read and written, which the next copy overwrites."""
     for k in range(0, size, WORD):
-        _copy_word(destination + k, source + k)
+        copy_word(destination + k, source + k)
 
 
 @njit(cache=True)
@@ -117,11 +95,11 @@ def _frame(parts, part_ends, buffer, starts, ends, channel_id, log_times, offset
     o, s, b = out.ctypes.data, parts.ctypes.data, buffer.ctypes.data
     for i in range(log_times.shape[0]):
         p = o + offsets[i]
-        _store_word(p, OP_MESSAGE | ((offsets[i + 1] - offsets[i] - 9) << 8))  # opcode, then 7 bytes of ...
-        _store_word(p + 8, channel_id << 8)  # ... the content length (all but opcode and length), channel id
-        _store_word(p + 11, 0)  # sequence 0 (and 4 bytes the log time overwrites)
-        _store_word(p + 15, log_times[i])
-        _store_word(p + 23, log_times[i])  # publish time = log time
+        store_word(p, OP_MESSAGE | ((offsets[i + 1] - offsets[i] - 9) << 8))  # opcode, then 7 bytes of ...
+        store_word(p + 8, channel_id << 8)  # ... the content length (all but opcode and length), channel id
+        store_word(p + 11, 0)  # sequence 0 (and 4 bytes the log time overwrites)
+        store_word(p + 15, log_times[i])
+        store_word(p + 23, log_times[i])  # publish time = log time
         p += MESSAGE_RECORD_HEAD
         q = 0
         for j in range(part_ends.shape[0]):

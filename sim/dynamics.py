@@ -23,14 +23,15 @@ import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
+from packing.layout import Layout
 from sim.vehicle_model import GRAVITY, QuadrotorParams
 
-STATE_SIZE = 17
-POS = slice(0, 3)
-VEL = slice(3, 6)
-QUAT = slice(6, 10)
-OMEGA = slice(10, 13)
-ROTORS = slice(13, 17)
+#: The state vector (see above); POS ... ROTORS its slices, _*0 their first elements for scalar code.
+STATE = Layout([("position", 3), ("velocity", 3), ("quaternion", 4), ("omega", 3), ("rotor_speeds", 4)], size=17)
+STATE_SIZE = STATE.size
+POS, VEL, QUAT, OMEGA, ROTORS = (STATE[name] for name in STATE)
+_POS0, _VEL0, _QUAT0, _OMEGA0, _ROTOR0 = POS.start, VEL.start, QUAT.start, OMEGA.start, ROTORS.start
+assert ROTORS.stop == STATE_SIZE  # derivative_into holds everything before the rotors still at rest
 
 
 @njit(cache=True)
@@ -40,16 +41,16 @@ def derivative_into(x, volts, p, resting, dx):
     Scalar code with no temporaries: this runs four times per RK4 substep.
     """
     for k in range(4):
-        w = x[13 + k]
+        w = x[_ROTOR0 + k]
         d = -p.k_omega0 - p.k_omega1 * w - p.k_omega2 * w * w + p.k_u * volts[k]
         if w <= 0.0 and d < 0.0:
             d = 0.0
-        dx[13 + k] = d
+        dx[_ROTOR0 + k] = d
     if resting:
-        for i in range(13):
+        for i in range(_ROTOR0):  # all but the rotors, which come last
             dx[i] = 0.0
         return
-    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    qw, qx, qy, qz = x[_QUAT0], x[_QUAT0 + 1], x[_QUAT0 + 2], x[_QUAT0 + 3]
     # body-to-world rotation of the quaternion
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
     r01 = 2.0 * (qx * qy - qw * qz)
@@ -60,8 +61,9 @@ def derivative_into(x, volts, p, resting, dx):
     r20 = 2.0 * (qx * qz - qw * qy)
     r21 = 2.0 * (qy * qz + qw * qx)
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
-    vx, vy, vz = x[3], x[4], x[5]
-    o1, o2, o3, o4 = x[13] * x[13], x[14] * x[14], x[15] * x[15], x[16] * x[16]
+    vx, vy, vz = x[_VEL0], x[_VEL0 + 1], x[_VEL0 + 2]
+    w1, w2, w3, w4 = x[_ROTOR0], x[_ROTOR0 + 1], x[_ROTOR0 + 2], x[_ROTOR0 + 3]
+    o1, o2, o3, o4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     lift = p.lift * (o1 + o2 + o3 + o4)
     lb = p.arm * p.lift
 
@@ -72,28 +74,28 @@ def derivative_into(x, volts, p, resting, dx):
     fx = -p.kt_x * bx
     fy = -p.kt_y * by
     fz = lift - p.kt_z * bz
-    dx[0], dx[1], dx[2] = vx, vy, vz
-    dx[3] = (r00 * fx + r01 * fy + r02 * fz) / p.mass
-    dx[4] = (r10 * fx + r11 * fy + r12 * fz) / p.mass
-    dx[5] = (r20 * fx + r21 * fy + r22 * fz) / p.mass - GRAVITY
+    dx[_POS0], dx[_POS0 + 1], dx[_POS0 + 2] = vx, vy, vz
+    dx[_VEL0] = (r00 * fx + r01 * fy + r02 * fz) / p.mass
+    dx[_VEL0 + 1] = (r10 * fx + r11 * fy + r12 * fz) / p.mass
+    dx[_VEL0 + 2] = (r20 * fx + r21 * fy + r22 * fz) / p.mass - GRAVITY
 
     # rotation: I_h omega_dot = T - K_r omega - omega x (I_h omega + h_r e_z) - dh_r/dt e_z
-    wx, wy, wz = x[10], x[11], x[12]
-    h_rotor = p.rotor_inertia * (x[13] - x[14] + x[15] - x[16])
-    h_rotor_dot = p.rotor_inertia * (dx[13] - dx[14] + dx[15] - dx[16])
+    wx, wy, wz = x[_OMEGA0], x[_OMEGA0 + 1], x[_OMEGA0 + 2]
+    h_rotor = p.rotor_inertia * (w1 - w2 + w3 - w4)
+    h_rotor_dot = p.rotor_inertia * (dx[_ROTOR0] - dx[_ROTOR0 + 1] + dx[_ROTOR0 + 2] - dx[_ROTOR0 + 3])
     hx, hy, hz = p.ixx * wx, p.iyy * wy, p.izz * wz + h_rotor
     tau_x = lb * (o4 - o2)
     tau_y = lb * (o3 - o1)
     tau_z = p.drag_torque * (o2 + o4 - o1 - o3)
-    dx[10] = (tau_x - p.kr_x * wx - (wy * hz - wz * hy)) / p.ixx
-    dx[11] = (tau_y - p.kr_y * wy - (wz * hx - wx * hz)) / p.iyy
-    dx[12] = (tau_z - p.kr_z * wz - (wx * hy - wy * hx) - p.rotor_reaction * h_rotor_dot) / p.izz
+    dx[_OMEGA0] = (tau_x - p.kr_x * wx - (wy * hz - wz * hy)) / p.ixx
+    dx[_OMEGA0 + 1] = (tau_y - p.kr_y * wy - (wz * hx - wx * hz)) / p.iyy
+    dx[_OMEGA0 + 2] = (tau_z - p.kr_z * wz - (wx * hy - wy * hx) - p.rotor_reaction * h_rotor_dot) / p.izz
 
     # attitude kinematics dq/dt = q (x) (0, omega) / 2
-    dx[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
-    dx[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dx[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
-    dx[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    dx[_QUAT0] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    dx[_QUAT0 + 1] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dx[_QUAT0 + 2] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dx[_QUAT0 + 3] = 0.5 * (qw * wz + qx * wy - qy * wx)
 
 
 @njit(cache=True)
@@ -107,25 +109,26 @@ def derivative(x, volts, p, resting):
 @njit(cache=True)
 def is_resting(x, p):
     """True when the vehicle stands on the floor and its lift does not exceed its weight."""
-    if x[2] > p.rest_height + 1e-9:
+    if x[_POS0 + 2] > p.rest_height + 1e-9:
         return False
-    r22 = 1.0 - 2.0 * (x[7] * x[7] + x[8] * x[8])
-    lift = p.lift * (x[13] * x[13] + x[14] * x[14] + x[15] * x[15] + x[16] * x[16])
+    r22 = 1.0 - 2.0 * (x[_QUAT0 + 1] * x[_QUAT0 + 1] + x[_QUAT0 + 2] * x[_QUAT0 + 2])
+    w1, w2, w3, w4 = x[_ROTOR0], x[_ROTOR0 + 1], x[_ROTOR0 + 2], x[_ROTOR0 + 3]
+    lift = p.lift * (w1 * w1 + w2 * w2 + w3 * w3 + w4 * w4)
     return r22 * lift <= p.mass * GRAVITY
 
 
 @njit(cache=True)
 def _touch_down(x, p):
     """Perfectly inelastic floor contact: the vehicle stops, levels on its gear and keeps its yaw."""
-    x[2] = p.rest_height
-    x[3:6] = 0.0
-    x[10:13] = 0.0
-    q = x[6:10]
+    x[_POS0 + 2] = p.rest_height
+    x[VEL] = 0.0
+    x[OMEGA] = 0.0
+    q = x[QUAT]
     psi = math.atan2(2.0 * (q[0] * q[3] + q[1] * q[2]), 1.0 - 2.0 * (q[2] * q[2] + q[3] * q[3]))
-    x[6] = math.cos(0.5 * psi)
-    x[7] = 0.0
-    x[8] = 0.0
-    x[9] = math.sin(0.5 * psi)
+    x[_QUAT0] = math.cos(0.5 * psi)
+    x[_QUAT0 + 1] = 0.0
+    x[_QUAT0 + 2] = 0.0
+    x[_QUAT0 + 3] = math.sin(0.5 * psi)
 
 
 @njit(cache=True)
@@ -158,13 +161,14 @@ def step(x, volts, p, dt, substeps):
         derivative_into(xt, u, p, resting, k4)
         for i in range(STATE_SIZE):
             x[i] += (h / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-        norm = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-        for i in range(6, 10):
+        qw, qx, qy, qz = x[_QUAT0], x[_QUAT0 + 1], x[_QUAT0 + 2], x[_QUAT0 + 3]
+        norm = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        for i in range(_QUAT0, _QUAT0 + 4):
             x[i] /= norm
         for k in range(4):
-            if x[13 + k] < 0.0:
-                x[13 + k] = 0.0
-        if x[2] < p.rest_height:
+            if x[_ROTOR0 + k] < 0.0:
+                x[_ROTOR0 + k] = 0.0
+        if x[_POS0 + 2] < p.rest_height:
             _touch_down(x, p)
     return x
 
@@ -172,10 +176,10 @@ def step(x, volts, p, dt, substeps):
 def initial_state(p: QuadrotorParams, position=(0.0, 0.0, None), yaw: float = 0.0) -> np.ndarray:
     """A vehicle at rest, motors stopped; z defaults to standing on the floor."""
     x = np.zeros(STATE_SIZE)
-    x[0], x[1] = position[0], position[1]
-    x[2] = p.rest_height if position[2] is None else position[2]
-    x[6] = math.cos(0.5 * yaw)
-    x[9] = math.sin(0.5 * yaw)
+    x[_POS0], x[_POS0 + 1] = position[0], position[1]
+    x[_POS0 + 2] = p.rest_height if position[2] is None else position[2]
+    x[_QUAT0] = math.cos(0.5 * yaw)
+    x[_QUAT0 + 3] = math.sin(0.5 * yaw)
     return x
 
 

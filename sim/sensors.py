@@ -17,6 +17,8 @@ import numpy as np
 from numba import njit
 
 from frames.rotations import cross, euler_from_quat, rot_body_to_world, rot_from_quat
+from packing.layout import Layout
+from sim.dynamics import OMEGA, POS, QUAT, ROTORS, VEL
 from sim.vehicle_model import GRAVITY
 
 DEG = math.pi / 180.0
@@ -85,8 +87,13 @@ class NoiseSource:
         return row
 
 
-# Layout of the noise standard deviations passed to the compiled readings.
-STD_GYRO, STD_ACCEL, STD_POS, STD_ATT, STD_TACH = 0, 1, 4, 5, 6
+#: The noise standard deviations passed to the compiled readings: gyro (rad/s), accelerometer per sensor axis
+#: (m/s^2), position (m), attitude (rad), tachometer (rad/s).
+STD = Layout([("gyro", 1), ("accel", 3), ("position", 1), ("attitude", 1), ("tachometer", 1)], size=7)
+STD_GYRO, STD_ACCEL, STD_POS, STD_ATT, STD_TACH = (STD.start(name) for name in STD)
+#: The IMU's constant biases: gyro (rad/s), then accelerometer (m/s^2), K_s.
+BIASES = Layout([("gyro", 3), ("accel", 3)], size=6)
+_GYRO_BIAS, _ACCEL_BIAS = BIASES["gyro"], BIASES["accel"]
 
 
 @njit(cache=True)
@@ -96,8 +103,8 @@ def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
     This is (2.61)-(2.62) with the sign a real accelerometer has: at rest it reads +g along body up.
     (The thesis's (2.61) subtracts R_t^T G, i.e. reads -g at rest; (2.64) on board is adapted to match.)
     """
-    r = rot_from_quat(x[6:10])
-    omega = x[10:13]
+    r = rot_from_quat(x[QUAT])
+    omega = x[OMEGA]
     a_body = r.T @ accel_world
     gravity_body = r[2, :] * GRAVITY  # R_t^T (0, 0, g)
     lever = cross(omega_dot, mount_pos) + cross(omega, cross(omega, mount_pos))
@@ -107,8 +114,8 @@ def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
 @njit(cache=True)
 def imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise):
     """(gyro, accel) in K_s. dx: state derivative now; biases: gyro (3) then accel (3); noise: 6 N(0,1)."""
-    gyro = mount_rot.T @ x[10:13] + biases[0:3] + std[STD_GYRO] * noise[0:3]
-    accel = specific_force_at(x, dx[3:6], dx[10:13], mount_rot, mount_pos) + biases[3:6]
+    gyro = mount_rot.T @ x[OMEGA] + biases[_GYRO_BIAS] + std[STD_GYRO] * noise[0:3]
+    accel = specific_force_at(x, dx[VEL], dx[OMEGA], mount_rot, mount_pos) + biases[_ACCEL_BIAS]
     for i in range(3):
         accel[i] += std[STD_ACCEL + i] * noise[3 + i]
     return gyro, accel
@@ -117,8 +124,8 @@ def imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise):
 @njit(cache=True)
 def pose_reading(x, std, noise):
     """(position, roll-pitch-yaw) of the CoG in K_E with white noise, yaw wrapped to [-pi, pi) (2.54)."""
-    pos = x[0:3] + std[STD_POS] * noise[0:3]
-    att = euler_from_quat(x[6:10]) + std[STD_ATT] * noise[3:6]
+    pos = x[POS] + std[STD_POS] * noise[0:3]
+    att = euler_from_quat(x[QUAT]) + std[STD_ATT] * noise[3:6]
     att[2] = (att[2] + math.pi) % (2.0 * math.pi) - math.pi
     return pos, att
 
@@ -126,7 +133,7 @@ def pose_reading(x, std, noise):
 @njit(cache=True)
 def tachometer_reading(x, std, noise):
     """Rotor speeds (rad/s) with white noise."""
-    return x[13:17] + std[STD_TACH] * noise
+    return x[ROTORS] + std[STD_TACH] * noise
 
 
 class SensorSuite:
@@ -143,13 +150,9 @@ class SensorSuite:
         self.gyro_bias = signs[:3] * imu.gyro_bias
         self.accel_bias = signs[3:] * imu.accel_bias
         self.biases = np.concatenate([self.gyro_bias, self.accel_bias])
-        self.std = np.array([
-            imu.gyro_noise_range / 3.0,
-            *(np.asarray(imu.accel_noise_range, dtype=float) / 3.0),
-            positioning.position_noise_range / 3.0,
-            positioning.attitude_noise_range / 3.0,
-            tachometer.noise_std,
-        ])
+        self.std = STD.pack(gyro=imu.gyro_noise_range / 3.0, accel=np.asarray(imu.accel_noise_range, dtype=float) / 3.0,
+                            position=positioning.position_noise_range / 3.0,
+                            attitude=positioning.attitude_noise_range / 3.0, tachometer=tachometer.noise_std)
         self.imu_noise = NoiseSource(imu_rng, 6)
         self.pose_noise = NoiseSource(np.random.default_rng(pos_seq), 6)
         self.tach_noise = NoiseSource(np.random.default_rng(tach_seq), 4)

@@ -13,10 +13,13 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from packing.layout import Layout
 from sim import battery as batteries
 from sim import dynamics
 from sim.battery import BatterySpec
 from sim.sensors import (
+    BIASES,
+    STD,
     ImuSample,
     ImuSpec,
     NoiseSource,
@@ -62,11 +65,22 @@ POWER_RATE_HZ = 10.0
 POWER_NOISE = (0.02, 0.05)  # V, A standard deviations
 
 
-# Layout of the readings written by integrate_and_sense (then the motors' electrical power, W, at 16).
-OUT_GYRO, OUT_ACCEL, OUT_POS, OUT_ATT, OUT_ROTORS = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 16)
-OUT_POWER = 16
-# Layout of the noise vector: IMU (6), positioning (6), tachometer (4) standard normals.
-NOISE_IMU, NOISE_POSE, NOISE_TACH = slice(0, 6), slice(6, 12), slice(12, 16)
+#: The readings integrate_and_sense writes: gyro, accel (K_s), pose position (K_E), attitude, rotor speeds, and
+#: the motors' electrical power (W).
+OUT = Layout([("gyro", 3), ("accel", 3), ("position", 3), ("attitude", 3), ("rotor_speeds", 4), ("power", 1)],
+             size=17)
+OUT_GYRO, OUT_ACCEL, OUT_POS, OUT_ATT, OUT_ROTORS = (OUT[name] for name in ("gyro", "accel", "position", "attitude",
+                                                                           "rotor_speeds"))
+OUT_POWER = OUT.start("power")
+#: The noise vector: IMU (6), positioning (6), tachometer (4) standard normals.
+NOISE = Layout([("imu", 6), ("pose", 6), ("tachometer", 4)], size=16)
+NOISE_IMU, NOISE_POSE, NOISE_TACH = NOISE["imu"], NOISE["pose"], NOISE["tachometer"]
+#: integrate_and_sense's constants: the packed QuadrotorParams, A_s, p_s, the IMU's biases, the noise stds.
+CONSTS = Layout([("params", dynamics.N_PARAMS), ("mount_rot", (3, 3)), ("mount_pos", 3), ("biases", BIASES.size),
+                 ("std", STD.size)])
+_PARAMS, _MOUNT_ROT, _MOUNT_POS, _BIASES, _STD = (CONSTS[name] for name in CONSTS)
+_MOUNT_ROT_SHAPE = CONSTS.shapes["mount_rot"]
+_VEL, _OMEGA = dynamics.VEL, dynamics.OMEGA
 
 
 @njit(cache=True)
@@ -77,32 +91,31 @@ def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
     The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
     is drawn for them). One call with few arguments: numba's per-argument cost dominates at this size.
     """
-    n = dynamics.N_PARAMS
-    p = dynamics.unpack(consts[0:n])
-    mount_rot = consts[n:n + 9].reshape((3, 3))
-    mount_pos = consts[n + 9:n + 12]
-    biases = consts[n + 12:n + 18]
-    std = consts[n + 18:n + 25]
+    p = dynamics.unpack(consts[_PARAMS])
+    mount_rot = consts[_MOUNT_ROT].reshape(_MOUNT_ROT_SHAPE)
+    mount_pos = consts[_MOUNT_POS]
+    biases = consts[_BIASES]
+    std = consts[_STD]
     u = np.empty(4)
     for k in range(4):
         u[k] = min(max(volts[k], 0.0), p.battery_volts)
     x_new = dynamics.step(x, u, p, dt, substeps)
-    v_old = x[3:6].copy()
-    w_old = x[10:13].copy()
+    v_old = x[_VEL].copy()
+    w_old = x[_OMEGA].copy()
     x[:] = x_new
     dx = dynamics.derivative(x, u, p, dynamics.is_resting(x, p))
     # The accelerometer and the lever arm see the mean accelerations over the interval (what an
     # anti-aliased MEMS sensor delivers), so impulses such as a touchdown reach the estimator.
-    dx[3:6] = (x[3:6] - v_old) / dt
-    dx[10:13] = (x[10:13] - w_old) / dt
-    gyro, accel = imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise[0:6])
-    pos, att = pose_reading(x, std, noise[6:12])
-    out[0:3] = gyro
-    out[3:6] = accel
-    out[6:9] = pos
-    out[9:12] = att
-    out[12:16] = tachometer_reading(x, std, noise[12:16])
-    out[16] = batteries.motor_power(u, x[13:17], p.k_omega1, p.k_u, p.rotor_inertia)
+    dx[_VEL] = (x[_VEL] - v_old) / dt
+    dx[_OMEGA] = (x[_OMEGA] - w_old) / dt
+    gyro, accel = imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise[NOISE_IMU])
+    pos, att = pose_reading(x, std, noise[NOISE_POSE])
+    out[OUT_GYRO] = gyro
+    out[OUT_ACCEL] = accel
+    out[OUT_POS] = pos
+    out[OUT_ATT] = att
+    out[OUT_ROTORS] = tachometer_reading(x, std, noise[NOISE_TACH])
+    out[OUT_POWER] = batteries.motor_power(u, x[dynamics.ROTORS], p.k_omega1, p.k_u, p.rotor_inertia)
 
 
 class World:
@@ -123,9 +136,10 @@ class World:
         self.params = dynamics.as_params(params)
         self.sensors = SensorSuite(imu, positioning, tachometer, seq)
         sn = self.sensors
-        self._consts = np.concatenate([dynamics.pack(self.params), sn.mount_rot.ravel(), sn.mount_pos, sn.biases, sn.std])
-        self._noise = np.zeros(16)
-        self._out = np.zeros(17)
+        self._consts = CONSTS.pack(params=dynamics.pack(self.params), mount_rot=sn.mount_rot, mount_pos=sn.mount_pos,
+                                   biases=sn.biases, std=sn.std)
+        self._noise = np.zeros(NOISE.size)
+        self._out = np.zeros(OUT.size)
         self.battery_spec = battery
         self.battery = batteries.full(battery)
         self._volts_index = QuadrotorParams._fields.index("battery_volts")

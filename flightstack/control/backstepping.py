@@ -17,6 +17,7 @@ from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from frames.rotations import cross, rates_to_body, rates_to_body_dot, rot_body_to_world
+from packing.layout import Layout
 
 GRAVITY = 9.81
 
@@ -210,14 +211,18 @@ def motor_control(ref_speed, ref_speed_rate, speeds, c):
     return u
 
 
+#: ControlMemory's buffer: the last Omega_d (rad/s; NaN: none yet), the filtered dOmega_d/dt (rad/s^2).
+MEMORY = Layout([("speed_ref", 4), ("speed_ref_rate", 4)], size=8)
+
+
 class ControlMemory:
     """What the cascades remember between steps (updated in place by `control_step`): named views into
-    one buffer."""
+    one buffer (the MEMORY layout)."""
 
     def __init__(self):
-        self.buffer = np.zeros(8)
-        self.speed_ref = self.buffer[0:4]  # last Omega_d, rad/s; NaN: none yet
-        self.speed_ref_rate = self.buffer[4:8]  # filtered dOmega_d/dt, rad/s^2
+        self.buffer = np.zeros(MEMORY.size)
+        self.speed_ref = self.buffer[MEMORY["speed_ref"]]
+        self.speed_ref_rate = self.buffer[MEMORY["speed_ref_rate"]]
         self.reset()
 
     def reset(self):

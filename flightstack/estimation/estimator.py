@@ -18,6 +18,7 @@ from flightstack.estimation.accel_transform import transformed_acceleration
 from flightstack.estimation.differentiator import differentiator_step
 from flightstack.estimation.ekf import ekf1_matrices, ekf2_matrices, predict, update_position_block, within_gate
 from frames.rotations import body_to_rates, rot_body_to_world
+from packing.layout import Layout
 
 
 class EstimatorConfig(NamedTuple):
@@ -58,9 +59,18 @@ class Estimate(NamedTuple):
     accel_t: np.ndarray  # a_t, m/s^2
 
 
+#: The estimator's state buffer (what the compiled step receives): EstimatorState's fields in order.
+STATE = Layout([("x1", 6), ("p1", (6, 6)), ("x2", 9), ("p2", (9, 9)), ("red", (3, 2)), ("gyro", 3), ("accel_t", 3),
+                ("omega", 3), ("innovation1", 3), ("innovation2", 3)], size=153)
+STATE_SIZE = STATE.size
+_X1, _P1, _X2, _P2, _RED, _GYRO, _ACCEL_T, _OMEGA, _INNOVATION1, _INNOVATION2 = (STATE[name] for name in STATE)
+_P1_SHAPE, _P2_SHAPE, _RED_SHAPE = STATE.shapes["p1"], STATE.shapes["p2"], STATE.shapes["red"]
+
+
 class EstimatorState(NamedTuple):
     """Both filters, the differentiator, the inputs held for the next prediction and the last step's
-    innovations: named views into one flat buffer (`buffer`), which is what the compiled step receives."""
+    innovations: named views into one flat buffer (`buffer`, the STATE layout), which is what the compiled
+    step receives."""
 
     buffer: np.ndarray
     x1: np.ndarray  # eta (rad), gyro bias in K_s (rad/s)
@@ -75,14 +85,14 @@ class EstimatorState(NamedTuple):
     innovation2: np.ndarray  # EKF2's (m); NaN: no pose this step
 
 
-STATE_SIZE = 6 + 36 + 9 + 81 + 6 + 3 + 3 + 3 + 3 + 3
+assert EstimatorState._fields[1:] == tuple(STATE)
 
 
 @njit(cache=True)
 def _views(b):
     """(x1, p1, x2, p2, red, gyro, accel_t, omega, innovation1, innovation2) views of a state buffer."""
-    return (b[0:6], b[6:42].reshape((6, 6)), b[42:51], b[51:132].reshape((9, 9)), b[132:138].reshape((3, 2)),
-            b[138:141], b[141:144], b[144:147], b[147:150], b[150:153])
+    return (b[_X1], b[_P1].reshape(_P1_SHAPE), b[_X2], b[_P2].reshape(_P2_SHAPE), b[_RED].reshape(_RED_SHAPE),
+            b[_GYRO], b[_ACCEL_T], b[_OMEGA], b[_INNOVATION1], b[_INNOVATION2])
 
 
 def state_views(buffer: np.ndarray) -> EstimatorState:
@@ -103,9 +113,22 @@ def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias,
     return s
 
 
-# Layout of the sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude, then the
-# pose's variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), NaN where the parameters' apply.
-INPUT_SIZE = 18
+#: The sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude, then the pose's
+#: variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), NaN where the parameters' apply.
+INPUTS = Layout([("gyro", 3), ("accel", 3), ("pose_position", 3), ("pose_attitude", 3), ("position_variance", 3),
+                 ("attitude_variance", 3)], size=18)
+INPUT_SIZE = INPUTS.size
+_IN_GYRO, _IN_ACCEL, _IN_POSE_POS, _IN_POSE_ATT, _IN_POS_VAR, _IN_ATT_VAR = (INPUTS[name] for name in INPUTS)
+_IN_POSE_VARIANCE = INPUTS.span("position_variance", "attitude_variance")
+#: estimator_step's config: the packed EstimatorConfig, then the IMU mounting A_s and p_s (m).
+CONFIG = Layout([("config", _N_CONFIG), ("mount_rot", (3, 3)), ("mount_pos", 3)])
+_CONFIG, _MOUNT_ROT, _MOUNT_POS = (CONFIG[name] for name in CONFIG)
+_MOUNT_ROT_SHAPE = CONFIG.shapes["mount_rot"]
+#: The estimate rows estimator_step writes to its out (10, 3), in the order of `Estimate`.
+(_OUT_ATTITUDE, _OUT_ATTITUDE_RATE, _OUT_OMEGA, _OUT_BETA, _OUT_POSITION, _OUT_VELOCITY, _OUT_VELOCITY_BODY,
+ _OUT_GYRO_BIAS, _OUT_ACCEL_BIAS, _OUT_ACCEL_T) = (Estimate._fields.index(name) for name in (
+    "attitude", "attitude_rate", "omega", "beta", "position", "velocity", "velocity_body", "gyro_bias", "accel_bias",
+    "accel_t"))
 #: Bits of estimator_step's result: the pose's attitude, its position was outside the gate and not fused.
 REJECTED_ATTITUDE, REJECTED_POSITION = 1, 2
 #: A filter whose pose updates have all been rejected this long (s) resets that part of its state to the pose
@@ -119,12 +142,11 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3).
     A pose part outside the innovation gate is not fused (its innovation is still recorded); returns the
     REJECTED_* bits of this step."""
-    n = _N_CONFIG
-    c = _unpack(config[0:n])
-    mount_rot = config[n:n + 9].reshape((3, 3))
-    mount_pos = config[n + 9:n + 12]
-    gyro, accel, pose_pos, pose_att = inputs[0:3], inputs[3:6], inputs[6:9], inputs[9:12]
-    pos_var, att_var = inputs[12:15], inputs[15:18]
+    c = _unpack(config[_CONFIG])
+    mount_rot = config[_MOUNT_ROT].reshape(_MOUNT_ROT_SHAPE)
+    mount_pos = config[_MOUNT_POS]
+    gyro, accel, pose_pos, pose_att = inputs[_IN_GYRO], inputs[_IN_ACCEL], inputs[_IN_POSE_POS], inputs[_IN_POSE_ATT]
+    pos_var, att_var = inputs[_IN_POS_VAR], inputs[_IN_ATT_VAR]
     s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega, s_innovation1, s_innovation2 = _views(buffer)
     x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
     rejected = 0
@@ -169,16 +191,16 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     s_gyro[:] = gyro
     s_accel_t[:] = accel_t
     s_omega[:] = omega
-    out[0] = x1[0:3]
-    out[1] = body_to_rates(x1[0], x1[1]) @ omega
-    out[2] = omega
-    out[3] = beta
-    out[4] = x2[6:9]
-    out[5] = rot @ x2[0:3]
-    out[6] = x2[0:3]
-    out[7] = x1[3:6]
-    out[8] = x2[3:6]
-    out[9] = accel_t
+    out[_OUT_ATTITUDE] = x1[0:3]
+    out[_OUT_ATTITUDE_RATE] = body_to_rates(x1[0], x1[1]) @ omega
+    out[_OUT_OMEGA] = omega
+    out[_OUT_BETA] = beta
+    out[_OUT_POSITION] = x2[6:9]
+    out[_OUT_VELOCITY] = rot @ x2[0:3]
+    out[_OUT_VELOCITY_BODY] = x2[0:3]
+    out[_OUT_GYRO_BIAS] = x1[3:6]
+    out[_OUT_ACCEL_BIAS] = x2[3:6]
+    out[_OUT_ACCEL_T] = accel_t
     return rejected
 
 
@@ -199,7 +221,7 @@ class StateEstimator:
         self.config = config
         self.mount_rot = np.asarray(mount_rot, dtype=float)  # A_s
         self.mount_pos = np.asarray(mount_pos, dtype=float)  # p_s, m
-        self._packed = np.concatenate([np.array(config, dtype=float), np.ravel(mount_rot), np.ravel(mount_pos)])
+        self._packed = CONFIG.pack(config=np.array(config, dtype=float), mount_rot=mount_rot, mount_pos=mount_pos)
 
     @property
     def ready(self) -> bool:
@@ -219,12 +241,12 @@ class StateEstimator:
                 return False
             self.state = initial_state(pose_position, pose_attitude, *self._p0)
         u = self.inputs
-        u[0:3] = gyro
-        u[3:6] = accel
+        u[_IN_GYRO] = gyro
+        u[_IN_ACCEL] = accel
         if has_pose:
-            u[6:9] = pose_position
-            u[9:12] = pose_attitude
-            u[12:18] = np.nan if pose_variance is None else pose_variance
+            u[_IN_POSE_POS] = pose_position
+            u[_IN_POSE_ATT] = pose_attitude
+            u[_IN_POSE_VARIANCE] = np.nan if pose_variance is None else pose_variance
         rejected = estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
         self._unfused_s += self.config.dt
         if has_pose:
