@@ -27,7 +27,7 @@ TARGET_S = 0.2
 def long_flight_log(path: Path, minutes: float, seed: int = 1) -> Path:
     """Take off, fly the pentagon's waypoints round and round for about `minutes`, land; logged."""
     from flightstack.mission import ItemKind, Pentagon
-    from logs.flight_log import FlightLogger
+    from quadstack.flight_log import FlightLogger
     from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 
     compile_kernels()

@@ -11,7 +11,7 @@ from flightstack.commander import landed_state
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
-from logs.flight_log import FlightLogger, start_writers
+from quadstack.flight_log import FlightLogger, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
 

@@ -1,91 +1,79 @@
-"""Per-step record of a lockstep flight: truth, measurements, estimates, references and control signals.
+"""The in-memory record of a lockstep flight, for metrics and plots: every control step's row of the step
+record (quadstack/step_record.py), from the first step on, in this process's memory (logs.row_ring.RowStore).
 
-Arrays are indexed by control step (100 Hz). Positioning measurements are stored at their own rate with
-their own times. This is an in-memory record for metrics and plots; the MCAP flight log
-(logs/flight_log.py) is the record on disk.
+`arrays` gives the figures' per-step arrays (logs/figures.py's keys, which logs.tools.record_from_log also
+builds from a flight log). Positioning measurements are the poses fed to the flight stack, at their own
+times, with the truth of the step that ended at each pose's time. The MCAP flight log
+(quadstack/flight_log.py) is the record on disk.
 """
-
-from dataclasses import dataclass, field
 
 import numpy as np
 
-from frames.rotations import euler_from_quat
-from quadstack.lockstep import LockstepVehicle
+from frames.rotations import eulers_from_quats
+from logs.row_ring import RowStore
+from quadstack.step_record import STEP_RECORD, gathered_views, row_state
+
+_NO_POWER = (-1, 0.0, 0.0)  # (time_ns, voltage, current) when no power-module sample came this step
 
 
-@dataclass
 class FlightRecord:
-    time: list = field(default_factory=list)  # s
-    true_pos: list = field(default_factory=list)
-    true_vel: list = field(default_factory=list)
-    true_att: list = field(default_factory=list)  # wrapped yaw
-    est_pos: list = field(default_factory=list)
-    est_vel: list = field(default_factory=list)
-    est_att: list = field(default_factory=list)  # continuous yaw
-    est_pos_std: list = field(default_factory=list)
-    est_att_std: list = field(default_factory=list)
-    est_gyro_bias: list = field(default_factory=list)
-    est_accel_bias: list = field(default_factory=list)
-    ref_pos: list = field(default_factory=list)  # prefilter output
-    target_pos: list = field(default_factory=list)  # step reference (active waypoint)
-    ref_yaw: list = field(default_factory=list)
-    lift: list = field(default_factory=list)
-    torque: list = field(default_factory=list)
-    volts: list = field(default_factory=list)
-    rotor_speed: list = field(default_factory=list)
-    armed: list = field(default_factory=list)
-    active_waypoint: list = field(default_factory=list)
-    meas_time: list = field(default_factory=list)
-    meas_pos: list = field(default_factory=list)
-    meas_att: list = field(default_factory=list)
-    meas_true_pos: list = field(default_factory=list)
-    meas_true_att: list = field(default_factory=list)
-    true_gyro_bias: np.ndarray | None = None
-    true_accel_bias: np.ndarray | None = None
+    """Rows of STEP_RECORD, one per `sample`; the true IMU biases when the caller knows them."""
 
-    def sample(self, v: LockstepVehicle) -> None:
-        """Record the state after the vehicle's last step."""
-        s, stack, est = v.world.state, v.stack, v.stack.estimate
-        self.time.append(v.time_ns * 1e-9)
-        self.true_pos.append(s[0:3].copy())
-        self.true_vel.append(s[3:6].copy())
-        self.true_att.append(euler_from_quat(s[6:10]))
-        nan3 = np.full(3, np.nan)
-        if est is None:
-            for name in ("est_pos", "est_vel", "est_att", "est_pos_std", "est_att_std", "est_gyro_bias", "est_accel_bias"):
-                getattr(self, name).append(nan3)
-        else:
-            st = stack.estimator.state
-            self.est_pos.append(est.position)
-            self.est_vel.append(est.velocity)
-            self.est_att.append(est.attitude)
-            self.est_pos_std.append(np.sqrt(np.diag(st.p2)[6:9]))
-            self.est_att_std.append(np.sqrt(np.diag(st.p1)[0:3]))
-            self.est_gyro_bias.append(est.gyro_bias)
-            self.est_accel_bias.append(est.accel_bias)
-        out, nav = stack.output, stack.navigator
-        ref = out.reference
-        self.ref_pos.append(ref[0, :3] if ref is not None else nan3)
-        self.ref_yaw.append(ref[0, 3] if ref is not None else np.nan)
-        self.target_pos.append(nav.target.copy() if nav else nan3)
-        self.lift.append(out.lift)
-        self.torque.append(out.torque if out.torque is not None else np.zeros(3))
-        self.volts.append(out.volts.copy())
-        self.rotor_speed.append(s[13:17].copy())
-        self.armed.append(stack.armed)
-        self.active_waypoint.append(nav.active_waypoint() if nav else -1)
-        for p in v.batch.pose:
-            self.meas_time.append(p.time_ns * 1e-9)
-            self.meas_pos.append(p.position)
-            self.meas_att.append(p.attitude)
-            self.meas_true_pos.append(s[0:3].copy())
-            self.meas_true_att.append(euler_from_quat(s[6:10]))
+    def __init__(self):
+        self.store = RowStore(STEP_RECORD)
+        self._estimating: bool | None = None  # whether the bound views include the estimator's (None: unbound)
+        self.true_gyro_bias: np.ndarray | None = None
+        self.true_accel_bias: np.ndarray | None = None
+
+    def column(self, name: str) -> np.ndarray:
+        """A column of the step record over the steps sampled, (n, *shape)."""
+        return self.store.column(name)
+
+    def sample(self, v) -> None:
+        """Record the LockstepVehicle's last step."""
+        stack, store = v.stack, self.store
+        estimating = stack.estimator.state is not None
+        if estimating is not self._estimating:
+            store.bind(gathered_views(v))
+            self._estimating = estimating
+        state, tag, waypoint = row_state(stack.navigator, stack.armed)
+        pose, power = v.pose, v.power or _NO_POWER
+        while store.publish(store.table_address, stack.last_rotor_speeds, v.volts, v.world.time_ns, state, tag,
+                            waypoint, -1 if pose is None else pose.time_ns, v.pose_external, power[0], power[1],
+                            power[2]) < 0:
+            store.grow()
 
     def arrays(self) -> dict[str, np.ndarray]:
-        out = {}
-        for name, value in self.__dict__.items():
-            out[name] = np.asarray(value) if isinstance(value, list) else value
-        return out
+        """The figures' arrays: per step, and the measurements at their own times (see the module's doc)."""
+        c = self.column
+        time_ns = c("time_ns")[:, 0].astype(np.int64)
+        state = c("state")[:, 0]
+        running = (state >= 2)[:, None]  # the navigator and the cascades ran
+        reference, nan = c("reference"), np.nan
+        true_att = eulers_from_quats(np.ascontiguousarray(c("truth_quaternion")))
+        fed = c("pose_time_ns")[:, 0] >= 0
+        pose_ns = c("pose_time_ns")[fed, 0].astype(np.int64)
+        at = np.searchsorted(time_ns, pose_ns)  # the step that ended at each pose's time
+        if not np.array_equal(time_ns[np.minimum(at, len(time_ns) - 1)], pose_ns):
+            raise ValueError("a pose's time is not the end of a recorded step")
+        return {
+            "time": time_ns * 1e-9, "true_pos": c("truth_position"), "true_vel": c("truth_velocity"),
+            "true_att": true_att,  # yaw wrapped
+            "est_pos": c("estimate_position"), "est_vel": c("estimate_velocity"),
+            "est_att": c("estimate_attitude"),  # yaw continuous
+            "est_pos_std": np.sqrt(c("ekf2_position_variance")), "est_att_std": np.sqrt(c("ekf1_attitude_variance")),
+            "est_gyro_bias": c("estimate_gyro_bias"), "est_accel_bias": c("estimate_accel_bias"),
+            "ref_pos": np.where(running, reference[:, :3], nan),  # prefilter output
+            "target_pos": np.where(running, c("target")[:, :3], nan),  # step reference (active waypoint)
+            "ref_yaw": np.where(running[:, 0], reference[:, 3], nan),
+            "lift": np.where(running[:, 0], c("control_lift")[:, 0], 0.0),
+            "torque": np.where(running, c("control_torque"), 0.0),
+            "volts": c("volts"), "rotor_speed": c("truth_rotor_speeds"), "armed": state >= 1,
+            "active_waypoint": c("active_waypoint")[:, 0].astype(int),
+            "meas_time": pose_ns * 1e-9, "meas_pos": c("pose_position")[fed], "meas_att": c("pose_attitude")[fed],
+            "meas_true_pos": c("truth_position")[at], "meas_true_att": true_att[at],
+            "true_gyro_bias": self.true_gyro_bias, "true_accel_bias": self.true_accel_bias,
+        }
 
 
 def attitude_error(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
@@ -93,4 +81,3 @@ def attitude_error(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     e = estimate - truth
     e[..., 2] = (e[..., 2] + np.pi) % (2 * np.pi) - np.pi
     return e
-

@@ -28,8 +28,8 @@ from flightstack.commander import Commander
 from flightstack.mavlink.udp import UdpLink
 from flightstack.mavlink.vehicle import VehicleEndpoint
 from flightstack.params import ParamError, ParamRegistry
-from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.addresses import send_address
+from quadstack.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics

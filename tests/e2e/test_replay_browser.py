@@ -12,9 +12,9 @@ from test_browser import ARTIFACTS, BROWSER_ARGS, CHROMIUM, PAGE_TIMEOUT_MS
 
 from flightstack.mission import ItemKind, MissionItem
 from groundstation.replay_track import ReplayTrack
-from logs.flight_log import FlightLogger
 from logs.reader import FlightLog
 from quadstack.bench_gcs import decode_frame
+from quadstack.flight_log import FlightLogger
 from quadstack.lockstep import LockstepVehicle
 
 

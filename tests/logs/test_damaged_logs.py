@@ -18,10 +18,10 @@ from mcap.reader import make_reader
 from flightstack.mission import ItemKind, MissionItem
 from groundstation.replay import ReplayApp
 from logs import topics
-from logs.flight_log import FlightLogger
 from logs.mcap_writer import McapWriter
 from logs.reader import FlightLog, LogError
 from quadstack.cli import main
+from quadstack.flight_log import FlightLogger
 from quadstack.lockstep import LockstepVehicle
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -19,10 +19,12 @@ from mcap.reader import make_reader
 
 from flightstack.mission import ItemKind, MissionItem
 from logs import topics
-from logs.flight_log import RING_ROWS, ROW, FlightLogger, gathered_views
+from logs.flight_log import RING_ROWS
 from logs.mcap_writer import MAGIC
+from quadstack.flight_log import FlightLogger
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from quadstack.sitl import Sitl
+from quadstack.step_record import STEP_RECORD, gathered_views
 
 VALIDATORS = {topic: jsonschema.Draft7Validator(schema) for topic, schema in topics.SCHEMAS.items()}
 
@@ -240,7 +242,7 @@ def test_sitl_logs_a_mission_change_in_flight(sitl):
 CRASHING_FLIGHT = """
 import os, signal, sys, time
 import numpy as np
-from logs.flight_log import FlightLogger
+from quadstack.flight_log import FlightLogger
 from quadstack.lockstep import LockstepVehicle
 vehicle = LockstepVehicle(np.random.SeedSequence(1))
 log = FlightLogger(sys.argv[1], 1, 1, None, vehicle.stack.params)
@@ -274,7 +276,8 @@ def test_the_gathered_views_fill_the_row_fields_between_truth_and_target():
         vehicle.step()
     views = gathered_views(vehicle)
     assert all(v.ndim == 1 and v.dtype == np.float64 for v in views)
-    assert sum(v.size for v in views) == ROW["target"].stop - ROW["truth"].start
+    span = STEP_RECORD.gathered_span
+    assert sum(v.size for v in views) == span.stop - span.start
 
 
 def _fly(vehicle: LockstepVehicle, log: FlightLogger, steps: int) -> None:
@@ -289,12 +292,12 @@ def test_one_writer_process_writes_one_log_after_another(tmp_path):
     vehicle = LockstepVehicle(np.random.SeedSequence(5))
     first = FlightLogger(tmp_path / "first.mcap", 5, 1, None, vehicle.stack.params, vehicle.time_ns)
     _fly(vehicle, first, 300)
-    writer = first._writer.process
+    writer = first._log._writer.process
     first.close()
     first.close()  # closing twice is harmless
     rows = first.rows
     second = FlightLogger(tmp_path / "second.mcap", 5, 1, None, vehicle.stack.params, vehicle.time_ns)
-    assert second._writer.process is writer
+    assert second._log._writer.process is writer
     start = vehicle.time_ns
     for _ in range(200):
         vehicle.step()
@@ -316,7 +319,7 @@ def test_a_flight_waits_for_a_stalled_writer_instead_of_losing_rows(tmp_path):
     waits for room, and every row reaches the file."""
     vehicle = LockstepVehicle(np.random.SeedSequence(6))
     log = FlightLogger(tmp_path / "stalled.mcap", 6, 1, None, vehicle.stack.params, vehicle.time_ns)
-    pid = log._writer.process.pid
+    pid = log._log._writer.process.pid
     _fly(vehicle, log, 200)
     before = log.rows
     os.kill(pid, signal.SIGSTOP)

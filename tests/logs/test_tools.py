@@ -14,9 +14,9 @@ from mcap.reader import make_reader
 
 from flightstack.mission import ItemKind, MissionItem
 from logs import topics
-from logs.flight_log import FlightLogger
 from logs.reader import FlightLog
 from logs.tools import export_csv, info, param_differences, plot, record_from_log
+from quadstack.flight_log import FlightLogger
 from quadstack.lockstep import LockstepVehicle
 from quadstack.recorder import FlightRecord
 
