@@ -18,6 +18,12 @@ import numpy as np
 from numba import njit
 
 from frames.rotations import body_to_rates, skew
+from packing.layout import Layout
+
+#: The filters' state vectors: EKF1's eta (rad) and gyro bias (rad/s, K_s); EKF2's v (m/s, K_h), accelerometer
+#: bias (m/s^2, K_s) and xi (m, K_E). The Jacobians below are written in these blocks.
+X1 = Layout([("attitude", 3), ("gyro_bias", 3)], size=6)
+X2 = Layout([("velocity", 3), ("accel_bias", 3), ("position", 3)], size=9)
 
 
 @njit(cache=True)

@@ -16,7 +16,15 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from flightstack.estimation.accel_transform import transformed_acceleration
 from flightstack.estimation.differentiator import differentiator_step
-from flightstack.estimation.ekf import ekf1_matrices, ekf2_matrices, predict, update_position_block, within_gate
+from flightstack.estimation.ekf import (
+    X1,
+    X2,
+    ekf1_matrices,
+    ekf2_matrices,
+    predict,
+    update_position_block,
+    within_gate,
+)
 from frames.rotations import body_to_rates, rot_body_to_world
 from packing.layout import Layout
 
@@ -60,11 +68,14 @@ class Estimate(NamedTuple):
 
 
 #: The estimator's state buffer (what the compiled step receives): EstimatorState's fields in order.
-STATE = Layout([("x1", 6), ("p1", (6, 6)), ("x2", 9), ("p2", (9, 9)), ("red", (3, 2)), ("gyro", 3), ("accel_t", 3),
+STATE = Layout([("x1", X1.size), ("p1", (X1.size, X1.size)), ("x2", X2.size), ("p2", (X2.size, X2.size)), ("red", (3, 2)), ("gyro", 3), ("accel_t", 3),
                 ("omega", 3), ("innovation1", 3), ("innovation2", 3)], size=153)
 STATE_SIZE = STATE.size
 _X1, _P1, _X2, _P2, _RED, _GYRO, _ACCEL_T, _OMEGA, _INNOVATION1, _INNOVATION2 = (STATE[name] for name in STATE)
 _P1_SHAPE, _P2_SHAPE, _RED_SHAPE = STATE.shapes["p1"], STATE.shapes["p2"], STATE.shapes["red"]
+_X1_ATTITUDE, _X1_GYRO_BIAS = X1["attitude"], X1["gyro_bias"]
+_X2_VELOCITY, _X2_ACCEL_BIAS, _X2_POSITION = X2["velocity"], X2["accel_bias"], X2["position"]
+_X1_ATTITUDE_AT, _X2_POSITION_AT = _X1_ATTITUDE.start, _X2_POSITION.start  # the blocks a pose updates
 
 
 class EstimatorState(NamedTuple):
@@ -102,9 +113,9 @@ def state_views(buffer: np.ndarray) -> EstimatorState:
 def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias, p0_pos) -> EstimatorState:
     """Filters started at a first positioning sample, at rest, with zero biases."""
     s = state_views(np.zeros(STATE_SIZE))
-    s.x1[0:3] = attitude
+    s.x1[_X1_ATTITUDE] = attitude
     s.p1[:, :] = np.diag([p0_att**2] * 3 + [p0_gyro_bias**2] * 3)
-    s.x2[6:9] = position
+    s.x2[_X2_POSITION] = position
     s.p2[:, :] = np.diag([p0_vel**2] * 3 + [p0_acc_bias**2] * 3 + [p0_pos**2] * 3)
     s.red[:, :] = np.nan
     s.gyro[:] = np.nan
@@ -161,15 +172,15 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     if has_pose:
         att_var = np.where(np.isnan(att_var), c.att_msd**2, att_var)
         pos_var = np.where(np.isnan(pos_var), c.pos_msd**2, pos_var)
-        if within_gate(x1, p1, pose_att, 0, att_var, True, c.pose_gate, 0.0):
-            x1, p1, innovation1 = update_position_block(x1, p1, pose_att, 0, att_var, True)
+        if within_gate(x1, p1, pose_att, _X1_ATTITUDE_AT, att_var, True, c.pose_gate, 0.0):
+            x1, p1, innovation1 = update_position_block(x1, p1, pose_att, _X1_ATTITUDE_AT, att_var, True)
         else:
-            innovation1 = pose_att - x1[0:3]
+            innovation1 = pose_att - x1[_X1_ATTITUDE]
             rejected |= REJECTED_ATTITUDE
-        if within_gate(x2, p2, pose_pos, 6, pos_var, False, c.pose_gate, c.pose_gate_min):
-            x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, 6, pos_var, False)
+        if within_gate(x2, p2, pose_pos, _X2_POSITION_AT, pos_var, False, c.pose_gate, c.pose_gate_min):
+            x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, _X2_POSITION_AT, pos_var, False)
         else:
-            innovation2 = pose_pos - x2[6:9]
+            innovation2 = pose_pos - x2[_X2_POSITION]
             rejected |= REJECTED_POSITION
         s_innovation1[:] = innovation1
         s_innovation2[:] = innovation2
@@ -177,7 +188,7 @@ def estimator_step(buffer, inputs, has_pose, config, out):
         s_innovation1[:] = np.nan
         s_innovation2[:] = np.nan
 
-    omega = mount_rot @ (gyro - x1[3:6])
+    omega = mount_rot @ (gyro - x1[_X1_GYRO_BIAS])
     red = differentiator_step(s_red, omega, c.lipschitz, c.dt)
     beta = red[:, 1].copy()
     rot = rot_body_to_world(x1[0], x1[1], x1[2])
@@ -191,15 +202,15 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     s_gyro[:] = gyro
     s_accel_t[:] = accel_t
     s_omega[:] = omega
-    out[_OUT_ATTITUDE] = x1[0:3]
+    out[_OUT_ATTITUDE] = x1[_X1_ATTITUDE]
     out[_OUT_ATTITUDE_RATE] = body_to_rates(x1[0], x1[1]) @ omega
     out[_OUT_OMEGA] = omega
     out[_OUT_BETA] = beta
-    out[_OUT_POSITION] = x2[6:9]
-    out[_OUT_VELOCITY] = rot @ x2[0:3]
-    out[_OUT_VELOCITY_BODY] = x2[0:3]
-    out[_OUT_GYRO_BIAS] = x1[3:6]
-    out[_OUT_ACCEL_BIAS] = x2[3:6]
+    out[_OUT_POSITION] = x2[_X2_POSITION]
+    out[_OUT_VELOCITY] = rot @ x2[_X2_VELOCITY]
+    out[_OUT_VELOCITY_BODY] = x2[_X2_VELOCITY]
+    out[_OUT_GYRO_BIAS] = x1[_X1_GYRO_BIAS]
+    out[_OUT_ACCEL_BIAS] = x2[_X2_ACCEL_BIAS]
     out[_OUT_ACCEL_T] = accel_t
     return rejected
 
@@ -262,8 +273,8 @@ class StateEstimator:
     def _reset_to_pose(self, part: int, value) -> None:
         """Attitude (part 0) or position (part 1) set to the pose's, uncorrelated, at its initial std."""
         s = self.state
-        x, p, start, std, row = (s.x1, s.p1, 0, self._p0[0], 0) if part == 0 else (s.x2, s.p2, 6, self._p0[4], 4)
-        block = slice(start, start + 3)
+        x, p, block, std, row = ((s.x1, s.p1, _X1_ATTITUDE, self._p0[0], _OUT_ATTITUDE) if part == 0
+                                 else (s.x2, s.p2, _X2_POSITION, self._p0[4], _OUT_POSITION))
         value = np.array(value, dtype=float)
         if part == 0:  # the estimate's yaw is continuous: keep its turns
             value[2] = x[2] + (value[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi
