@@ -130,9 +130,6 @@ class _Group:
                 for hole in holes(message):
                     if isinstance(hole, (Array, Number)):
                         self._matrix(schema, hole).run(schema, hole)
-        self.needs_derived = bool(self.floats.derived or self.ints.derived or any(
-            isinstance(h, (Choice, Nullable)) and h.column not in schema.row.slices
-            for t in topics for m in t.messages for h in holes(m)))
 
     def _matrix(self, schema: StepSchema, hole: Array | Number) -> _Matrix:
         return self.ints if schema.columns[columns_of(hole)[0]].integer else self.floats
