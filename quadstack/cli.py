@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
+from quadstack import bench_log_download
 from quadstack.addresses import LISTEN, listen_address, send_address, vehicle_address
 from quadstack.addresses import parse as parse_address
 
@@ -119,6 +120,9 @@ def _bench(args) -> int:
         from quadstack.bench_mavlink import bench_mavlink
 
         print(json.dumps(bench_mavlink(args.vehicles if args.vehicles else 25, args.seconds)))
+        return 0
+    if args.target == "mavlink-log":
+        print(json.dumps(bench_log_download.run(args)))
         return 0
     if args.target == "log":
         from quadstack.bench_log import bench_log
@@ -431,7 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
     bench.add_argument("target", choices=["sim", "mavlink", "gcs", "log", "replay", "positioning",
-                                          "positioning-service", "formation", "signing"])
+                                          "positioning-service", "formation", "signing", "mavlink-log"])
     bench.add_argument("--vehicles", type=_vehicle_counts, default=0,
                        help="vehicles (default: sim 1, mavlink 25, gcs 10; formation: a list, e.g. 25,50,100)")
     bench.add_argument("--seconds", type=float, default=None,
@@ -444,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--noise-px", type=float, default=None,
                        help="positioning: window-edge jitter, px for a 10 px window (default: the units' 0.4)")
     bench.add_argument("--seed", type=int, default=1, help="sim, log: seed of the flight (default 1)")
+    bench_log_download.add_arguments(bench)
     bench.set_defaults(run=_bench)
 
     sitl = sub.add_parser("sitl", help="run simulated vehicles that speak MAVLink 2 over UDP")

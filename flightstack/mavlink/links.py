@@ -12,6 +12,8 @@ Sans-IO like the endpoint: time is simulation time passed in, and each link hand
   3. replies (everything else addressed to the link), FIFO, while the budget lasts;
   4. bulk sources (a parameter list, a log download): callables pulled for one message at a time while the
      budget lasts, round robin, so a long transfer never crowds out a short one and nothing waits in memory.
+     A source may answer WAIT (nothing now, more later): it paces itself below the link's rate (the log
+     protocol does so past a request's first window) and is asked again after the others, and at the next tick.
   Priority messages and replies queued while a datagram is handled go out right after it (`flush`), the
   rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not
   fit is dropped and counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).
@@ -40,8 +42,10 @@ MAX_ROUTES = 256  # (system, component) pairs remembered for routing
 
 PRIORITY_IDS = frozenset({mavlink.MAVLINK_MSG_ID_HEARTBEAT, mavlink.MAVLINK_MSG_ID_COMMAND_ACK})
 
-#: Next message of a bulk transfer, or None when it is over.
-BulkSource = Callable[[], object | None]
+#: A bulk source's answer when it has nothing to send now but is not over.
+WAIT = object()
+#: Called with the tick's simulation time (ns): the next message of a bulk transfer, WAIT, or None when it is over.
+BulkSource = Callable[[int], object | None]
 #: Packs a message with a link's MAVLink object (its sequence numbers): bytes on the wire, signed or not.
 Packer = Callable[[object, mavlink.MAVLink], bytes]
 
@@ -143,14 +147,19 @@ class Link:
                 self.dropped += 1
         while self._replies and self._tokens > 0:
             self._pack(self._replies.popleft())
-        while self._bulk and self._tokens > 0:
+        waiting = 0  # sources in a row that answered WAIT: all of them ends the tick's bulk
+        while self._bulk and self._tokens > 0 and waiting < len(self._bulk):
             key, source = next(iter(self._bulk.items()))
-            msg = source()
+            msg = source(now_ns)
             if msg is None:
                 del self._bulk[key]
                 continue
-            self._pack(msg)
             self._bulk.move_to_end(key)
+            if msg is WAIT:
+                waiting += 1
+                continue
+            waiting = 0
+            self._pack(msg)
         return self._datagrams()
 
     def _pack(self, msg) -> None:

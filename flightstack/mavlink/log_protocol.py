@@ -24,15 +24,20 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
 
 import os
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO, Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from flightstack.mavlink.links import NS, WAIT
+
 DATA_LEN = 90  # bytes in one LOG_DATA
 TO_THE_END = 0xFFFFFFFF  # LOG_REQUEST_DATA.count for "the rest of the log"
 MAX_QUEUED = 64
+WINDOW_BYTES = 65_536  # of a request sent as fast as the link takes them
+PACED_BPS = 250_000  # bytes of log per simulated second past a request's window
+PACE_BURST_S = 0.02  # s of PACED_BPS a paced request may save up: two control periods
 
 
 @dataclass
@@ -41,6 +46,9 @@ class _Request:
     log_id: int
     ofs: int  # next byte to send
     end: int  # one past the last byte to send
+    window_end: int = field(default=0, compare=False)  # bytes before it go at the link's rate
+    tokens: float = field(default=0.0, compare=False)  # bytes of log it may send now, past its window
+    paced_ns: int | None = field(default=None, compare=False)  # simulation time tokens were last counted
 
 
 class LogProtocol:
@@ -49,7 +57,7 @@ class LogProtocol:
     def __init__(self, mav: mavlink.MAVLink, send: Callable, log_dir: Callable[[], Path | None],
                  erase_refusal: Callable[[], str | None] = lambda: None,
                  statustext: Callable[[int, str], None] = lambda severity, text: None,
-                 bulk: Callable[[Hashable, Callable[[], object | None]], None] = lambda key, source: None):
+                 bulk: Callable[[Hashable, Callable[[int], object | None]], None] = lambda key, source: None):
         self.mav = mav
         self.send = send
         self.log_dir = log_dir
@@ -83,18 +91,27 @@ class LogProtocol:
             self._stop()
         return True
 
-    def next_data(self, partner: tuple[int, int]) -> object | None:
-        """The next LOG_DATA of partner's first queued request (the request ends with its last), or None."""
+    def next_data(self, partner: tuple[int, int], now_ns: int) -> object | None:
+        """The next LOG_DATA of partner's first queued request (the request ends with its last), WAIT while
+        that request is past its window and ahead of PACED_BPS at simulation time now_ns, or None."""
         t = next((t for t in self._queue if t.partner == partner), None)
         if t is None:
             return None
+        if t.ofs >= t.window_end:
+            if t.paced_ns is not None:
+                elapsed = max(now_ns - t.paced_ns, 0)
+                t.tokens = min(t.tokens + PACED_BPS * elapsed / NS, PACED_BPS * PACE_BURST_S)
+            t.paced_ns = now_ns
+            if t.tokens <= 0:
+                return WAIT
+            t.tokens -= DATA_LEN
         f = self._file(t.log_id)
         f.seek(t.ofs)
         want = min(t.end - t.ofs, DATA_LEN)
         chunk = f.read(want)
         if len(chunk) < want or t.ofs + len(chunk) >= t.end:  # done, or the file shrank since the request
             self._queue.remove(t)
-        return self._data_msg(t, chunk) if chunk else self.next_data(partner)
+        return self._data_msg(t, chunk) if chunk else self.next_data(partner, now_ns)
 
     # --- requests ---
 
@@ -132,12 +149,12 @@ class LogProtocol:
             return
         size = os.fstat(f.fileno()).st_size
         end = size if count == TO_THE_END else min(size, ofs + count)
-        t = _Request(partner, log_id, ofs, end)
+        t = _Request(partner, log_id, ofs, end, window_end=ofs + WINDOW_BYTES)
         if ofs >= size:
             self.send(self._data_msg(t, b""), *partner)  # end of log
         elif end > ofs and t not in self._queue and len(self._queue) < MAX_QUEUED:
             self._queue.append(t)
-            self.bulk(("log", partner), lambda: self.next_data(partner))
+            self.bulk(("log", partner), lambda now_ns: self.next_data(partner, now_ns))
 
     def _erase(self) -> None:
         refusal = self.erase_refusal()

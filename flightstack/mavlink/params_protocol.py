@@ -46,10 +46,10 @@ class ParamProtocol:
 
     def __init__(self, registry: ParamRegistry, mav: mavlink.MAVLink, send: Callable, statustext: Callable[[int, str], None],
                  in_flight: Callable[[], bool], on_change: Callable[[str, float], None],
-                 bulk: Callable[[Hashable, Callable[[], object | None]], None]):
+                 bulk: Callable[[Hashable, Callable[[int], object | None]], None]):
         """send(msg, target_system, target_component) (target 0: every link); statustext(severity, text);
         in_flight() -> bool; on_change(name, value) after an accepted change (e.g. to save the file);
-        bulk(key, source) starts a paced transfer to the asker, source() giving its next message or None."""
+        bulk(key, source) starts a paced transfer to the asker, source(now_ns) giving its next message or None."""
         self.registry = registry
         self.mav = mav
         self.send = send
@@ -92,9 +92,9 @@ class ParamProtocol:
             return True
         return False
 
-    def _list_source(self) -> Callable[[], object | None]:
+    def _list_source(self) -> Callable[[int], object | None]:
         names = iter(self._names)
-        return lambda: next((self._value_msg(name) for name in names), None)
+        return lambda now_ns: next((self._value_msg(name) for name in names), None)
 
     def _set(self, msg) -> None:
         name = _name(msg.param_id)

@@ -12,7 +12,18 @@ from pymavlink.dialects.v20 import common as M
 from vehicle_rig import Rig
 
 from flightstack.mavlink import links as links_module
-from flightstack.mavlink.links import BULK_MAX, BURST_S, DATAGRAM_BYTES, MAX_LINKS, PRIORITY_MAX, REPLY_MAX, Link, Links
+from flightstack.mavlink.links import (
+    BULK_MAX,
+    BURST_S,
+    DATAGRAM_BYTES,
+    MAX_LINKS,
+    PRIORITY_MAX,
+    REPLY_MAX,
+    WAIT,
+    Link,
+    Links,
+)
+from flightstack.mavlink.log_protocol import PACED_BPS, WINDOW_BYTES
 from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink
 from flightstack.params import PARAMETERS
 
@@ -128,13 +139,14 @@ def test_what_is_meant_for_all_reaches_both(rig):
     assert len(sdk.of("HEARTBEAT", since)) == 3 and len(rig.of("HEARTBEAT", since)) == 3
 
 
-def test_a_log_download_is_spread_evenly_within_the_budget(tmp_path):
-    """A 300 kB log downloaded on one link: about the same number of LOG_DATA every control period (within
-    10 % of their mean: the telemetry due takes its share first), never more bytes a second than the budget,
-    and the whole file at 80 % or more of the budget's rate of log bytes."""
+def _log_download(tmp_path, size: int, window: int | None):
+    """A `size`-byte log downloaded by a client on its own link of a rig, asking for the whole log (window None)
+    or for `window` bytes at a time, the next when one is complete (as MAVSDK and QGroundControl do). Per
+    control period: the LOG_DATA received; the periods a request went out at the start of; and the bytes the
+    link sent a second."""
     log_dir = tmp_path / "logs"
     log_dir.mkdir()
-    content = np.random.default_rng(2).integers(0, 256, 300_000, dtype=np.uint8).tobytes()
+    content = np.random.default_rng(2).integers(0, 256, size, dtype=np.uint8).tobytes()
     (log_dir / "a.mcap").write_bytes(content)
     rig = Rig(tmp_path)
     try:
@@ -142,28 +154,81 @@ def test_a_log_download_is_spread_evenly_within_the_budget(tmp_path):
         sdk = Client(rig, 10, 245)
         hello(sdk)
         sdk.send(sdk.mav.log_request_list_encode(1, 1, 0, 0xFFFF))
-        sdk.send(sdk.mav.log_request_data_encode(1, 1, 1, 0, 0xFFFFFFFF))
-        assert sdk.of("LOG_DATA") == []  # nothing in a burst: the data goes out period by period
-        per_period, received = [], b""
         link = rig.vehicle.endpoint.links.by_address[sdk.address]
         sent_before = link.sent_bytes
-        while len(received) < len(content) and len(per_period) < 500:
+        per_period, starts, received, asked = [], [], b"", 0  # asked: bytes requested so far
+        while len(received) < len(content) and len(per_period) < 3000:
+            if len(received) == asked:
+                count = 0xFFFFFFFF if window is None else window
+                heard = len(sdk.of("LOG_DATA"))
+                sdk.send(sdk.mav.log_request_data_encode(1, 1, 1, asked, count))
+                assert len(sdk.of("LOG_DATA")) == heard  # nothing in a burst: the data goes out period by period
+                asked = min(asked + count, len(content))
+                starts.append(len(per_period))
             n = len(sdk.log)
             run(rig, [sdk], 0.01)
             batch = [m for _, m in sdk.log[n:] if m.get_type() == "LOG_DATA"]
             per_period.append(len(batch))
             received += b"".join(bytes(m.data[:m.count]) for m in batch)
         assert received == content
-        seconds = len(per_period) * 0.01
-        assert (link.sent_bytes - sent_before) / seconds <= links_module.BUDGET_BPS * 1.02
-        middle = per_period[1:-1]  # the first one spends the bucket's two periods
-        assert max(middle) <= 1.1 * np.mean(middle) and min(middle) >= 0.9 * np.mean(middle), per_period
-        log_rate = len(content) / seconds
-        print(f"log download on one link: {np.mean(middle):.1f} LOG_DATA per period ({min(middle)}-{max(middle)}), "
-              f"{log_rate / 1000:.0f} kB/s of log, {seconds:.2f} s")
-        assert log_rate > 0.8 * links_module.BUDGET_BPS * 90 / 109, log_rate  # LOG_DATA: 90 of its 109 bytes
+        return per_period, starts, (link.sent_bytes - sent_before) / (len(per_period) * 0.01)
     finally:
         rig.close()
+
+
+def test_a_log_asked_window_by_window_goes_evenly_at_the_budget(tmp_path):
+    """A 300 kB log asked for WINDOW_BYTES at a time on one link: about the same number of LOG_DATA every
+    control period (within 10 % of their mean: the telemetry due takes its share first), a window's first period
+    at most the bucket's BURST_S of budget (what the period that finished the last window left), never more
+    bytes a second than the budget, and the whole file at 80 % or more of the budget's rate of log bytes."""
+    per_period, starts, sent_bps = _log_download(tmp_path, 300_000, WINDOW_BYTES)
+    assert len(starts) == math.ceil(300_000 / WINDOW_BYTES) and sent_bps <= links_module.BUDGET_BPS * 1.02
+    firsts = [per_period[k] for k in starts]
+    middle = [n for k, n in enumerate(per_period[:-1]) if k not in starts and k + 1 not in starts]  # whole periods
+    mean = np.mean(middle)
+    assert max(middle) <= 1.1 * mean and min(middle) >= 0.9 * mean, per_period
+    assert max(firsts) <= BURST_S / 0.01 * 1.1 * mean, firsts
+    log_rate = 300_000 / (len(per_period) * 0.01)
+    print(f"log asked window by window: {mean:.1f} LOG_DATA per period ({min(middle)}-{max(middle)}; a window's "
+          f"first {min(firsts)}-{max(firsts)}), {log_rate / 1000:.0f} kB/s of log")
+    assert log_rate > 0.8 * links_module.BUDGET_BPS * 90 / 109, log_rate  # LOG_DATA: 90 of its 109 bytes
+
+
+def test_a_log_asked_to_the_end_goes_at_the_paced_rate_past_its_window(tmp_path):
+    """A 600 kB log asked for to the end on one link: its first WINDOW_BYTES at the link's budget, the rest
+    evenly at PACED_BPS of log (each period within one LOG_DATA of its share), the link within its budget."""
+    per_period, _, sent_bps = _log_download(tmp_path, 600_000, None)
+    assert sent_bps <= links_module.BUDGET_BPS * 1.02
+    at_budget = math.ceil(WINDOW_BYTES / 90)
+    cumulative = np.cumsum(per_period)
+    burst = int(np.searchsorted(cumulative, at_budget))  # the period the window ends in
+    assert burst <= at_budget * 109 / (links_module.BUDGET_BPS * 0.01) + 2, per_period[:burst + 1]
+    share = PACED_BPS * 0.01 / 90
+    paced = per_period[burst + 2:-1]
+    assert all(abs(n - share) <= 1 for n in paced), per_period
+    print(f"log asked to the end: window in {burst + 1} periods, then {np.mean(paced):.1f} LOG_DATA per period "
+          f"({min(paced)}-{max(paced)}), {np.mean(paced) * 90 / 10:.0f} kB/s of log")
+
+
+def test_a_source_that_waits_is_asked_again_and_the_others_go_on():
+    """A bulk source answering WAIT keeps its place and is asked again at the next tick; another source gets
+    the budget meanwhile; WAIT from every source ends the tick's bulk with budget left."""
+    mav = M.MAVLink(None, 1, 1)
+    link = Link(("127.0.0.1", 1), 1, 1, {})
+    asked = []
+
+    def sometimes(now_ns):
+        asked.append(now_ns)
+        return WAIT if now_ns < 2 * PERIOD_NS else None
+
+    others = iter(range(5))
+    link.add_bulk("waits", sometimes)
+    link.add_bulk("flows", lambda now_ns: next((mav.statustext_encode(6, b"m%d" % k, 0, 0) for k in others), None))
+    parser = M.MAVLink(None)
+    heard = [m.text for d in link.tick(PERIOD_NS, lambda mid: None) for m in parser.parse_buffer(d)]
+    assert heard == [f"m{k}" for k in range(5)] and set(asked) == {PERIOD_NS} and link.pending == 1
+    assert link.tick(2 * PERIOD_NS, lambda mid: None) == [] and link.pending == 0 and asked[-1] == 2 * PERIOD_NS
+    assert link.dropped == 0
 
 
 def test_a_parameter_download_is_paced_by_a_small_budget():
@@ -173,8 +238,8 @@ def test_a_parameter_download_is_paced_by_a_small_budget():
     link = Link(("127.0.0.1", 1), 1, 1, {}, budget_bps=budget)
     mav = M.MAVLink(None, 1, 1)
     remaining = iter(range(200))
-    link.add_bulk("params", lambda: next((mav.param_value_encode(b"P%d" % k, k, M.MAV_PARAM_TYPE_REAL32, 200, k)
-                                          for k in remaining), None))
+    link.add_bulk("params", lambda now_ns: next((mav.param_value_encode(b"P%d" % k, k, M.MAV_PARAM_TYPE_REAL32, 200, k)
+                                                 for k in remaining), None))
     parser = M.MAVLink(None)
     per_period, indices = [], []
     for step in range(1, 2000):
@@ -245,7 +310,7 @@ def test_queues_and_links_are_bounded():
     for _ in range(PRIORITY_MAX + 3):
         link.queue(mav.command_ack_encode(1, 0, 0, 0, 255, 190))
     for k in range(BULK_MAX + 1):
-        link.add_bulk(k, lambda: None)
+        link.add_bulk(k, lambda now_ns: None)
     assert link.pending == REPLY_MAX + PRIORITY_MAX + BULK_MAX and link.dropped == 5 + 3 + 1
 
     links = Links(1, 1, {})

@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
-from flightstack.mavlink.log_protocol import DATA_LEN, MAX_QUEUED, TO_THE_END, LogProtocol
+from flightstack.mavlink.links import NS, WAIT
+from flightstack.mavlink.log_protocol import (
+    DATA_LEN,
+    MAX_QUEUED,
+    PACE_BURST_S,
+    PACED_BPS,
+    TO_THE_END,
+    WINDOW_BYTES,
+    LogProtocol,
+)
 
 VEHICLE, GCS = (1, 1), (255, 190)
 PULL = 40  # LOG_DATA a test takes from the transfer at once, as a link does within one period's budget
@@ -33,17 +42,23 @@ class Ground:
     def _bulk(self, key, source) -> None:
         self.transfers[key] = source
 
-    def pull(self, n: int) -> None:
-        """Up to n LOG_DATA from the transfers, in the order they started; an ended transfer is forgotten."""
+    def pull(self, n: int, now_ns: int = 0) -> int:
+        """Up to n LOG_DATA from the transfers at simulation time now_ns, in the order they started, until one
+        answers WAIT; an ended transfer is forgotten. The LOG_DATA taken."""
+        taken = 0
         while n and self.transfers:
             key, source = next(iter(self.transfers.items()))
-            msg = source()
+            msg = source(now_ns)
             if msg is None:
                 del self.transfers[key]
                 continue
+            if msg is WAIT:
+                break
+            taken += 1
             (parsed,) = self._at_gcs.parse_buffer(msg.pack(self.vehicle_mav))
             self.heard.append((parsed, GCS))
             n -= 1
+        return taken
 
     def _send(self, msg, target_system: int, target_component: int) -> None:
         (parsed,) = self._at_gcs.parse_buffer(msg.pack(self.vehicle_mav))
@@ -159,20 +174,78 @@ def test_past_the_end_and_unknown_ids(files):
 
 def test_data_is_a_transfer_pulled_one_log_data_at_a_time(tmp_path):
     """Nothing goes out while the request is handled: it starts one transfer for its ground station, each pull of
-    which is one LOG_DATA (the link decides how many per period); a 1 MiB log is ceil(size / 90) pulls, then
-    the transfer says it is over (None) and the protocol is idle."""
+    which is one LOG_DATA (the link decides how many per period); a 1 MiB log asked in MAVSDK's chunks (512
+    LOG_DATA, within WINDOW_BYTES) is ceil(size / 90) pulls at one instant, never WAIT, then the transfer says
+    it is over (None) and the protocol is idle."""
+    content = np.random.default_rng(1).integers(0, 256, 1 << 20, dtype=np.uint8).tobytes()
+    (tmp_path / "big.mcap").write_bytes(content)
+    ground = Ground(tmp_path)
+    ground.list()
+    received = []
+    chunk = 512 * DATA_LEN
+    assert chunk <= WINDOW_BYTES
+    for ofs in range(0, len(content), chunk):
+        assert ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 1, ofs, chunk))
+        assert ground.take() == [] and list(ground.transfers) == [("log", GCS)]
+        source = ground.transfers[("log", GCS)]
+        while (msg := source(0)) is not None:
+            assert msg is not WAIT
+            received.append(ground._at_gcs.parse_buffer(msg.pack(ground.vehicle_mav))[0])
+    assert len(received) == math.ceil(len(content) / DATA_LEN)
+    assert joined(received) == content and not ground.protocol.busy
+
+
+def test_past_its_window_a_request_is_paced(tmp_path):
+    """A 1 MiB request to the end (MAVProxy's `log download`): its first WINDOW_BYTES at once, then WAIT until
+    simulated time passes; from there, period by period, PACED_BPS of log (one period's share, within one
+    LOG_DATA), never more than PACE_BURST_S of it after a pause; every byte, in order."""
     content = np.random.default_rng(1).integers(0, 256, 1 << 20, dtype=np.uint8).tobytes()
     (tmp_path / "big.mcap").write_bytes(content)
     ground = Ground(tmp_path)
     ground.list()
     assert ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, 1, 0, TO_THE_END))
-    assert ground.take() == [] and list(ground.transfers) == [("log", GCS)]
-    source = ground.transfers[("log", GCS)]
-    received = []
-    while (msg := source()) is not None:
-        received.append(ground._at_gcs.parse_buffer(msg.pack(ground.vehicle_mav))[0])
-    assert len(received) == math.ceil(len(content) / DATA_LEN)
-    assert joined(received) == content and not ground.protocol.busy
+    assert ground.pull(10_000, now_ns=0) == math.ceil(WINDOW_BYTES / DATA_LEN)
+    assert ground.pull(10_000, now_ns=0) == 0 and ground.protocol.busy
+    period_ns, per_period, now_ns = 10_000_000, [], 0
+    while ground.protocol.busy and now_ns < 20 * NS:
+        now_ns += period_ns
+        per_period.append(ground.pull(10_000, now_ns))
+        if len(per_period) == 100:  # a pause of a second saves up PACE_BURST_S at most
+            now_ns += NS
+            burst = ground.pull(10_000, now_ns)
+            assert burst <= PACED_BPS * PACE_BURST_S / DATA_LEN + 1
+    share = PACED_BPS * period_ns / NS / DATA_LEN  # LOG_DATA per period
+    steady = per_period[1:99] + per_period[101:-1]
+    assert all(abs(n - share) <= 1 for n in steady), per_period
+    seconds = (len(per_period) * period_ns + NS) / NS
+    rest = len(content) - WINDOW_BYTES
+    assert rest / PACED_BPS <= seconds <= rest / PACED_BPS + 1 + PACE_BURST_S + 0.02
+    assert joined(ground.take()) == content
+
+
+def test_each_request_has_its_own_window(files):
+    """Windows are per request: after a paced request to the end is served, a request for a gap (MAVProxy's
+    re-request) goes at once up to its own WINDOW_BYTES, and a request beyond a window is paced from there."""
+    log_dir, _ = files
+    size = 300_000
+    content = np.random.default_rng(4).integers(0, 256, size, dtype=np.uint8).tobytes()
+    (log_dir / "z.mcap").write_bytes(content)
+    ground = Ground(log_dir)
+    ground.list()
+    log_id = len(SIZES) + 1  # z.mcap sorts last
+    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 1000 * DATA_LEN, TO_THE_END))
+    now_ns = 0
+    while ground.protocol.busy:
+        ground.pull(10_000, now_ns)
+        now_ns += 10_000_000
+    assert joined(ground.take()) == content[1000 * DATA_LEN:]
+    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 100 * DATA_LEN))
+    assert ground.pull(10_000, now_ns) == 100 and not ground.protocol.busy
+    assert joined(ground.take()) == content[:100 * DATA_LEN]
+    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 1000 * DATA_LEN))
+    window = math.ceil(WINDOW_BYTES / DATA_LEN)
+    assert ground.pull(10_000, now_ns) == window and ground.protocol.busy
+    assert joined(ground.take()) == content[:window * DATA_LEN]
 
 
 def test_requests_queue_in_order_and_end_stops(files):
