@@ -155,7 +155,7 @@ def mavproxy_downloads(port: int, work: Path, content: bytes, repeats: int, para
                     cwd=work, env=env)
     results = []
     try:
-        proxy.wait_for(f"Received {parameters} parameters", 120)  # typed once it has the vehicle
+        proxy.wait_for(f"Received {parameters} parameters", 300)  # typed once it has the vehicle
         proxy.type("log list")
         proxy.wait_for("numLogs 1", 30)
         for k in range(repeats):

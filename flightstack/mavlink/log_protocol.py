@@ -17,6 +17,19 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
   ground station's requests are served by its own source, in order, 90 bytes per LOG_DATA; a request's last
   LOG_DATA may be shorter. A request at or past the end gets one LOG_DATA with count 0 (end of log) at once.
   A file is served as it is now: a log still being written serves what it holds. A request for an id not listed clears the queue, unanswered.
+- Pacing (the spec leaves it open): from the moment a ground station has requests queued until they are all
+  served, its first WINDOW_BYTES go as fast as the link takes them (its budget: about 330 kB/s of log) and
+  the rest at PACED_BPS of log, evenly over the control periods (the source answers WAIT when it is ahead).
+  A client that asks for a window at a time is its own flow control: MAVSDK and QGroundControl ask for
+  46 080 bytes and for the next when those are in, so the pace never touches them. One that asks for the
+  whole log, or for more than a window at once, has none: MAVProxy's `log download` asks for the log to the
+  end once and for up to 20 gaps at a time after 0.7 s of silence, and spends about 150 us of CPU on each
+  LOG_DATA, so at the link's rate its socket buffer (Linux's default, 208 KiB, holds 92 datagrams: about
+  1100 LOG_DATA) overflowed and it asked for a fifth of the log again. The window fits in that buffer
+  whatever the client does meanwhile; the pace is one such a client keeps up with on a core of its own.
+  Loss does not change the pace: lowering it on re-requests took a lossy radio's loss for congestion (a
+  download through 10 % loss went from 4.4 s to 27 s). ArduPilot sends a fixed number of LOG_DATA per loop
+  whatever the request (40 in its SITL, 1 on a radio without flow control); PX4 what the link takes.
 - LOG_ERASE deletes every *.mcap of the directory (both erase all), unless `erase_refusal()` gives a reason (the
   vehicle's: it is armed, so a flight log is being written; ArduPilot refuses too), which goes out as a warning
   STATUSTEXT instead. LOG_REQUEST_END empties the queue.
@@ -24,7 +37,7 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
 
 import os
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Callable, Hashable
 
@@ -35,7 +48,7 @@ from flightstack.mavlink.links import NS, WAIT
 DATA_LEN = 90  # bytes in one LOG_DATA
 TO_THE_END = 0xFFFFFFFF  # LOG_REQUEST_DATA.count for "the rest of the log"
 MAX_QUEUED = 64
-WINDOW_BYTES = 65_536  # of a request sent as fast as the link takes them
+WINDOW_BYTES = 65_536  # bytes at the start of a request sent as fast as the link takes them
 PACED_BPS = 250_000  # bytes of log per simulated second past a request's window
 PACE_BURST_S = 0.02  # s of PACED_BPS a paced request may save up: two control periods
 
@@ -46,9 +59,15 @@ class _Request:
     log_id: int
     ofs: int  # next byte to send
     end: int  # one past the last byte to send
-    window_end: int = field(default=0, compare=False)  # bytes before it go at the link's rate
-    tokens: float = field(default=0.0, compare=False)  # bytes of log it may send now, past its window
-    paced_ns: int | None = field(default=None, compare=False)  # simulation time tokens were last counted
+
+
+@dataclass
+class _Pace:
+    """One ground station's flow while it has requests queued: its window, then its paced allowance."""
+
+    window: int = WINDOW_BYTES  # bytes it may still be sent at the link's rate
+    tokens: float = 0.0  # bytes of log it may be sent now, past its window
+    counted_ns: int | None = None  # simulation time the tokens were last counted at
 
 
 class LogProtocol:
@@ -66,6 +85,7 @@ class LogProtocol:
         self.bulk = bulk
         self._files: list[Path] | None = None  # the last listing's snapshot, ids 1..N
         self._queue: deque[_Request] = deque()  # the requests to serve, all of one log
+        self._paces: dict[tuple[int, int], _Pace] = {}  # of each ground station with requests queued
         self._open: tuple[int, BinaryIO] | None = None  # (id, file) of the log being read
 
     @property
@@ -93,24 +113,28 @@ class LogProtocol:
 
     def next_data(self, partner: tuple[int, int], now_ns: int) -> object | None:
         """The next LOG_DATA of partner's first queued request (the request ends with its last), WAIT while
-        that request is past its window and ahead of PACED_BPS at simulation time now_ns, or None."""
+        partner is past its window and ahead of PACED_BPS at simulation time now_ns, or None."""
         t = next((t for t in self._queue if t.partner == partner), None)
         if t is None:
             return None
-        if t.ofs >= t.window_end:
-            if t.paced_ns is not None:
-                elapsed = max(now_ns - t.paced_ns, 0)
-                t.tokens = min(t.tokens + PACED_BPS * elapsed / NS, PACED_BPS * PACE_BURST_S)
-            t.paced_ns = now_ns
-            if t.tokens <= 0:
+        pace = self._paces[partner]
+        if pace.window <= 0:
+            if pace.counted_ns is not None:
+                elapsed = max(now_ns - pace.counted_ns, 0)
+                pace.tokens = min(pace.tokens + PACED_BPS * elapsed / NS, PACED_BPS * PACE_BURST_S)
+            pace.counted_ns = now_ns
+            if pace.tokens <= 0:
                 return WAIT
-            t.tokens -= DATA_LEN
+            pace.tokens -= DATA_LEN
         f = self._file(t.log_id)
         f.seek(t.ofs)
         want = min(t.end - t.ofs, DATA_LEN)
         chunk = f.read(want)
+        pace.window -= len(chunk)
         if len(chunk) < want or t.ofs + len(chunk) >= t.end:  # done, or the file shrank since the request
             self._queue.remove(t)
+            if all(q.partner != partner for q in self._queue):  # all served: its next request opens a window
+                del self._paces[partner]
         return self._data_msg(t, chunk) if chunk else self.next_data(partner, now_ns)
 
     # --- requests ---
@@ -141,7 +165,7 @@ class LogProtocol:
         if self._files is None:
             self._files = self._scan()
         if not 1 <= log_id <= len(self._files):
-            self._queue.clear()
+            self._clear_queue()
             return
         try:
             f = self._file(log_id)
@@ -149,11 +173,12 @@ class LogProtocol:
             return
         size = os.fstat(f.fileno()).st_size
         end = size if count == TO_THE_END else min(size, ofs + count)
-        t = _Request(partner, log_id, ofs, end, window_end=ofs + WINDOW_BYTES)
+        t = _Request(partner, log_id, ofs, end)
         if ofs >= size:
             self.send(self._data_msg(t, b""), *partner)  # end of log
         elif end > ofs and t not in self._queue and len(self._queue) < MAX_QUEUED:
             self._queue.append(t)
+            self._paces.setdefault(partner, _Pace())
             self.bulk(("log", partner), lambda now_ns: self.next_data(partner, now_ns))
 
     def _erase(self) -> None:
@@ -166,8 +191,12 @@ class LogProtocol:
             path.unlink(missing_ok=True)
         self._files = []
 
-    def _stop(self) -> None:
+    def _clear_queue(self) -> None:
         self._queue.clear()
+        self._paces.clear()
+
+    def _stop(self) -> None:
+        self._clear_queue()
         if self._open is not None:
             self._open[1].close()
             self._open = None

@@ -223,27 +223,36 @@ def test_past_its_window_a_request_is_paced(tmp_path):
     assert joined(ground.take()) == content
 
 
-def test_each_request_has_its_own_window(files):
-    """Windows are per request: after a paced request to the end is served, a request for a gap (MAVProxy's
-    re-request) goes at once up to its own WINDOW_BYTES, and a request beyond a window is paced from there."""
+def test_a_window_opens_when_a_ground_station_has_nothing_queued(files):
+    """The window is what a ground station may have queued at once: after a paced request to the end is
+    served, a request for a gap goes at once; so does MAVSDK's next chunk; 20 gap requests queued together
+    (MAVProxy's re-requests), more than a window between them, are paced past their first WINDOW_BYTES, and so
+    is a single request longer than a window."""
     log_dir, _ = files
-    size = 300_000
-    content = np.random.default_rng(4).integers(0, 256, size, dtype=np.uint8).tobytes()
+    content = np.random.default_rng(4).integers(0, 256, 300_000, dtype=np.uint8).tobytes()
     (log_dir / "z.mcap").write_bytes(content)
     ground = Ground(log_dir)
     ground.list()
-    log_id = len(SIZES) + 1  # z.mcap sorts last
+    log_id, window = len(SIZES) + 1, math.ceil(WINDOW_BYTES / DATA_LEN)  # z.mcap sorts last; LOG_DATA
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 1000 * DATA_LEN, TO_THE_END))
     now_ns = 0
     while ground.protocol.busy:
         ground.pull(10_000, now_ns)
         now_ns += 10_000_000
     assert joined(ground.take()) == content[1000 * DATA_LEN:]
-    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 100 * DATA_LEN))
-    assert ground.pull(10_000, now_ns) == 100 and not ground.protocol.busy
-    assert joined(ground.take()) == content[:100 * DATA_LEN]
+    for ofs in (0, 100 * DATA_LEN):
+        ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, ofs, 100 * DATA_LEN))
+        assert ground.pull(10_000, now_ns) == 100 and not ground.protocol.busy
+        assert joined(ground.take()) == content[ofs:ofs + 100 * DATA_LEN]
+    gaps = [(k * 100 * DATA_LEN, 50 * DATA_LEN) for k in range(20)]  # 90 000 bytes
+    for ofs, count in gaps:
+        ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, ofs, count))
+    assert ground.pull(10_000, now_ns) == window and ground.pull(10_000, now_ns) == 0 and ground.protocol.busy
+    while ground.protocol.busy:
+        now_ns += 10_000_000
+        assert ground.pull(10_000, now_ns) <= PACED_BPS * 0.01 / DATA_LEN + 1
+    assert [m.ofs for m in ground.take()] == [ofs + k * DATA_LEN for ofs, count in gaps for k in range(count // DATA_LEN)]
     ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 1000 * DATA_LEN))
-    window = math.ceil(WINDOW_BYTES / DATA_LEN)
     assert ground.pull(10_000, now_ns) == window and ground.protocol.busy
     assert joined(ground.take()) == content[:window * DATA_LEN]
 
