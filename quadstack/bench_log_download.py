@@ -177,7 +177,9 @@ def mavproxy_downloads(port: int, work: Path, content: bytes, repeats: int, para
 async def _mavsdk_downloads(port: int, work: Path, content: bytes, repeats: int) -> list[float]:
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.log_files import LogFilesAsync
+    from mavsdk.logging import LogLevel, log_subscribe
 
+    log_subscribe(lambda level, message, file, line: level < LogLevel.WARN)  # True: not printed (its debug chatter)
     async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as sdk:
         await sdk.add_any_connection(f"udpin://127.0.0.1:{port}")
         system = await sdk.first_autopilot(timeout_s=60.0)
