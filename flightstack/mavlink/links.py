@@ -13,7 +13,7 @@ Sans-IO like the endpoint: time is simulation time passed in, and each link hand
   4. bulk sources (a parameter list, a log download): callables pulled for one message at a time while the
      budget lasts, round robin, so a long transfer never crowds out a short one and nothing waits in memory.
      A source may answer WAIT (nothing now, more later): it paces itself below the link's rate (the log
-     protocol does so past a request's first window) and is asked again after the others, and at the next tick.
+     protocol does past a ground station's first window) and is asked again after the others, and next tick.
   Priority messages and replies queued while a datagram is handled go out right after it (`flush`), the
   rest in `tick`. Queues are bounded: PRIORITY_MAX and REPLY_MAX messages, BULK_MAX sources; what does not
   fit is dropped and counted in `dropped` (a MAVLink client re-asks, as over a lossy radio).

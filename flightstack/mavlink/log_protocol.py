@@ -25,8 +25,13 @@ spec leaves room (ArduPilot's AP_Logger_MAVLinkLogTransfer and PX4's mavlink_log
   whole log, or for more than a window at once, has none: MAVProxy's `log download` asks for the log to the
   end once and for up to 20 gaps at a time after 0.7 s of silence, and spends about 150 us of CPU on each
   LOG_DATA, so at the link's rate its socket buffer (Linux's default, 208 KiB, holds 92 datagrams: about
-  1100 LOG_DATA) overflowed and it asked for a fifth of the log again. The window fits in that buffer
-  whatever the client does meanwhile; the pace is one such a client keeps up with on a core of its own.
+  1100 LOG_DATA) overflowed and it asked for a fifth of the log again. The window, 1093 LOG_DATA, is about
+  what that buffer holds, so a client that reads nothing meanwhile still gets it; it also holds a round of
+  the ground station's own client (groundstation/log_client.py: its gaps and a 46 080-byte window at once),
+  which at 10 % loss would otherwise be paced too. The pace is one a client like MAVProxy keeps up with on
+  a core of its own
+  (`quadstack bench mavlink-log`: MAVProxy asked for none of the log again at 220 and 250 kB/s, for 1-9 %
+  at 300 and 2-21 % at the link's rate; 220 leaves it room and still beats the 200 kB/s target).
   Loss does not change the pace: lowering it on re-requests took a lossy radio's loss for congestion (a
   download through 10 % loss went from 4.4 s to 27 s). ArduPilot sends a fixed number of LOG_DATA per loop
   whatever the request (40 in its SITL, 1 on a radio without flow control); PX4 what the link takes.
@@ -48,9 +53,9 @@ from flightstack.mavlink.links import NS, WAIT
 DATA_LEN = 90  # bytes in one LOG_DATA
 TO_THE_END = 0xFFFFFFFF  # LOG_REQUEST_DATA.count for "the rest of the log"
 MAX_QUEUED = 64
-WINDOW_BYTES = 65_536  # bytes at the start of a request sent as fast as the link takes them
-PACED_BPS = 250_000  # bytes of log per simulated second past a request's window
-PACE_BURST_S = 0.02  # s of PACED_BPS a paced request may save up: two control periods
+WINDOW_BYTES = 98_304  # bytes a ground station's requests get at the link's rate before the pace: 96 KiB
+PACED_BPS = 220_000  # bytes of log per simulated second past a ground station's window
+PACE_BURST_S = 0.02  # s of PACED_BPS a paced ground station may save up: two control periods
 
 
 @dataclass

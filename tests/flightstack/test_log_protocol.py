@@ -244,7 +244,7 @@ def test_a_window_opens_when_a_ground_station_has_nothing_queued(files):
         ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, ofs, 100 * DATA_LEN))
         assert ground.pull(10_000, now_ns) == 100 and not ground.protocol.busy
         assert joined(ground.take()) == content[ofs:ofs + 100 * DATA_LEN]
-    gaps = [(k * 100 * DATA_LEN, 50 * DATA_LEN) for k in range(20)]  # 90 000 bytes
+    gaps = [(k * 100 * DATA_LEN, 60 * DATA_LEN) for k in range(20)]  # 108 000 bytes
     for ofs, count in gaps:
         ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, ofs, count))
     assert ground.pull(10_000, now_ns) == window and ground.pull(10_000, now_ns) == 0 and ground.protocol.busy
@@ -252,7 +252,7 @@ def test_a_window_opens_when_a_ground_station_has_nothing_queued(files):
         now_ns += 10_000_000
         assert ground.pull(10_000, now_ns) <= PACED_BPS * 0.01 / DATA_LEN + 1
     assert [m.ofs for m in ground.take()] == [ofs + k * DATA_LEN for ofs, count in gaps for k in range(count // DATA_LEN)]
-    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 1000 * DATA_LEN))
+    ground.ask(ground.gcs_mav.log_request_data_encode(*VEHICLE, log_id, 0, 2000 * DATA_LEN))
     assert ground.pull(10_000, now_ns) == window and ground.protocol.busy
     assert joined(ground.take()) == content[:window * DATA_LEN]
 
