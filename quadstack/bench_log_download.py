@@ -9,9 +9,11 @@ Figures, medians over `--repeats` downloads each, kB = 1000 bytes:
   to the last byte;
 - `mavproxy_rerequested_pct`: the bytes it asked for again (every LOG_REQUEST_DATA of its telemetry log after a
   download's first) over the log's size;
+- `mavproxy_cpu_us_per_log_data`: MAVProxy's CPU time (user + system) during a download over the log's LOG_DATA;
 - `mavsdk_kbps`: the size over the wall time from asking to MAVSDK's SUCCESS.
-Targets: MAVProxy at least 200 kB/s with under 1 % asked again. The machine's load average is printed with them:
-MAVProxy spends about 150 us of CPU per LOG_DATA, so its figure falls with the load."""
+Targets: MAVProxy at least 200 kB/s with under 1 % asked again. The machine's load average (1 min, before the
+MAVProxy downloads, between, after the MAVSDK ones) is printed with them: MAVProxy spends 150-250 us of CPU per
+LOG_DATA, so its figure falls with the share of a core it gets."""
 
 import asyncio
 import math
