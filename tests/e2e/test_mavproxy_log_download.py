@@ -15,8 +15,9 @@ from quadstack.bench_log_download import mavproxy_downloads, mavsdk_downloads, w
 
 LOG_SIZE = 3_400_000  # bytes, the size of the log in the report
 #: The target is 200 kB/s with under 1 % asked again (`quadstack bench mavlink-log`, quiet machine); MAVProxy
-#: spends 100-250 us of CPU per LOG_DATA, so what it reaches follows the share of a core it gets. Measured with
-#: other engineers' test runs at load average 12-16: 46-78 kB/s with 100-200 % of the log asked again.
+#: spends 165-250 us of CPU per LOG_DATA, so what it reaches follows the share of a core it gets. Measured with
+#: other engineers' test runs at load average 14-19: 83-106 kB/s with 41-88 % of the log asked again; at 35:
+#: 66 kB/s and 100 %.
 MIN_KBPS = 30
 MAX_REREQUESTED = 3.0
 #: MAVSDK asks for 46 080 bytes at a time, which go at the link's rate (about 330 kB/s of log): 305-322 kB/s at
