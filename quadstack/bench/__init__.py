@@ -9,6 +9,8 @@ BENCHMARKS = [
                                                   "from a MAVLink client in another process"),
     Command("gcs", "quadstack.bench.gcs", "the ground station in headless Chromium: pose rate, parameter "
                                           "confirmation"),
+    Command("mavlink-log", "quadstack.bench.log_download", "a log download by MAVProxy and by MAVSDK from the "
+                                                           "SITL: kB/s and the share asked for again"),
     Command("log", "quadstack.bench.log", "what the on-board flight log costs the pentagon flight"),
     Command("replay", "quadstack.bench.replay", "seeking in a long flight log, on the server and in the browser"),
     Command("positioning", "quadstack.bench.positioning", "Table 3.3: every pose method against the ML fit"),

@@ -27,42 +27,58 @@ def quadstack_command(*arguments: str) -> list[str]:
 
 
 class Process:
-    """A subprocess whose merged stdout/stderr is drained by a thread (a full pipe would stall it)."""
+    """A subprocess whose merged stdout/stderr is drained by a thread (a full pipe would stall it), awaited line by
+    line with deadlines, and typed at through its stdin (MAVProxy's prompt)."""
 
-    def __init__(self, name: str, cmd: list[str]):
+    def __init__(self, name: str, cmd: list[str], **popen_args):
         self.name = name
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1)
+        self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                     text=True, bufsize=1, **popen_args)
         self.lines: queue.Queue = queue.Queue()
         self.tail: list[str] = []
-        threading.Thread(target=self._drain, daemon=True).start()
+        self._drainer = threading.Thread(target=self._drain, daemon=True)
+        self._drainer.start()
 
     def _drain(self) -> None:
         for line in self.proc.stdout:
             self.tail = (self.tail + [line.rstrip()])[-40:]
             self.lines.put(line)
 
+    def type(self, text: str) -> None:
+        """Write one line to the process's stdin."""
+        self.proc.stdin.write(text + "\n")
+        self.proc.stdin.flush()
+
     def wait_for_line(self, prefix: str, timeout: float) -> str:
         """The first line from now on that starts with `prefix`; RuntimeError, with the output's tail, if the
         process ends or `timeout` wall seconds pass first."""
+        return self._wait(lambda line: line.startswith(prefix), f"a line starting {prefix!r}", timeout)
+
+    def wait_for_text(self, text: str, timeout: float) -> str:
+        """The first line from now on that holds `text`; RuntimeError as wait_for_line."""
+        return self._wait(lambda line: text in line, f"a line holding {text!r}", timeout)
+
+    def _wait(self, matches, what: str, timeout: float) -> str:
         end = time.monotonic() + timeout
         while (left := end - time.monotonic()) > 0:
             try:
                 line = self.lines.get(timeout=min(left, 0.5))
             except queue.Empty:
-                if self.proc.poll() is not None:
+                if self.proc.poll() is not None and self.lines.empty():
                     break
                 continue
-            if line.startswith(prefix):
+            if matches(line):
                 return line.strip()
-        raise RuntimeError(f"{self.name} did not print {prefix!r} (exit {self.proc.poll()}):\n" + "\n".join(self.tail))
+        raise RuntimeError(f"{self.name} printed no {what} in {timeout:g} s (exit {self.proc.poll()}):\n"
+                           + "\n".join(self.tail))
 
     def check(self) -> None:
         """RuntimeError, with the output's tail, if the process has exited."""
         if self.proc.poll() is not None:
             raise RuntimeError(f"{self.name} exited ({self.proc.returncode}):\n" + "\n".join(self.tail))
 
-    def stop(self) -> None:
-        """SIGTERM, 20 s, then SIGKILL."""
+    def stop(self) -> int:
+        """SIGTERM, 20 s, then SIGKILL; the exit status."""
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -70,6 +86,8 @@ class Process:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait(timeout=10)
+        self._drainer.join(timeout=5)
+        return self.proc.returncode
 
 
 def quietly(close) -> None:
