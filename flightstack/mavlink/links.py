@@ -28,7 +28,8 @@ from typing import Callable, Hashable
 
 from pymavlink.dialects.v20 import common as mavlink
 
-NS = 1_000_000_000
+from frames.constants import NS
+
 #: Bytes on the wire per simulated second per link: 3.2 Mbit/s, room for a log download at about 330 kB/s of
 #: log next to the default telemetry (about 12 kB/s).
 BUDGET_BPS = 400_000
