@@ -601,6 +601,13 @@ def build_parser() -> argparse.ArgumentParser:
     fuzz.add_argument("--rate", type=float, default=1000.0, help="with --udp: datagrams per second (default 1000)")
     fuzz.add_argument("--system-id", type=int, default=1, help="with --udp: the vehicle's system id (default 1)")
     fuzz.set_defaults(run=_fuzz)
+
+    design = sub.add_parser("design", help="offline controller design").add_subparsers(dest="target", required=True)
+    design_mu = design.add_parser("mu", help="the mu-synthesis controllers of 2.5 (progress on stderr, a JSON line "
+                                             "per channel)")
+    from quadstack import design_mu as design_mu_command
+    design_mu_command.add_arguments(design_mu)
+    design_mu.set_defaults(run=design_mu_command.run)
     return parser
 
 

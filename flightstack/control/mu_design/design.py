@@ -1,0 +1,136 @@
+"""One channel's whole design: D-K, NCF reduction, Tustin discretisation, checks; and the shipped data file.
+
+The y controller is the x controller with its attitude inputs and its output negated (A.1's symmetry): it is
+derived, not designed, and analysed with the y plant (-m g).
+"""
+
+import time
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+
+from flightstack.control.mu_design.dk import dk_iteration
+from flightstack.control.mu_design.lti import lower_lft, matrices, spectral_radius
+from flightstack.control.mu_design.mu_analysis import OMEGA, analyse
+from flightstack.control.mu_design.plants import GeneralisedPlant, channel_plant, model_constants
+from flightstack.control.mu_design.reduction import ncf_reduce
+from flightstack.control.mu_design.weights import ACTUATOR_TAU_S, P_DRAG, P_INERTIA
+
+SAMPLE_TIME_S = 0.01  # the flight stack's control period (seed line 3308)
+REDUCED_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}  # seed lines 3002-3004, 3127-3137
+INPUTS = {
+    "x": ("r_x", "x", "a_x", "theta", "theta_rate"),
+    "y": ("r_y", "y", "a_y", "phi", "phi_rate"),
+    "z": ("r_z", "z", "a_z"),
+    "psi": ("r_psi", "psi", "psi_rate"),
+}
+OUTPUT = {"x": "tau_y", "y": "tau_x", "z": "lift_deviation", "psi": "tau_z"}  # N m, N m, N (u' = f - m g), N m
+#: Table 2.4's sign flip between x and y: (2.74) is (2.73) with Phi -> -Phi and tau_x -> -tau_x.
+Y_INPUT_SIGNS = np.array([1.0, 1.0, 1.0, -1.0, -1.0])
+WEIGHT_VARIANT = "neglected dynamics (2.83) high-pass: 1 % at DC, 10 % at high frequency"
+
+
+@dataclass(frozen=True)
+class ChannelDesign:
+    channel: str
+    gamma: float
+    mu_mixed: float
+    mu_complex: float
+    mu_reduced_mixed: float
+    mu_reduced_complex: float
+    full: ct.StateSpace
+    reduced: ct.StateSpace
+    tustin: ct.StateSpace
+    hankel_singular_values: np.ndarray
+    discrete_spectral_radius: float  # Tustin K_r with the ZOH plant, nominal
+    iterations: int
+    seconds: float
+
+    def summary(self) -> dict:
+        """The JSON line `quadstack design mu` prints."""
+        return {"channel": self.channel, "gamma": round(self.gamma, 4), "mu": round(self.mu_mixed, 4),
+                "mu_complex": round(self.mu_complex, 4), "mu_reduced": round(self.mu_reduced_mixed, 4),
+                "mu_reduced_complex": round(self.mu_reduced_complex, 4), "order_full": self.full.nstates,
+                "order_reduced": self.reduced.nstates, "fastest_pole_full": round(fastest_pole(self.full), 2),
+                "fastest_pole_reduced": round(fastest_pole(self.reduced), 2),
+                "discrete_spectral_radius": round(self.discrete_spectral_radius, 6),
+                "iterations": self.iterations, "seconds": round(self.seconds, 2)}
+
+
+def fastest_pole(sys) -> float:
+    """The most negative real part of the poles, rad/s."""
+    return float(np.linalg.eigvals(matrices(sys)[0]).real.min())
+
+
+def discrete_loop_radius(plant: GeneralisedPlant, controller_d) -> float:
+    """Spectral radius of c2d(P, zoh) closed with a discrete controller at SAMPLE_TIME_S."""
+    plant_d = ct.c2d(plant.system, SAMPLE_TIME_S, "zoh")
+    return spectral_radius(lower_lft(plant_d, controller_d, plant.n_y, plant.n_u))
+
+
+def mirror_to_y(controller) -> ct.StateSpace:
+    """K_y(inputs) = -K_x(Y_INPUT_SIGNS * inputs)."""
+    a, b, c, d = matrices(controller)
+    return ct.ss(a, b * Y_INPUT_SIGNS, -c, -d * Y_INPUT_SIGNS, controller.dt)
+
+
+def _finish(channel, plant, full, gamma, iterations, started, progress) -> ChannelDesign:
+    full_mu = analyse(plant, full, OMEGA)
+    reduced, hsv = ncf_reduce(full, REDUCED_ORDER[channel])
+    reduced_mu = analyse(plant, reduced, OMEGA)
+    tustin = ct.c2d(reduced, SAMPLE_TIME_S, "tustin")
+    radius = discrete_loop_radius(plant, tustin)
+    progress(f"{channel}: reduced to {reduced.nstates} states, mu {reduced_mu.mu_mixed:.4f}, discrete loop "
+             f"spectral radius {radius:.6f}")
+    return ChannelDesign(channel, gamma, full_mu.mu_mixed, full_mu.mu_complex, reduced_mu.mu_mixed,
+                         reduced_mu.mu_complex, full, reduced, tustin, hsv, radius, iterations,
+                         time.perf_counter() - started)
+
+
+def design_channel(channel: str, progress, constants: dict[str, float] | None = None) -> ChannelDesign:
+    """D-K iteration, reduction and discretisation of x, z or psi (for y see design_y)."""
+    started = time.perf_counter()
+    plant = channel_plant(channel, constants)
+    progress(f"{channel}: generalised plant of {plant.system.nstates} states, {plant.n_delta} uncertainty blocks")
+    best = dk_iteration(plant, progress)
+    return _finish(channel, plant, best.controller, best.gamma, best.index, started, progress)
+
+
+def design_y(x: ChannelDesign, progress, constants: dict[str, float] | None = None) -> ChannelDesign:
+    """The y channel from the x design, analysed with the y plant."""
+    started = time.perf_counter()
+    plant = channel_plant("y", constants)
+    design = _finish("y", plant, mirror_to_y(x.full), x.gamma, x.iterations, started, progress)
+    return design
+
+
+def _matrices_json(sys) -> dict:
+    a, b, c, d = matrices(sys)
+    return {"a": a.tolist(), "b": b.tolist(), "c": c.tolist(), "d": d.tolist()}
+
+
+def shipped_data(designs: list[ChannelDesign], constants: dict[str, float] | None = None) -> dict:
+    """The contents of flightstack/control/mu_controllers.json."""
+    k = model_constants(constants)
+    channels = {}
+    for design in designs:
+        poles = np.linalg.eigvals(matrices(design.reduced)[0])
+        channels[design.channel] = {
+            **design.summary(),
+            "inputs": list(INPUTS[design.channel]), "output": OUTPUT[design.channel],
+            "poles_reduced": [[float(p.real), float(p.imag)] for p in sorted(poles, key=lambda p: (p.real, p.imag))],
+            "hankel_singular_values": [float(v) for v in design.hankel_singular_values],
+            "continuous_full": _matrices_json(design.full),
+            "continuous": _matrices_json(design.reduced),
+            "tustin": _matrices_json(design.tustin),
+        }
+    return {
+        "description": "mu-synthesis controllers of section 2.5, designed by `quadstack design mu`",
+        "sample_time_s": SAMPLE_TIME_S, "discretisation": "tustin", "weight_variant": WEIGHT_VARIANT,
+        "actuator_tau_s": ACTUATOR_TAU_S,
+        "table_2_4": {"I_x": k["MDL_IXX"], "I_y": k["MDL_IYY"], "I_z": k["MDL_IZZ"], "K_tx": k["MDL_KT_XY"],
+                      "K_ty": k["MDL_KT_XY"], "K_tz": k["MDL_KT_Z"], "K_rx": k["MDL_KR_XY"], "K_ry": k["MDL_KR_XY"],
+                      "K_rz": k["MDL_KR_Z"], "p_inertia": P_INERTIA, "p_drag": P_DRAG, "mass": k["MDL_MASS"]},
+        "channels": channels,
+    }
