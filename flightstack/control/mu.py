@@ -46,6 +46,17 @@ def steady_state(controller: DiscreteController, inputs: np.ndarray) -> np.ndarr
     return np.linalg.lstsq(np.eye(n) - controller.a, controller.b @ inputs, rcond=None)[0]
 
 
+def bumpless_state(controller: DiscreteController, inputs: np.ndarray) -> np.ndarray:
+    """The state nearest to holding still under y_0 whose output is zero: min |(I - A) x - B y_0| subject to
+    C x + D y_0 = 0. The shipped controllers have no integral action (their DC gains from r and from the
+    position differ by a fraction of a percent), so steady_state's output at r = position is not zero."""
+    n = controller.a.shape[0]
+    m = np.eye(n) - controller.a
+    kkt = np.block([[m.T @ m, controller.c.T], [controller.c, np.zeros((1, 1))]])
+    rhs = np.concatenate([m.T @ (controller.b @ inputs), -controller.d @ inputs])
+    return np.linalg.lstsq(kkt, rhs, rcond=None)[0][:n]
+
+
 @njit(cache=True)
 def controller_step(a, b, c, d, state, inputs):
     """One control period: returns u_k and advances state (in place) to x_{k+1}."""

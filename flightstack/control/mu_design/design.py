@@ -18,7 +18,8 @@ from flightstack.control.mu_design.reduction import ncf_reduce
 from flightstack.control.mu_design.weights import ACTUATOR_TAU_S, P_DRAG, P_INERTIA
 
 SAMPLE_TIME_S = 0.01  # the flight stack's control period (seed line 3308)
-REDUCED_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}  # seed lines 3002-3004, 3127-3137
+#: The thesis's reduced orders (seed lines 3002-3004, 3127-3137): the orders tried first.
+REDUCED_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}
 INPUTS = {
     "x": ("r_x", "x", "a_x", "theta", "theta_rate"),
     "y": ("r_y", "y", "a_y", "phi", "phi_rate"),
@@ -75,9 +76,21 @@ def mirror_to_y(controller) -> ct.StateSpace:
     return ct.ss(a, b * Y_INPUT_SIGNS, -c, -d * Y_INPUT_SIGNS, controller.dt)
 
 
+def reduce_robustly(plant: GeneralisedPlant, full, order: int, progress) -> tuple[ct.StateSpace, np.ndarray]:
+    """NCF balanced truncation to `order` states, or to the next order whose complex mu bound with the full P
+    is below 1 (the bound covers the mixed one)."""
+    while True:
+        reduced, hsv = ncf_reduce(full, order)
+        mu = analyse(plant, reduced, OMEGA, mixed_bound=False).mu_complex
+        if mu < 1.0 or order >= full.nstates:
+            return reduced, hsv
+        progress(f"{plant.channel}: at order {order} mu is {mu:.4f}; trying {order + 1}")
+        order += 1
+
+
 def _finish(channel, plant, full, gamma, iterations, started, progress) -> ChannelDesign:
     full_mu = analyse(plant, full, OMEGA)
-    reduced, hsv = ncf_reduce(full, REDUCED_ORDER[channel])
+    reduced, hsv = reduce_robustly(plant, full, REDUCED_ORDER[channel], progress)
     reduced_mu = analyse(plant, reduced, OMEGA)
     tustin = ct.c2d(reduced, SAMPLE_TIME_S, "tustin")
     radius = discrete_loop_radius(plant, tustin)

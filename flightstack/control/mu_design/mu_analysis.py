@@ -12,20 +12,20 @@ import slycot
 from flightstack.control.mu_design.lti import frequency_response, lower_lft
 from flightstack.control.mu_design.plants import GeneralisedPlant
 
-#: 1e-3 .. 1e3 rad/s, 40 points a decade.
-OMEGA = np.logspace(-3.0, 3.0, 241)
+#: 1e-3 .. 1e3 rad/s, about 27 points a decade.
+OMEGA = np.logspace(-3.0, 3.0, 161)
 
 
 @dataclass(frozen=True)
 class MuAnalysis:
     omega: np.ndarray  # rad/s
-    mixed: np.ndarray  # upper bound per frequency, real parameters real
+    mixed: np.ndarray | None  # upper bound per frequency, real parameters real (None: not computed)
     complex: np.ndarray  # upper bound per frequency, every block complex
     scales: np.ndarray  # (len(omega), n_delta): the complex bound's D of each block, over Delta_p's
 
     @property
     def mu_mixed(self) -> float:
-        return float(self.mixed.max())
+        return float(self.mixed.max()) if self.mixed is not None else float("nan")
 
     @property
     def mu_complex(self) -> float:
@@ -39,8 +39,9 @@ def padded_response(plant: GeneralisedPlant, loop, omega: np.ndarray) -> np.ndar
     return np.concatenate([response, pad], axis=1)
 
 
-def analyse(plant: GeneralisedPlant, controller, omega: np.ndarray = OMEGA) -> MuAnalysis:
-    """Mixed and all-complex mu upper bounds of F_l(P, K) over omega, with the complex bound's D scales."""
+def analyse(plant: GeneralisedPlant, controller, omega: np.ndarray = OMEGA, mixed_bound: bool = True) -> MuAnalysis:
+    """All-complex (and, with mixed_bound, mixed) mu upper bounds of F_l(P, K) over omega, with the complex
+    bound's D scales. ab13md takes 20-60 ms a call here, so the D-K iterations skip the mixed bound."""
     loop = lower_lft(plant.system, controller, plant.n_y, plant.n_u)
     response = padded_response(plant, loop, omega)
     n_blocks = plant.n_delta
@@ -50,10 +51,10 @@ def analyse(plant: GeneralisedPlant, controller, omega: np.ndarray = OMEGA) -> M
     mixed, cplx, scales = np.empty(len(omega)), np.empty(len(omega)), np.empty((len(omega), n_blocks))
     for k, z in enumerate(response):
         z = np.asfortranarray(z)
-        mixed[k] = slycot.ab13md(z, nblock, mixed_type)[0]
+        if mixed_bound:
+            mixed[k] = slycot.ab13md(z, nblock, mixed_type)[0]
         bound, d, _, _ = slycot.ab13md(z, nblock, complex_type)
         cplx[k] = bound
         scales[k] = d[:n_blocks] / d[-1]
     # a real bound above the complex one is ab13md's iteration not converging; the complex bound is valid for both
-    mixed = np.minimum(mixed, cplx)
-    return MuAnalysis(omega, mixed, cplx, scales)
+    return MuAnalysis(omega, np.minimum(mixed, cplx) if mixed_bound else None, cplx, scales)
