@@ -1,5 +1,6 @@
 """The shipped mu controllers on board: loading without slycot, the kernels (acceptance tests E6, E7)."""
 
+import json
 import math
 import subprocess
 import sys
@@ -29,7 +30,8 @@ def test_shipped_controllers_load_without_control_or_slycot():
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120,
                          env={"PYTHONPATH": str(REPO), "OPENBLAS_NUM_THREADS": "1"})
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == "['psi', 'x', 'y', 'z'] [8, 8, 5, 5]"
+    orders = [json.loads(SHIPPED.read_text())["channels"][k]["order_reduced"] for k in ("x", "y", "z", "psi")]
+    assert out.stdout.strip() == f"['psi', 'x', 'y', 'z'] {orders}"
 
 
 def _run(controller, inputs: np.ndarray, state: np.ndarray) -> np.ndarray:
