@@ -28,6 +28,7 @@ from flightstack.control.mu_design.lti import (  # noqa: E402
 from flightstack.control.mu_design.mu_analysis import OMEGA, analyse  # noqa: E402
 from flightstack.control.mu_design.plants import CHANNELS, channel_plant  # noqa: E402
 from flightstack.control.mu_design.reduction import ncf_reduce  # noqa: E402
+from flightstack.params import ParamRegistry  # noqa: E402
 
 DATA = json.loads(SHIPPED.read_text())
 
@@ -104,10 +105,22 @@ def _corners(plant):
     return [np.diag(c) for c in itertools.product(*choices)]
 
 
+def motor_loop_actuator() -> ct.TransferFunction:
+    """The flight stack's real actuator, linearised: the motor loop (2.46) makes the rotor error decay at
+    lam = (1 + a1 a2) / (1 + a1 + a2) and feeds forward dOmega_d/dt through a tau_f low-pass, so
+    (s + lam) Omega = (s / (tau_f s + 1) + lam) Omega_d; torques and lift follow Omega linearly about hover."""
+    registry = ParamRegistry()
+    a1, a2, tau_f = registry["BS_MOT_A1"], registry["BS_MOT_A2"], registry["BS_MOT_RATE_TAU"]
+    lam = (1 + a1 * a2) / (1 + a1 + a2)
+    return ct.tf([1 + tau_f * lam, lam], np.polymul([tau_f, 1.0], [1.0, lam]))
+
+
+@pytest.mark.parametrize("actuator", ["W_a", "motor loop"])
 @pytest.mark.parametrize("channel", CHANNELS)
-def test_robust_stability_at_every_corner_continuous_and_discrete(channel):
-    """E5: the reduced controller stabilises every corner, continuous, and Tustin K with the ZOH plant at 10 ms."""
-    plant = channel_plant(channel)
+def test_robust_stability_at_every_corner_continuous_and_discrete(channel, actuator):
+    """E5: the reduced controller stabilises every corner, continuous, and Tustin K with the ZOH plant at 10 ms;
+    with W_a (2.85) and with the flight stack's motor loop in its place."""
+    plant = channel_plant(channel, actuator=motor_loop_actuator() if actuator == "motor loop" else None)
     reduced, tustin = _shipped(channel, "continuous"), _shipped(channel, "tustin")
     corners = _corners(plant)
     assert len(corners) == {"x": 72, "y": 72, "z": 6, "psi": 12}[channel]
@@ -119,8 +132,9 @@ def test_robust_stability_at_every_corner_continuous_and_discrete(channel):
         worst_d = max(worst_d, spectral_radius(lower_lft(discrete, tustin, plant.n_y, plant.n_u)))
     assert worst_c < 0
     assert worst_d < 1
-    assert discrete_loop_radius(plant, tustin) == pytest.approx(DATA["channels"][channel]["discrete_spectral_radius"],
-                                                                abs=1e-6)
+    if actuator == "W_a":
+        assert discrete_loop_radius(plant, tustin) == pytest.approx(
+            DATA["channels"][channel]["discrete_spectral_radius"], abs=1e-6)
 
 
 @pytest.mark.parametrize("channel", CHANNELS)

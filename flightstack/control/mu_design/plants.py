@@ -6,7 +6,7 @@ y_K = [r; pos; acc; (angle; rate)] plus weighted noise. Linearised about hover (
 Uncertainty enters as (2.78)-(2.83): real relative parameters normalised to [-1, 1], complex neglected dynamics.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -121,7 +121,11 @@ def _assemble(channel, weights, blocks, delta_in, delta_out, real_blocks, dist_t
                             weights)
 
 
-def planar_plant(channel: str = "x", constants: dict[str, float] | None = None) -> GeneralisedPlant:
+def _with_actuator(weights: ChannelWeights, actuator) -> ChannelWeights:
+    return weights if actuator is None else replace(weights, actuator=actuator)
+
+
+def planar_plant(channel: str = "x", constants: dict[str, float] | None = None, actuator=None) -> GeneralisedPlant:
     """x (tau_y -> Theta -> x, (2.73)) or y (tau_x -> Phi -> y with -m g, (2.74)); 20 states.
 
     Blocks: real 1/I, K_r, K_t; complex torque and force neglected dynamics. Measurements (pos, acc, angle, rate).
@@ -129,7 +133,7 @@ def planar_plant(channel: str = "x", constants: dict[str, float] | None = None) 
     k = model_constants(constants)
     inertia = k["MDL_IYY"] if channel == "x" else k["MDL_IXX"]
     sign = 1.0 if channel == "x" else -1.0
-    weights = planar_weights()
+    weights = _with_actuator(planar_weights(), actuator)
     rot = _rotational_stage(inertia, k["MDL_KR_XY"], "rot", "r_")
     tra = _translational_stage(k["MDL_MASS"], k["MDL_KT_XY"], "tra", "t_")
     blocks = [
@@ -146,10 +150,10 @@ def planar_plant(channel: str = "x", constants: dict[str, float] | None = None) 
                      ["pos", "t_acc", "r_angle", "r_rate"], "r_angle")
 
 
-def vertical_plant(constants: dict[str, float] | None = None) -> GeneralisedPlant:
+def vertical_plant(constants: dict[str, float] | None = None, actuator=None) -> GeneralisedPlant:
     """z, (2.75): u' -> z; blocks real K_tz, complex force neglected dynamics; measurements (z, a_z); 12 states."""
     k = model_constants(constants)
-    weights = vertical_weights()
+    weights = _with_actuator(vertical_weights(), actuator)
     tra = _translational_stage(k["MDL_MASS"], k["MDL_KT_Z"], "tra", "t_")
     blocks = [tra, _gain(1.0, "act", "t_act", "act_pass"), _gain(1.0, "t_pos", "pos", "pos_pass"),
               _ss(weights.force_neglected, "t_pre", "z_fn", "W_fn")]
@@ -157,10 +161,10 @@ def vertical_plant(constants: dict[str, float] | None = None) -> GeneralisedPlan
                      ["pos", "t_acc"], None)
 
 
-def yaw_plant(constants: dict[str, float] | None = None) -> GeneralisedPlant:
+def yaw_plant(constants: dict[str, float] | None = None, actuator=None) -> GeneralisedPlant:
     """Psi, (2.76): tau_z -> Psi; blocks real 1/I_z, K_rz, complex torque neglected dynamics; 12 states."""
     k = model_constants(constants)
-    weights = yaw_weights()
+    weights = _with_actuator(yaw_weights(), actuator)
     rot = _rotational_stage(k["MDL_IZZ"], k["MDL_KR_Z"], "rot", "r_")
     blocks = [rot, _gain(1.0, "act", "r_act", "act_pass"), _gain(1.0, "r_angle", "pos", "pos_pass"),
               _ss(weights.torque_neglected, "r_pre", "z_tn", "W_tn")]
@@ -168,14 +172,14 @@ def yaw_plant(constants: dict[str, float] | None = None) -> GeneralisedPlant:
                      (True, True, False), ["r_dist"], ["pos", "r_rate"], None)
 
 
-def channel_plant(channel: str, constants: dict[str, float] | None = None) -> GeneralisedPlant:
-    """The generalised plant of one of CHANNELS."""
+def channel_plant(channel: str, constants: dict[str, float] | None = None, actuator=None) -> GeneralisedPlant:
+    """The generalised plant of one of CHANNELS; actuator (a SISO system) replaces W_a (2.85) if given."""
     if channel in ("x", "y"):
-        return planar_plant(channel, constants)
+        return planar_plant(channel, constants, actuator)
     if channel == "z":
-        return vertical_plant(constants)
+        return vertical_plant(constants, actuator)
     if channel == "psi":
-        return yaw_plant(constants)
+        return yaw_plant(constants, actuator)
     raise ValueError(f"unknown channel {channel!r}; one of {', '.join(CHANNELS)}")
 
 
