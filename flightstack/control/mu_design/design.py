@@ -27,7 +27,7 @@ INPUTS = {
     "psi": ("r_psi", "psi", "psi_rate"),
 }
 OUTPUT = {"x": "tau_y", "y": "tau_x", "z": "lift_deviation", "psi": "tau_z"}  # N m, N m, N (u' = f - m g), N m
-#: Table 2.4's sign flip between x and y: (2.74) is (2.73) with Phi -> -Phi and tau_x -> -tau_x.
+#: The sign flip between x and y: (2.74) is (2.73) with Phi -> -Phi and tau_x -> -tau_x.
 Y_INPUT_SIGNS = np.array([1.0, 1.0, 1.0, -1.0, -1.0])
 WEIGHT_VARIANT = "neglected dynamics (2.83) high-pass: 1 % at DC, 10 % at high frequency"
 
@@ -114,8 +114,7 @@ def design_y(x: ChannelDesign, progress, constants: dict[str, float] | None = No
     """The y channel from the x design, analysed with the y plant."""
     started = time.perf_counter()
     plant = channel_plant("y", constants)
-    design = _finish("y", plant, mirror_to_y(x.full), x.gamma, x.iterations, started, progress)
-    return design
+    return _finish("y", plant, mirror_to_y(x.full), x.gamma, x.iterations, started, progress)
 
 
 def _matrices_json(sys) -> dict:

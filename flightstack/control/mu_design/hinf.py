@@ -57,7 +57,7 @@ def hinf_synthesis(plant, n_y: int, n_u: int, gamma_max: float = 1e4, rtol: floa
             hi *= 4.0
             if hi > gamma_max:
                 raise RuntimeError(f"no validated H-infinity controller up to gamma {gamma_max}")
-    hi, lo = best.gamma, 0.0
+    hi = best.gamma
     lo = hi / 64.0
     while hi / lo > 1.0 + rtol:
         mid = np.sqrt(hi * lo)
