@@ -19,6 +19,9 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        print(f"quadstack design mu: --out {args.out}: no such directory", file=sys.stderr, flush=True)
+        return 2
     try:
         from flightstack.control.mu_design.design import design_channel, design_y, shipped_data
     except ImportError as err:

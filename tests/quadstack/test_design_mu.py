@@ -35,3 +35,10 @@ def test_design_mu_refuses_an_unknown_channel(capsys):
         main(["design", "mu", "--channel", "w"])
     assert stop.value.code == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_design_mu_refuses_an_output_in_a_missing_directory(tmp_path, capsys):
+    """Before any design work: one line on stderr, exit status 2."""
+    assert main(["design", "mu", "--channel", "z", "--out", str(tmp_path / "missing" / "mu.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no such directory" in err
