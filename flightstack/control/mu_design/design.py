@@ -11,7 +11,7 @@ import control as ct
 import numpy as np
 
 from flightstack.control.mu_design.dk import dk_iteration
-from flightstack.control.mu_design.lti import lower_lft, matrices, spectral_radius
+from flightstack.control.mu_design.lti import matrices
 from flightstack.control.mu_design.mu_analysis import OMEGA, analyse
 from flightstack.control.mu_design.plants import GeneralisedPlant, channel_plant, model_constants
 from flightstack.control.mu_design.reduction import ncf_reduce
@@ -44,7 +44,7 @@ class ChannelDesign:
     reduced: ct.StateSpace
     tustin: ct.StateSpace
     hankel_singular_values: np.ndarray
-    discrete_spectral_radius: float  # Tustin K_r with the ZOH plant, nominal
+    discrete_spectral_radius: float  # Tustin K_r with the ZOH actuator and vehicle, nominal
     iterations: int
     seconds: float
 
@@ -65,9 +65,17 @@ def fastest_pole(sys) -> float:
 
 
 def discrete_loop_radius(plant: GeneralisedPlant, controller_d) -> float:
-    """Spectral radius of c2d(P, zoh) closed with a discrete controller at SAMPLE_TIME_S."""
-    plant_d = ct.c2d(plant.system, SAMPLE_TIME_S, "zoh")
-    return spectral_radius(lower_lft(plant_d, controller_d, plant.n_y, plant.n_u))
+    """Spectral radius of the loop of a discrete controller with c2d(P_yu, zoh) at SAMPLE_TIME_S, P_yu the
+    minimal u_c -> y_K part of P (actuator and vehicle: the weights' fixed poles would hide the margin)."""
+    a, b, c, d = matrices(plant.system)
+    physical = ct.minreal(ct.ss(a, b[:, -plant.n_u:], c[-plant.n_y:], d[-plant.n_y:, -plant.n_u:]), verbose=False)
+    a, b, c, d = matrices(ct.c2d(physical, SAMPLE_TIME_S, "zoh"))
+    ak, bk, ck, dk = matrices(controller_d)
+    # u = L (dk c x + ck xk), L = (I - dk d)^-1;  y = c x + d u
+    gain = np.linalg.inv(np.eye(plant.n_u) - dk @ d)
+    u_x, u_xk = gain @ dk @ c, gain @ ck
+    loop = np.block([[a + b @ u_x, b @ u_xk], [bk @ (c + d @ u_x), ak + bk @ d @ u_xk]])
+    return float(np.abs(np.linalg.eigvals(loop)).max())
 
 
 def mirror_to_y(controller) -> ct.StateSpace:
