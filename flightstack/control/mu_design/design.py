@@ -1,11 +1,11 @@
 """One channel's whole design: D-K, NCF reduction, Tustin discretisation, checks; and the shipped data file.
 
-The y controller is the x controller with its attitude inputs and its output negated (A.1's symmetry): it is
-derived, not designed, and analysed with the y plant (-m g).
+The y controller is the x controller with its attitude inputs and its output negated ((2.74) is (2.73) with
+Phi -> -Phi): it is derived, not designed, and checked with the y plant (-m g).
 """
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control as ct
 import numpy as np
@@ -119,10 +119,19 @@ def design_channel(channel: str, progress, constants: dict[str, float] | None = 
 
 
 def design_y(x: ChannelDesign, progress, constants: dict[str, float] | None = None) -> ChannelDesign:
-    """The y channel from the x design, analysed with the y plant."""
+    """The y channel: the x design mirrored (the sign flip commutes with reduction and Tustin), its reduced
+    controller's complex mu bound checked with the y plant against x's."""
     started = time.perf_counter()
     plant = channel_plant("y", constants)
-    return _finish("y", plant, mirror_to_y(x.full), x.gamma, x.iterations, started, progress)
+    reduced, tustin = mirror_to_y(x.reduced), mirror_to_y(x.tustin)
+    mu = analyse(plant, reduced, OMEGA, mixed_bound=False).mu_complex
+    if abs(mu - x.mu_reduced_complex) > 1e-6 * x.mu_reduced_complex:
+        raise RuntimeError(f"y's mu bound {mu} is not x's {x.mu_reduced_complex}: the mirror is wrong")
+    radius = discrete_loop_radius(plant, tustin)
+    progress(f"y: the x controller mirrored, mu (complex) {mu:.4f} with the y plant, discrete loop spectral radius "
+             f"{radius:.6f}")
+    return replace(x, channel="y", full=mirror_to_y(x.full), reduced=reduced, tustin=tustin,
+                   discrete_spectral_radius=radius, seconds=time.perf_counter() - started)
 
 
 def _matrices_json(sys) -> dict:
