@@ -27,6 +27,7 @@ from flightstack.control.mu_design.lti import (  # noqa: E402
 from flightstack.control.mu_design.mu_analysis import OMEGA, analyse  # noqa: E402
 from flightstack.control.mu_design.plants import CHANNELS, channel_plant  # noqa: E402
 from flightstack.control.mu_design.reduction import ncf_reduce  # noqa: E402
+from flightstack.control.mu_design.scales import fit_scale  # noqa: E402
 from flightstack.params import ParamRegistry  # noqa: E402
 
 DATA = json.loads(SHIPPED.read_text())
@@ -148,3 +149,24 @@ def test_shipped_tustin_is_c2d_of_shipped_continuous(channel):
     want = ct.c2d(_shipped(channel, "continuous"), SAMPLE_TIME_S, "tustin")
     for got_m, want_m in zip(matrices(_shipped(channel, "tustin")), matrices(want)):
         np.testing.assert_allclose(got_m, want_m, rtol=1e-12, atol=1e-12)
+
+
+def test_ncf_reduction_is_exact_at_full_order_and_its_hankel_values_are_below_one():
+    """The coprime factors of a controller are normalised (Hankel singular values < 1) and keeping every state
+    gives the controller back."""
+    full = _shipped("z", "continuous_full")
+    same, hsv = ncf_reduce(full, full.nstates)
+    assert np.all(hsv < 1.0) and np.all(np.diff(hsv) <= 1e-12)
+    omega = np.logspace(-3, 3, 50)
+    np.testing.assert_allclose(frequency_response(same, omega), frequency_response(full, omega), rtol=1e-6)
+
+
+def test_d_scale_fit_recovers_a_rational_scale():
+    """fit_scale returns the stable minimum-phase d(s) whose magnitude it was given."""
+    true = ct.tf([2.0 / 0.1, 2.0], [1.0 / 3.0, 1.0])  # 2 (s / 0.1 + 1) / (s / 3 + 1)
+    omega = OMEGA
+    magnitude = np.abs(np.array([complex(true(1j * w)) for w in omega]))
+    fit = fit_scale(omega, magnitude, np.ones_like(omega), 1)
+    got = np.abs(np.array([complex(fit(1j * w)) for w in omega]))
+    np.testing.assert_allclose(got, magnitude, rtol=1e-4)
+    assert np.all(fit.poles().real < 0) and np.all(fit.zeros().real < 0)
