@@ -20,6 +20,7 @@ COMMANDS = [
             "the ground station's 3D view driven by flight logs (a second log is overlaid)"),
     Command("formation", "quadstack.commands.formation", "formation change planning (chapter 4.4-4.6)"),
     Command("positioning", "quadstack.commands.positioning", "the indoor positioning system (chapter 3)"),
+    Command("design", "quadstack.commands.design", "offline controller design"),
     Command("fuzz", "quadstack.commands.fuzz", "feed hostile datagrams to the vehicle and the positioning "
                                                "service, check their invariants and print one JSON line (exit 1 "
                                                "on any violation)"),
