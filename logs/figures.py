@@ -14,12 +14,13 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from frames.room import BOUNDS_M as ROOM
+
 __all__ = ["write_figures"]
 
 FIG_SIZE = (8.0, 5.0)  # in
 TALL_FIG_SIZE = (8.0, 7.0)  # in, for four stacked axes
 DPI = 110
-ROOM = ((-3.0, 3.0), (-3.0, 3.0), (0.0, 4.0))  # m, 6 m x 6 m x 4 m, origin at the floor centre, z up
 AXES = "xyz"
 ANGLES = ("roll", "pitch", "yaw")
 TRUE = {"color": "k", "lw": 1.0}

@@ -32,13 +32,13 @@ from typing import Protocol
 import numpy as np
 import orjson
 
+from frames.constants import NS
 from logs import topics
 from logs.mcap_writer import McapWriter
 from logs.row_encoder import RowEncoder
 from logs.row_ring import gather_table, publisher, ring_bytes, ring_views
 from logs.step_schema import StepSchema
 
-NS = 1_000_000_000
 RING_ROWS = 2048  # rows in the shared ring: 2.4 MB of the vehicle's record, 20 s of flight, for the writer's stalls
 POLL_S = 0.005  # s of wall time between the writer's looks at the ring; it encodes what it finds ...
 BATCH_ROWS = 256  # ... up to this many rows at a time (its fixed costs are per batch, about 0.1 ms)

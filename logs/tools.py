@@ -10,12 +10,11 @@ from typing import Callable, NamedTuple
 
 import numpy as np
 
+from frames.constants import GRAVITY
 from frames.rotations import euler_from_quat
 from logs import topics
 from logs.figures import write_figures
 from logs.reader import FlightLog, LogError
-
-GRAVITY = 9.81  # m/s^2, for the hover line of the lift figure
 
 
 def info(log: FlightLog) -> dict:

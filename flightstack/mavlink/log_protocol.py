@@ -98,6 +98,11 @@ class LogProtocol:
         """Data is being sent."""
         return bool(self._queue)
 
+    @property
+    def queued(self) -> int:
+        """Requests waiting to be served (at most MAX_QUEUED)."""
+        return len(self._queue)
+
     def handle(self, msg) -> bool:
         """Consume a log request addressed to us; False for anything else."""
         kind = msg.get_type()

@@ -310,7 +310,7 @@ class VehicleHarness:
             return False
         ep, c = v.endpoint, v.commander
         sizes = {"mission": (len(ep.missions.items), MAX_MISSION), "plan": (len(c.mission), MAX_PLAN),
-                 "log_requests": (len(ep.logs._queue), MAX_QUEUED), "parser_buffer": (ep.mav.buf_len(), 280)}
+                 "log_requests": (ep.logs.queued, MAX_QUEUED), "parser_buffer": (ep.mav.buf_len(), 280)}
         for what, (size, bound) in sizes.items():
             if size > bound:
                 self._violation("unbounded_memory", f"{what}: {size} > {bound} | recent: {recent}", what)
