@@ -4,7 +4,8 @@ rays to the markers it reported.
 
 The service reports, per vehicle K: HZ_K (poses per second of readings time), LAT_MS_K (median ms from the
 readings' arrival to the pose leaving), SEEN_K (bit 4 s + m: unit s reported marker m); POS_HZ, POS_LAT_MS
-for its slowest vehicle; and the frames it rejected since it started, REJ_WIRE, REJ_TIME, REJ_UNIT and LATE.
+for its slowest vehicle; the frames it rejected since it started, REJ_WIRE, REJ_TIME, REJ_UNIT and LATE; and
+REJ_READ, the readings it left out of the poses as outliers.
 A ray joins unit s's pinhole to marker m of vehicle K placed at the vehicle's own pose (LOCAL_POSITION_NED,
 ATTITUDE_QUATERNION), K_E, m.
 """
@@ -52,6 +53,7 @@ class PositioningHealth:
         self.latency_ms = math.nan  # the worst vehicle's
         self.vehicles: dict[int, VehicleHealth] = {}
         self.rejected: dict[str, int] = {}  # REJ_WIRE, REJ_TIME, REJ_UNIT, LATE: frames since the service started
+        self.outlying_readings = 0  # REJ_READ: readings since the service started
 
     def handle(self, msg, now_s: float) -> bool:
         """Take one message; False if it is not the service's."""
@@ -69,6 +71,8 @@ class PositioningHealth:
                 self.latency_ms = msg.value
             elif name in REJECTED:
                 self.rejected[name] = int(msg.value)
+            elif name == "REJ_READ":
+                self.outlying_readings = int(msg.value)
             else:
                 field, _, sid = name.rpartition("_")
                 if sid.isdigit():
@@ -93,6 +97,8 @@ class PositioningHealth:
         if any(self.rejected.values()):
             lines += ["", "frames rejected: " + ", ".join(f"{self.rejected.get(name, 0)} {label}"
                                                           for name, label in REJECTED.items())]
+        if self.outlying_readings:
+            lines += ["", f"readings left out as outliers: {self.outlying_readings}"]
         return "\n".join(lines)
 
 

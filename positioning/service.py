@@ -3,11 +3,14 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 
 - Instants. Every unit sends one frame per exposure (positioning/readings_wire.py), all stamped on the shared
   clock. Frames are grouped by their time_ns; an instant is solved as soon as every unit's frame for it is in,
-  or `deadline_ns` (caller's clock) after its first frame arrived, or when a later instant is complete.
-  Frames of an instant already solved, or older than the newest instant solved with most units' frames (a
-  quorum), are late and dropped. An instant of a minority of units (one unit's frame stamped ahead of the
-  others: a bad clock, a flipped bit) is solved at its deadline but leaves the other instants open, so it
-  costs the poses of at most its own instant. A unit's second frame for one instant is counted and dropped.
+  or `deadline_ns` (caller's clock) after its first frame arrived if it holds most units' frames (a quorum),
+  or when a later instant is ready (complete, or a quorum at its deadline). Frames of an instant already
+  solved, or older than the newest instant solved with a quorum, are late and dropped. An instant of a
+  minority of units (one unit's frame stamped ahead of the others: a bad clock, a flipped bit, a replay)
+  waits for the rest of its frames up to MINORITY_DEADLINE_NS: solved at the usual deadline, it would make
+  the units' own frames of that instant late (no poses, and no predicted windows for the units). Solved
+  alone, it leaves the other instants open. A unit's second frame for one instant is counted, dropped and
+  answered with no windows (the first one, possibly a hostile copy, stands: its answer names another frame).
 - Implausible times. A frame stamped beyond int64 ns, more than MAX_AHEAD_NS (plus MAX_CLOCK_RATE x the
   caller's time since) ahead of the newest instant solved with a quorum, or more than MAX_BEHIND_NS behind
   it, is counted and dropped: one bad time_ns cannot make every later frame late. Before the first quorum
@@ -17,20 +20,23 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 - Vehicles. A marker's PWM frequency names its vehicle and its place in the vehicle's layout (`vehicles`:
   system id -> the frequencies in layout order). Each vehicle with three markers seen by two units or more
   gets its pose from positioning.pose.estimate_pose (method "penalty" by default, Table 3.3's faster one).
-- Covariance. First order, from the reprojection model at the estimated pose: J (2k x 6) the derivative of the
-  k readings' projections with respect to the CoG position and a rotation vector in K_E, the readings weighted
-  by 1/area (the premise of (3.15): a window centre's variance grows with the window's area), so
-  cov = s^2 (J^T W J)^-1. The scale s^2 (px^2 per px^2 of area) is empirical: the weighted reprojection
+- Covariance. First order, from the reprojection model at the estimated pose (positioning.reprojection): J
+  (2k x 6) the derivative of the k readings' projections with respect to the CoG position and a rotation
+  vector in K_E, the readings weighted by 1/area (the premise of (3.15): a window centre's variance grows
+  with the window's area), so cov = s^2 (J^T W J)^-1. The scale s^2 (px^2 per px^2 of area) is empirical: the weighted reprojection
   residuals' sum of squares over its 2k - 6 degrees of freedom, averaged per vehicle over the last frames
   (exponentially, VARIANCE_SMOOTHING). The rotation part is mapped to roll, pitch, yaw of (2.1) by
   R_r^-1 R^T. It does not hold the calibration's own error, which is the same in every frame.
-- Inconsistent readings. A pose whose own factor exceeds MAX_VARIANCE_FACTOR, or OUTLIER_RATIO times the
-  vehicle's average (readings no rigid pose of the layout explains, e.g. absurd pixels), is counted
-  `inconsistent` and neither sent nor averaged in; so is one that is not finite. After OUTLIER_RESET of them
-  in a row the average is forgotten, and a factor OUTLIER_RATIO below the average replaces it, so that a
-  changed noise level is taken up again.
+- Outlying readings. A pose whose own factor exceeds MAX_VARIANCE_FACTOR, or OUTLIER_RATIO times the
+  vehicle's average (readings no rigid pose of the layout explains: a corrupted pixel, a reflection), or
+  whose worst reading fails its w-test (positioning.reprojection: chi-square with 2 degrees of freedom over
+  the vehicle's average factor, p = 1e-6) is solved again without that reading, at most MAX_REJECTED times
+  per vehicle and instant (Baarda's data snooping; counted `rejected_readings`). A pose still inconsistent
+  then (e.g. absurd pixels throughout) is counted `inconsistent` and neither sent nor averaged in; so is one
+  that is not finite. After OUTLIER_RESET of them in a row the average is forgotten, and a factor
+  OUTLIER_RATIO below the average replaces it, so that a changed noise level is taken up again.
 - Predicted windows. For every located vehicle, each marker (the layout placed at the pose) that a unit did
-  not report but whose back-projection (3.5.1) falls on that unit's panel goes back to the unit as a
+  not report, or reported off the pose (a rejected reading), but whose back-projection (3.5.1) falls on that unit's panel goes back to the unit as a
   predicted window for its next frame: a unit that lost a marker locks it again at once. Every frame is
   answered, with no windows if there is nothing to predict (or it came late): the answer also tells the unit
   that its frame has been dealt with (the SITL's units wait for it, to run in lockstep with the service).
@@ -50,13 +56,18 @@ from positioning.camera import Camera
 from positioning.marker import Rig, back_project
 from positioning.pose import Layout, estimate_pose, rotation_matrix
 from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
+from positioning.reprojection import pose_covariance, reading_tests
 
 RECENT_SOLVED = 64  # instants remembered as solved, beside the quorum's watermark
 DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
+MINORITY_DEADLINE_NS = 200_000_000  # one of a minority of the units' frames waits up to MAX_AHEAD_NS for the others
 VARIANCE_SMOOTHING = 1.0 / 25.0  # weight of a new frame in the variance factor: about 0.5 s at 50 Hz
 MAX_VARIANCE_FACTOR = 1.0  # px^2 per px^2 of area: 400x the simulated units' worst, a quarter-window error 4x over
 OUTLIER_RATIO = 50.0  # a frame's factor this far from the average (chi-square, 6+ degrees of freedom: p < 1e-6)
 OUTLIER_RESET = 25  # inconsistent poses of a vehicle in a row (0.5 s at 50 Hz) that make it forget its average
+CHI2_READING = 27.6  # a reading's w-test over the variance factor: chi-square, 2 degrees of freedom, p = 1e-6
+MAX_REJECTED = 4  # readings dropped per vehicle and instant at most: one unit's view of a four-marker layout
+REJECTED_RATIO = 4.0  # a pose solved without readings: its factor within this of the average (chi-square/dof, 1e-6)
 MAX_TIME_NS = 2**63 - 1  # the newest plausible instant: int64 ns (292 years of clock)
 MAX_AHEAD_NS = 200_000_000  # units' clock: ten 50 Hz frames ahead of the quorum's newest instant ...
 MAX_CLOCK_RATE = 100.0  # ... plus this many times the caller's time since (a SITL faster than real time)
@@ -75,48 +86,6 @@ class PoseEstimate(NamedTuple):
     covariance: np.ndarray  # (6, 6) of x, y, z (m, K_E) and roll, pitch, yaw (rad)
     seen: int  # bit N s + m: unit s reported marker m (N markers in the layout)
     ready_ns: int  # caller's clock: arrival of the instant's last frame (the latency's start)
-
-
-def pose_covariance(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, position: np.ndarray,
-                    rotation: np.ndarray) -> tuple[np.ndarray, float, int]:
-    """The normal matrix J^T W J (6, 6) of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing)
-    at the pose (position m, rotation body -> K_E) for (position, K_E rotation vector), with W = 1/area; the
-    weighted residual sum of squares (px^2 / px^2) and its degrees of freedom 2k - 6."""
-    normal, residual, k = _pose_covariance(rig.P, np.ascontiguousarray(uv, dtype=float),
-                                           np.ascontiguousarray(area, dtype=float), layout.body,
-                                           np.ascontiguousarray(position, dtype=float),
-                                           np.ascontiguousarray(rotation, dtype=float))
-    return normal, residual, 2 * k - 6
-
-
-@njit(cache=True)
-def _pose_covariance(P, uv, area, body, position, rotation):
-    normal, residual, k = np.zeros((6, 6)), 0.0, 0
-    J = np.empty((2, 6))
-    for m in range(uv.shape[0]):
-        arm = rotation @ body[m]  # R b, m
-        X = position + arm
-        for s in range(uv.shape[1]):
-            if np.isnan(uv[m, s, 0]):
-                continue
-            k += 1
-            M = P[s, :, :3]
-            h = P[s, :, 3].copy()
-            for c in range(3):
-                h += M[:, c] * X[c]
-            proj_u, proj_v = h[0] / h[2], h[1] / h[2]
-            weight = 1.0 / area[m, s]
-            residual += ((proj_u - uv[m, s, 0]) ** 2 + (proj_v - uv[m, s, 1]) ** 2) * weight
-            root = np.sqrt(weight)
-            for r, proj in ((0, proj_u), (1, proj_v)):
-                duv = (M[r] - proj * M[2]) / h[2]  # d(u or v)/dX
-                J[r, :3] = duv * root
-                # dX/dw = -[R b x], so d(u or v)/dw = -duv [R b x] = R b x duv
-                J[r, 3] = (arm[1] * duv[2] - arm[2] * duv[1]) * root
-                J[r, 4] = (arm[2] * duv[0] - arm[0] * duv[2]) * root
-                J[r, 5] = (arm[0] * duv[1] - arm[1] * duv[0]) * root
-            normal += J.T @ J
-    return normal, residual, k
 
 
 @njit(cache=True)
@@ -174,7 +143,7 @@ class PositioningService:
         self.windows: list[WindowsFrame] = []  # predicted windows to send; the caller empties it
         self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "bad_times",
                                     "resyncs", "duplicate_frames", "instants", "partial_instants", "poses", "unresolved",
-                                    "inconsistent"), 0)
+                                    "inconsistent", "rejected_readings"), 0)
 
     def warm_up(self) -> None:
         """Pay the first-use costs (numba's loading, the layout's marker subsets) before serving: a throwaway
@@ -212,6 +181,7 @@ class PositioningService:
             instant = self._pending[frame.time_ns] = _Instant(receive_ns)
         if frame.unit_id in instant.frames:  # a unit exposes once per instant: the first frame stands
             self.stats["duplicate_frames"] += 1
+            self.windows.append(WindowsFrame(frame.unit_id, frame.frame, frame.time_ns, ()))  # answered, as late
             return
         instant.frames[frame.unit_id] = frame
         instant.last_ns = receive_ns
@@ -242,22 +212,30 @@ class PositioningService:
         """When the oldest incomplete instant falls due (caller's clock), None if nothing is pending."""
         if not self._pending:
             return None
-        return min(i.first_ns for i in self._pending.values()) + self.deadline_ns
+        return min(self._due_ns(i) for i in self._pending.values())
+
+    def _quorum(self, instant: _Instant) -> bool:
+        """Whether an instant holds most units' frames."""
+        return 2 * len(instant.frames) > self.units
+
+    def _due_ns(self, instant: _Instant) -> int:
+        """When an instant is solved if no later one is ready first (caller's clock)."""
+        return instant.first_ns + (self.deadline_ns if self._quorum(instant) else MINORITY_DEADLINE_NS)
 
     def tick(self, now_ns: int, on_pose: Callable[[PoseEstimate], None] | None = None) -> list[PoseEstimate]:
         """Solve every instant that is due, oldest first: the poses, each also given to on_pose as soon as it
         is computed. Predicted windows go to self.windows."""
         if not self._pending:
             return []
-        complete = [t for t, i in self._pending.items() if len(i.frames) == self.units]
-        newest_complete = max(complete, default=-1)
-        due = sorted(t for t, i in self._pending.items()
-                     if t <= newest_complete or now_ns - i.first_ns >= self.deadline_ns)
+        ready = [t for t, i in self._pending.items()
+                 if len(i.frames) == self.units or self._quorum(i) and now_ns >= self._due_ns(i)]
+        newest_ready = max(ready, default=-1)
+        due = sorted(t for t, i in self._pending.items() if t <= newest_ready or now_ns >= self._due_ns(i))
         out = []
         for t in due:
             instant = self._pending.pop(t)
             self._solved_recent.append(t)
-            if 2 * len(instant.frames) > self.units and t > self._solved_ns:
+            if self._quorum(instant) and t > self._solved_ns:
                 self._solved_ns = t
                 self._newest = (t, instant.last_ns)
             self.stats["instants"] += 1
@@ -287,53 +265,79 @@ class PositioningService:
             if not seen.any():
                 continue
             try:
-                pose = estimate_pose(self.rig, uv[k], area[k], self.layout, self.method)
-                estimate = None if pose is None else self._estimate(sid, time_ns, pose.position, pose.quaternion,
-                                                                    uv[k], area[k], instant.last_ns)
+                solved = self._estimate(sid, time_ns, uv[k], area[k], instant.last_ns)
             except (np.linalg.LinAlgError, ZeroDivisionError):  # readings no rigid pose explains
-                estimate = None
-            if estimate is None:
+                solved = None
+            if solved is None:
                 self.stats["unresolved"] += 1  # inconsistent ones included
                 continue
+            estimate, kept = solved
             self.stats["poses"] += 1
             out.append(estimate)
             if on_pose is not None:
                 on_pose(estimate)
-            if seen.all():
+            if kept.all():
                 continue
-            predicted = back_project(self.rig, pose.position + self.layout.body @ rotation_matrix(pose.quaternion).T)
-            for m, s in zip(*np.nonzero(~seen & ~np.isnan(predicted[..., 0]))):
+            markers = estimate.position + self.layout.body @ rotation_matrix(estimate.quaternion).T
+            predicted = back_project(self.rig, markers)
+            for m, s in zip(*np.nonzero(~kept & ~np.isnan(predicted[..., 0]))):
                 windows.setdefault(int(s), []).append(Window(self._frequencies[sid][m], *map(float, predicted[m, s])))
         for s, frame in sorted(instant.frames.items()):
             self.windows.append(WindowsFrame(s, frame.frame, time_ns, tuple(windows.get(s, ()))))
         return out
 
-    def _estimate(self, sid: int, time_ns: int, position, quaternion, uv, area, ready_ns: int) -> PoseEstimate | None:
-        """The pose with its covariance; None (the variance factor untouched) if it is inconsistent or any of it
-        is not finite."""
-        if not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
-            return None
-        rotation = rotation_matrix(quaternion)
-        normal, residual, dof = pose_covariance(self.rig, uv, area, self.layout, position, rotation)
-        s2 = residual / dof
+    def _estimate(self, sid: int, time_ns: int, uv, area, ready_ns: int) -> tuple[PoseEstimate, np.ndarray] | None:
+        """The pose of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing) with its covariance, and
+        the readings it kept (bool (N, S)); None (the variance factor untouched) without a pose, if it stays
+        inconsistent, or if any of it is not finite. While the pose is inconsistent, or its worst reading's
+        w-test exceeds CHI2_READING (the vehicle's variance factor known), that reading is dropped and the pose
+        solved again: at most MAX_REJECTED of them, and never below three markers seen by two units."""
         average = self.variance.get(sid)
-        if not s2 <= min(MAX_VARIANCE_FACTOR, math.inf if average is None else OUTLIER_RATIO * average):  # NaN too
-            self.stats["inconsistent"] += 1
-            self._outliers[sid] = self._outliers.get(sid, 0) + 1
-            if self._outliers[sid] >= OUTLIER_RESET:
-                self.variance.pop(sid, None)
-            return None
+        limit = min(MAX_VARIANCE_FACTOR, math.inf if average is None else OUTLIER_RATIO * average)
+        for rejected in range(MAX_REJECTED + 1):
+            pose = estimate_pose(self.rig, uv, area, self.layout, self.method)
+            if pose is None or not (np.all(np.isfinite(pose.position)) and np.all(np.isfinite(pose.quaternion))):
+                return None
+            rotation = rotation_matrix(pose.quaternion)
+            normal, residual, dof = pose_covariance(self.rig, uv, area, self.layout, pose.position, rotation)
+            if not np.all(np.isfinite(normal)):
+                return None
+            s2 = residual / dof
+            tests = reading_tests(self.rig, uv, area, self.layout, pose.position, rotation, normal)
+            worst = np.unravel_index(np.argmax(np.where(np.isnan(tests), -np.inf, tests)), tests.shape)
+            outlying = average is not None and not tests[worst] <= CHI2_READING * average  # NaN too
+            consistent = s2 <= (limit if rejected == 0 else REJECTED_RATIO * average)  # not NaN
+            droppable = average is not None and rejected < MAX_REJECTED and _solvable_without(uv, worst)
+            if consistent and not outlying or consistent and rejected == 0 and not droppable:
+                break
+            if not droppable:
+                self.stats["inconsistent"] += 1
+                self._outliers[sid] = self._outliers.get(sid, 0) + 1
+                if self._outliers[sid] >= OUTLIER_RESET:
+                    self.variance.pop(sid, None)
+                return None
+            if rejected == 0:
+                uv, area = uv.copy(), area.copy()
+            uv[worst], area[worst] = np.nan, np.nan
+        self.stats["rejected_readings"] += rejected
         if average is not None and s2 * OUTLIER_RATIO >= average:
             s2 = average + VARIANCE_SMOOTHING * (s2 - average)
-        if not np.all(np.isfinite(normal)):
-            return None
-        attitude = euler_from_quat(quaternion)
+        attitude = euler_from_quat(pose.quaternion)
         covariance = euler_covariance(normal, s2, attitude, rotation)
         if not np.all(np.isfinite(covariance)):
             return None
         self.variance[sid] = s2
         self._outliers[sid] = 0
-        return PoseEstimate(sid, time_ns, position, quaternion, attitude, covariance, self.seen[sid], ready_ns)
+        return PoseEstimate(sid, time_ns, pose.position, pose.quaternion, attitude, covariance, self.seen[sid],
+                            ready_ns), ~np.isnan(uv[..., 0])
+
+
+def _solvable_without(uv: np.ndarray, reading: tuple) -> bool:
+    """Whether the readings uv (N, S, 2) without one (marker, unit) still hold three markers seen by two units
+    and more readings than a pose's 6 unknowns need."""
+    seen = ~np.isnan(uv[..., 0])
+    seen[reading] = False
+    return (seen.sum(axis=1) >= 2).sum() >= 3 and 2 * seen.sum() > 6
 
 
 class Health:

@@ -15,7 +15,8 @@ and the service's MAVLink edge (frames.ned converts K_E to NED here only).
   NAMED_VALUE_INT SEEN_K, bit 4 s + m set when unit s reported vehicle K's marker m at the last instant
   (int32: units 0..7); at 1 Hz NAMED_VALUE_INT of the frames rejected since the start: REJ_WIRE (malformed
   datagrams, positioning/readings_wire.py), REJ_TIME (implausible instants), REJ_UNIT (unknown unit ids) and
-  LATE (frames of an instant already solved, or a unit's second frame of one instant).
+  LATE (frames of an instant already solved, or a unit's second frame of one instant); and REJ_READ, the
+  readings left out of the poses as outliers.
   time_boot_ms is the service's uptime.
 - Console: a line, at most once a second, whenever frames were rejected since the last one (`console`).
 """
@@ -200,13 +201,14 @@ class ServiceLink:
             wire = f" (last: {self.last_wire_error})" if self.last_wire_error else ""
             self.console(f"rejected frames so far: {rejected['REJ_WIRE']} malformed{wire}, {rejected['REJ_TIME']} "
                          f"with an implausible time, {rejected['REJ_UNIT']} from unknown units, "
-                         f"{rejected['LATE']} late")
+                         f"{rejected['LATE']} late; {rejected['REJ_READ']} outlying readings")
 
     def rejected(self) -> dict[str, int]:
-        """The health report's counts of rejected frames since the start, by their NAMED_VALUE_INT names."""
+        """The health report's counts of rejected frames and readings since the start, by their NAMED_VALUE_INT
+        names."""
         stats = self.core.stats
         return {"REJ_WIRE": self.bad_datagrams, "REJ_TIME": stats["bad_times"], "REJ_UNIT": stats["unknown_units"],
-                "LATE": stats["late_frames"] + stats["duplicate_frames"]}
+                "LATE": stats["late_frames"] + stats["duplicate_frames"], "REJ_READ": stats["rejected_readings"]}
 
     # ----- loop -----
     def step(self, max_wait_s: float = 0.1) -> None:

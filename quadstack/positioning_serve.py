@@ -71,7 +71,7 @@ def main(args) -> int:
     print(f"quadstack positioning: stopped after {link.poses_sent} poses from {s['instants']} instants "
           f"({s['partial_instants']} partial, {s['late_frames']} late frames, {link.bad_datagrams} bad datagrams, "
           f"{s['bad_times']} implausible times, {s['unknown_units']} unknown units, {s['inconsistent']} inconsistent "
-          f"poses)", flush=True)
+          f"poses, {s['rejected_readings']} outlying readings)", flush=True)
     return 0
 
 

@@ -30,6 +30,7 @@ class PositioningReport:
     sent: Counter = field(default_factory=Counter)  # kind -> datagrams
     rejected: Counter = field(default_factory=Counter)  # reason -> datagrams
     poses: int = 0
+    rejected_readings: int = 0  # readings the services left out of the poses as outliers
     instants: int = 0
     replacements: int = 0
     slowest_tick_ms: float = 0.0
@@ -98,6 +99,7 @@ class PositioningHarness:
         last = self._instant_data[-1]
         hostile = " || ".join(f"#{d.index} {d.kind} {d.data.hex()}" for d in self._instant_data if d.kind != "good")
         start = time.perf_counter()
+        rejected_before = svc.stats["rejected_readings"]
         try:
             with Watchdog(self.hang_s, self.memory_bytes):
                 poses = svc.tick(instant * PERIOD_NS + svc.deadline_ns)
@@ -108,6 +110,7 @@ class PositioningHarness:
         self.report.slowest_tick_ms = max(self.report.slowest_tick_ms, (time.perf_counter() - start) * 1e3)
         svc.windows.clear()
         self.report.instants += 1
+        self.report.rejected_readings += svc.stats["rejected_readings"] - rejected_before
         for pose in poses:
             self.report.poses += 1
             finite = all(np.isfinite(a).all() for a in (pose.position, pose.quaternion, pose.attitude, pose.covariance))

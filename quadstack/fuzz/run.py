@@ -44,7 +44,8 @@ def fuzz_positioning(datagrams: int, seed: int, hang_s: float = 1.0) -> dict:
     r = harness.run(datagrams, _progress("positioning", datagrams, harness.report.findings))
     print(file=sys.stderr)
     violations, reproducers = _findings(r.findings, "positioning")
-    return {"sent": dict(r.sent), "rejected": dict(r.rejected), "poses": r.poses, "instants": r.instants,
+    return {"sent": dict(r.sent), "rejected": dict(r.rejected), "rejected_readings": r.rejected_readings,
+            "poses": r.poses, "instants": r.instants,
             "replacements": r.replacements, "slowest_tick_ms": round(r.slowest_tick_ms, 2), "violations": violations,
             "reproducers": reproducers}
 

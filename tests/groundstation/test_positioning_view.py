@@ -67,6 +67,10 @@ def test_health_from_the_service_messages():
         assert health.handle(msg, 12.0)
     assert list(health.vehicles) == [3]  # no vehicle "WIRE" or "TIME"
     assert "frames rejected: 7 malformed, 1 implausible time, 0 unknown unit, 2 late" in health.markdown(12.0)
+    assert "outliers" not in health.markdown(12.0)
+    for msg in _service(SERVICE.named_value_int_encode(0, b"REJ_READ", 4)):
+        assert health.handle(msg, 13.0)
+    assert list(health.vehicles) == [3] and "readings left out as outliers: 4" in health.markdown(13.0)
 
 
 def test_rays_join_the_units_to_the_markers_they_see():

@@ -1,17 +1,20 @@
 """The positioning service's core (positioning/service.py) on frames from the simulated sensor units
 (sim/sensor_units.py): poses of two vehicles within their noise, a covariance that matches the errors, an
-occluded unit, a missing frame, and predicted windows that let a unit that lost a marker lock it at once."""
+occluded unit, a missing frame, predicted windows that let a unit that lost a marker lock it at once, corrupted
+readings left out of the poses, and hostile frames and times that cannot stop them."""
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from positioning.camera import default_units
-from positioning.pose import rotation_matrix
+from positioning.marker import observations
+from positioning.pose import estimate_pose, rotation_matrix
 from positioning.readings_wire import MarkerReading, ReadingsFrame
-from positioning.service import DEADLINE_NS, Health, PoseEstimate, PositioningService
+from positioning.service import DEADLINE_NS, MINORITY_DEADLINE_NS, Health, PoseEstimate, PositioningService
 from sim.sensor_units import corner_units, thesis_vehicle
 
 UNITS = corner_units()  # the true units; the service gets the same cameras (the calibration is not under test)
@@ -160,6 +163,105 @@ def _instant(svc, n: int, rng, receive_ns: int, time_ns: int | None = None) -> l
         f = frame(unit, n, rng)[0]
         svc.on_frame(f if time_ns is None else f._replace(time_ns=time_ns), receive_ns)
     return svc.tick(receive_ns)
+
+
+def _settled_service(seed: int) -> tuple[PositioningService, np.random.Generator]:
+    """A service after 50 clean instants (its variance factors averaged), and the readings' generator."""
+    svc, rng = service(), np.random.default_rng(seed)
+    for n in range(50):
+        assert len(_instant(svc, n, rng, receive_ns=n)) == 2
+    svc.windows.clear()
+    return svc, rng
+
+
+def _solve_with(svc, rng, unit_id: int, corrupt) -> tuple[list[PoseEstimate], ReadingsFrame, list[ReadingsFrame]]:
+    """Instant 50 with unit unit_id's readings of vehicle 1 through corrupt (MarkerReading -> MarkerReading):
+    the poses, and the frames as sent."""
+    frames = [frame(unit, 50, rng)[0] for unit in UNITS]
+    ids = VEHICLES[1].marker_ids
+    bad = frames[unit_id]
+    frames[unit_id] = bad._replace(readings=tuple(corrupt(r) if r.marker_id in ids else r for r in bad.readings))
+    for f in frames:
+        svc.on_frame(f, receive_ns=50)
+    return svc.tick(50), frames
+
+
+def _kept_everything(svc, frames) -> float:
+    """Position error (m) of vehicle 1's pose from every reading of frames, no reading left out."""
+    ids = VEHICLES[1].marker_ids
+    uv, area = observations([SimpleNamespace(unit_id=f.unit_id, **r._asdict()) for f in frames for r in f.readings],
+                            range(len(UNITS)), ids)
+    return float(np.linalg.norm(estimate_pose(svc.rig, uv, area, svc.layout, svc.method).position - POSES[1][0]))
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_corrupted_reading_is_left_out_and_the_pose_kept(seed):
+    """Unit 1's reading of vehicle 1's front marker off by 40 px in u (a flipped bit; with it the pose is
+    25 mm or more off, and inconsistent): both poses come, within 15 mm, that one reading rejected, no pose
+    refused; unit 1 gets a predicted window for that marker, within a pixel of its true projection, and for
+    nothing else. A 3 px error, which the whole pose's variance test lets through, is left out the same way."""
+    front = VEHICLES[1].marker_ids[0]
+    for error_px in (40.0, 3.0):
+        svc, rng = _settled_service(seed)
+        poses, frames = _solve_with(svc, rng, 1, lambda r: r._replace(u=r.u + error_px) if r.marker_id == front else r)
+        assert sorted(e.system_id for e in poses) == [1, 2]
+        assert all(np.linalg.norm(errors(e)[:3]) < 0.015 for e in poses)
+        assert svc.stats["rejected_readings"] == 1 and svc.stats["inconsistent"] == 0
+        if error_px == 40.0:
+            assert _kept_everything(svc, frames) > 0.025
+        (answer,) = [w for w in svc.windows if w.unit_id == 1]
+        assert [w.marker_id for w in answer.windows] == [front]
+        position, rotation = POSES[1]
+        truth = UNITS[1].project(position + VEHICLES[1].markers_body @ rotation.T)[0]
+        assert math.dist((answer.windows[0].u, answer.windows[0].v), truth) < 1.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_unit_reading_nonsense_is_left_out(seed):
+    """Unit 2's four readings of vehicle 1 anywhere on the panel (a unit locked on reflections; with them the
+    pose is metres off): vehicle 1's pose from the other units' within 15 mm, those four readings rejected."""
+    svc, rng = _settled_service(seed)
+    poses, frames = _solve_with(svc, rng, 2, lambda r: r._replace(u=float(rng.uniform(0, 320)),
+                                                                  v=float(rng.uniform(0, 240))))
+    assert sorted(e.system_id for e in poses) == [1, 2]
+    assert all(np.linalg.norm(errors(e)[:3]) < 0.015 for e in poses)
+    assert svc.stats["rejected_readings"] == 4 and svc.stats["inconsistent"] == 0
+    assert _kept_everything(svc, frames) > 0.1
+
+
+def test_clean_readings_are_rarely_left_out():
+    """1000 instants of two vehicles, 32 readings each: at most 5 of the 32000 readings rejected (the w-test's
+    nominal rate is 1e-6 a reading; whole-pixel windows make the tails heavier)."""
+    svc, rng = service(), np.random.default_rng(8)
+    for n in range(1000):
+        assert len(_instant(svc, n, rng, receive_ns=n)) == 2
+    print(f"\nrejected {svc.stats['rejected_readings']} of 32000 clean readings")
+    assert svc.stats["rejected_readings"] <= 5
+
+
+def test_a_frame_stamped_ahead_waits_for_its_instant():
+    """During instant 10 a copy of unit 1's frame stamped instant 11 arrives (a flipped bit in the stamp, a
+    replay). At instant 10's deadline it is not solved: it waits for its instant's other frames. With them,
+    instant 11 is solved from all four units (the copy standing for unit 1, its own frame a duplicate), both
+    poses, no frame late, every unit answered. A lone frame stamped ahead is solved MINORITY_DEADLINE_NS after
+    it came."""
+    svc, rng = service(), np.random.default_rng(9)
+    ms = 1_000_000
+    for n in range(10):
+        assert len(_instant(svc, n, rng, receive_ns=n * 20 * ms)) == 2
+    copy = frame(UNITS[1], 10, rng)[0]._replace(time_ns=11 * PERIOD_NS)
+    svc.on_frame(copy, receive_ns=200 * ms)
+    assert len(_instant(svc, 10, rng, receive_ns=200 * ms)) == 2
+    assert svc.tick(200 * ms + DEADLINE_NS) == [] and svc.next_deadline_ns() == 200 * ms + MINORITY_DEADLINE_NS
+    svc.windows.clear()
+    poses = _instant(svc, 11, rng, receive_ns=220 * ms)
+    assert [e.time_ns for e in poses] == [11 * PERIOD_NS] * 2 and all(e.seen == 0xFFFF for e in poses)
+    assert svc.stats["late_frames"] == 0 and svc.stats["duplicate_frames"] == 1 and svc.stats["partial_instants"] == 0
+    assert sorted(w.unit_id for w in svc.windows) == [0, 1, 1, 2, 3]  # unit 1's two frames of instant 11
+    svc.on_frame(frame(UNITS[0], 13, rng)[0], receive_ns=230 * ms)
+    assert svc.tick(230 * ms + MINORITY_DEADLINE_NS - 1) == []
+    svc.tick(230 * ms + MINORITY_DEADLINE_NS)
+    assert svc.stats["partial_instants"] == 1 and svc.next_deadline_ns() is None
 
 
 def test_an_implausible_time_is_dropped_and_cannot_stop_the_poses():

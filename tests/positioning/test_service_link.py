@@ -188,7 +188,8 @@ def test_garbage_in_every_field_is_counted_and_the_poses_go_on():
         link.step(max_wait_s=0.01)
         health = {m.name: m.value for d in _drain(gcs) for m in mav.parse_buffer(d) or []
                   if m.get_type() == "NAMED_VALUE_INT"}
-        assert link.rejected() == {"REJ_WIRE": len(malformed), "REJ_TIME": len(bad_times), "REJ_UNIT": 1, "LATE": 0}
+        assert link.rejected() == {"REJ_WIRE": len(malformed), "REJ_TIME": len(bad_times), "REJ_UNIT": 1, "LATE": 0,
+                                   "REJ_READ": 0}
         assert {k: health[k] for k in link.rejected()} == link.rejected()
         assert len(console) >= 1 and f"{len(malformed)} malformed" in console[-1] and "\n" not in console[-1]
     finally:

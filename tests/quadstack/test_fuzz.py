@@ -1,13 +1,12 @@
 """The fuzzer (quadstack/fuzz/): its inputs are seeded and cover what the vehicle and the positioning service
 take; its harnesses catch a handler that raises, a command left unanswered, a handler that hangs and a
 service that raises (faults injected here); `quadstack fuzz` prints its JSON line; and the suite's bounded
-runs, 20,000 datagrams each, seeded, find nothing (expected to fail until the known defects are fixed)."""
+runs, 20,000 datagrams each, seeded, find nothing."""
 
 import itertools
 import json
 import time
 
-import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.vehicle import VehicleEndpoint
@@ -21,14 +20,6 @@ from quadstack.fuzz.vehicle_harness import FuzzedVehicle, VehicleHarness
 
 SUITE_DATAGRAMS = 20_000
 SUITE_HANG_S = 0.5  # s; the slowest normal input or step measured 63 ms on this busy 2-core machine
-#: What the suite's runs find on this branch (issue 16's defects, being fixed on other branches), by signature;
-#: the first reproducer of each (#index) is in `quadstack fuzz --target vehicle --seed 1 --datagrams 20000
-#: --hang 0.5`'s JSON line (indices from its run on this branch).
-KNOWN_POSITIONING_DEFECTS = (
-    "poses_stopped: a plausible frame with one corrupted reading (a bit flip in u, seed 1 #6528) makes its "
-    "vehicle's pose inconsistent, which is refused whole (no per-reading outlier rejection), and the units, "
-    "given no predicted windows, take about 5 instants to find the markers again",
-)
 
 
 def test_mavlink_inputs_are_seeded_and_cover_every_kind_message_and_command():
@@ -157,10 +148,11 @@ def test_20000_hostile_datagrams_leave_a_hovering_vehicle_flying_and_answering()
     assert report.findings.counts == {}, [(v.invariant, v.index, v.detail[:200]) for v in report.findings.first]
 
 
-@pytest.mark.xfail(strict=True, reason="known defects: " + "; ".join(KNOWN_POSITIONING_DEFECTS))
 def test_20000_hostile_datagrams_leave_the_positioning_service_posing():
     """20,000 datagrams of seed 1 (the units' good frames of two vehicles among 8 hostile ones per 20 ms
-    instant): nothing raised, every pose finite, each vehicle posed at least every 5 instants."""
+    instant): nothing raised, every pose finite, each vehicle posed at least every 5 instants. Corrupted
+    readings were left out of poses (seed 1 #6528, a bit flip in u, was a whole vehicle's pose refused), and
+    frames stamped ahead no longer take their instant from the units' own frames."""
     report = PositioningHarness(1, hang_s=SUITE_HANG_S).run(SUITE_DATAGRAMS)
-    assert report.rejected["malformed"] > 0 and report.poses > 0
+    assert report.rejected["malformed"] > 0 and report.poses > 0 and report.rejected_readings > 0
     assert report.findings.counts == {}, [(v.invariant, v.index, v.detail[:200]) for v in report.findings.first]
