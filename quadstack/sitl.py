@@ -53,6 +53,10 @@ def spawn_positions(n: int) -> list[tuple[float, float]]:
     return [((k % cols - (cols - 1) / 2) * SPAWN_SPACING, (k // cols - (rows - 1) / 2) * SPAWN_SPACING) for k in range(n)]
 
 
+class SitlError(Exception):
+    """A vehicle that cannot start (its UDP port taken); the message is one line."""
+
+
 class _Endpoint(VehicleEndpoint):
     """The vehicle's MAVLink endpoint; every STATUSTEXT it sends also goes to on_statustext(severity, text)."""
 
@@ -89,7 +93,11 @@ class SitlVehicle:
         self.endpoint.on_statustext = self._statustext
         self.endpoint.log_dir = self.log_dir  # what LOG_REQUEST_LIST serves
         self.endpoint.signing.use_key_file(data_dir / "params" / f"vehicle-{system_id}.key")
-        self.link = UdpLink(self.endpoint, bind, targets)
+        try:
+            self.link = UdpLink(self.endpoint, bind, targets)
+        except (OSError, OverflowError) as err:  # the port is taken, or beyond 65535
+            raise SitlError(f"vehicle {system_id}: udp {bind[0]}:{bind[1]}: {getattr(err, 'strerror', None) or err}") \
+                from err
 
     def step(self) -> None:
         v, ep, c = self.vehicle, self.endpoint, self.commander
@@ -179,8 +187,15 @@ class Sitl:
         if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
         targets = [send_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
-        self.vehicles = [SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets, log_dir)
-                         for k, xy in enumerate(spawn_positions(vehicles))]
+        self.vehicles = []
+        for k, xy in enumerate(spawn_positions(vehicles)):
+            try:
+                self.vehicles.append(SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets,
+                                                 log_dir))
+            except SitlError:
+                for v in self.vehicles:
+                    v.link.close()
+                raise
         self.units = None if positioning is None else sitl_units(send_address(positioning),
                                                                  [v.system_id for v in self.vehicles], seed)
         for v in self.vehicles:
@@ -239,9 +254,14 @@ class Sitl:
 
 
 def main(args) -> int:
+    """`quadstack sitl`; a vehicle that cannot start is one line on stderr and exit status 2."""
+    try:
+        sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
+                    log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
+    except SitlError as err:
+        print(f"quadstack sitl: {err}", file=sys.stderr, flush=True)
+        return 2
     compile_kernels()  # the whole flight loop, take-off included: a cold numba cache stalls no vehicle mid-flight
-    sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
-                log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
     for v in sitl.vehicles:
         for w in v.load_warnings:
             print(w, file=sys.stderr)

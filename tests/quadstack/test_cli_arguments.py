@@ -80,8 +80,46 @@ def test_busy_ports_are_one_line_and_exit_2(tmp_path, capsys):
         busy.close()
 
 
+def _env() -> dict:
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+
+
+def _busy_pair() -> tuple[socket.socket, int]:
+    """A UDP socket bound on 127.0.0.1 to a port whose predecessor is free: (the socket, its port)."""
+    while True:
+        busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        busy.bind(("127.0.0.1", 0))
+        port = busy.getsockname()[1]
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as before:
+            try:
+                before.bind(("127.0.0.1", port - 1))
+                return busy, port
+            except OSError:
+                busy.close()
+
+
+def test_sitl_on_a_busy_port_is_one_line_and_exit_2(tmp_path):
+    """`quadstack sitl --vehicles 2` as a process, vehicle 2's port bound by another: one line on stderr that
+    names the vehicle and its port, exit status 2, no traceback, and it says so before compiling anything.
+    A --base-port that puts vehicle 1 beyond port 65535 is refused the same way."""
+    busy, port = _busy_pair()
+    try:
+        for base, vehicle, where, why in ((port - 2, 2, port, "Address already in use"),
+                                          (65535, 1, 65536, "port must be 0-65535")):
+            run = subprocess.run([sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", "2", "--base-port",
+                                  str(base), "--gcs", f"udp:127.0.0.1:{free_udp_port()}", "--data-dir",
+                                  str(tmp_path / "data")], capture_output=True, text=True, env=_env(), cwd=tmp_path,
+                                 timeout=300)
+            assert run.returncode == 2 and run.stdout == "" and "Traceback" not in run.stderr, run.stderr
+            assert len(run.stderr.splitlines()) == 1
+            assert run.stderr.startswith(f"quadstack sitl: vehicle {vehicle}: udp 127.0.0.1:{where}: ")
+            assert why in run.stderr
+    finally:
+        busy.close()
+
+
 def test_the_real_command_line_says_one_line(tmp_path):
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env = _env()
     run = subprocess.run([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--vehicle", "1=udp:host"],
                          capture_output=True, text=True, env=env, cwd=tmp_path, timeout=300)
     assert run.returncode == 2 and run.stdout == "" and "Traceback" not in run.stderr
