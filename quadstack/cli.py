@@ -349,7 +349,8 @@ def _signing(args) -> int:
 
 def _up(args) -> int:
     """The positioning service and the SITL with N vehicles in subprocesses, the ground station here. Ctrl-C
-    (or SIGTERM) stops all three; if the SITL or the service dies, the ground station stops too."""
+    (or SIGTERM) stops all three; if the SITL or the service dies (its reason on stderr), the other one and
+    the ground station stop too, and the exit status is 1."""
     import os
     import signal
     import subprocess
@@ -357,6 +358,9 @@ def _up(args) -> int:
 
     from quadstack.signing_setup import signing_options
 
+    for option, port in (("--mavlink-port", args.mavlink_port), ("--positioning-port", args.positioning_port)):
+        if port == 0:
+            return _refuse("up", f"{option} 0: the SITL and the positioning service send there, give a port")
     units, mavlink = f"udp:127.0.0.1:{args.positioning_port}", f"udp:127.0.0.1:{args.mavlink_port}"
     service = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", units,
                                 "--gcs", mavlink, "--data-dir", args.data_dir]
@@ -367,17 +371,26 @@ def _up(args) -> int:
                              "--data-dir", args.data_dir, "--positioning", units])
     children = {"the SITL": sitl, "the positioning service": service}
     stopping = threading.Event()
+    failed: list[str] = []
 
     def watch(name: str, proc: subprocess.Popen) -> None:
         status = proc.wait()
-        if not stopping.is_set():
-            print(f"quadstack up: {name} exited (status {status}); stopping", file=sys.stderr, flush=True)
+        if stopping.is_set():
+            return
+        failed.append(name)
+        print(f"quadstack up: {name} exited (status {status}); stopping", file=sys.stderr, flush=True)
+        for other in children.values():  # now: a SIGTERM before the ground station handles it ends this process
+            if other.poll() is None:
+                other.terminate()
+        while not stopping.is_set():  # again each second until it stops: one between handler and loop is lost
             os.kill(os.getpid(), signal.SIGTERM)
+            stopping.wait(1.0)
     for name, proc in children.items():
         threading.Thread(target=watch, args=(name, proc), daemon=True).start()
     try:
         args.connect = f"udpin:127.0.0.1:{args.mavlink_port}"
-        return _gcs(args)
+        status = _gcs(args)
+        return 1 if failed and status == 0 else status
     finally:
         stopping.set()
         for proc in children.values():

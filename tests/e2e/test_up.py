@@ -1,10 +1,12 @@
 """`quadstack up` (what `make demo` runs): SITL, positioning service and ground station start with one command,
 the URL is printed and serves the page, and Ctrl-C (SIGINT to the terminal's process group) stops everything
-cleanly."""
+cleanly; a part that cannot start stops the rest."""
 
 import os
 import re
 import signal
+import socket
+import subprocess
 import sys
 import urllib.request
 
@@ -47,6 +49,36 @@ def test_up_serves_the_page_and_ctrl_c_stops_everything(tmp_path):
     assert (tmp_path / "positioning" / "calibration.json").exists()  # simulated, there being none
     assert (tmp_path / "params" / "vehicle-2.json").exists()
     # nothing of the session is left running: its process group is empty
+    try:
+        os.killpg(proc.pid, 0)
+        survivors = True
+    except ProcessLookupError:
+        survivors = False
+    assert not survivors
+
+
+def test_up_with_a_vehicle_port_taken_says_why_and_stops_everything(tmp_path):
+    """Vehicle 1's UDP port bound by another: the SITL says so in one line, `quadstack up` says it stops, exits
+    with status 1, no traceback, and nothing of its session is left running (the positioning service
+    included)."""
+    busy = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    busy.bind(("127.0.0.1", 0))
+    port = busy.getsockname()[1]
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "up", "--port", str(free_tcp_port()),
+                                 "--mavlink-port", str(free_udp_port()), "--base-port", str(port - 1), "--data-dir",
+                                 str(tmp_path), "--positioning-port", str(free_udp_port())],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
+        try:
+            _, err = proc.communicate(timeout=STARTUP_S)
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+    finally:
+        busy.close()
+    assert proc.returncode == 1 and "Traceback" not in err, err
+    assert err.splitlines() == [f"quadstack sitl: vehicle 1: udp 127.0.0.1:{port}: Address already in use",
+                                "quadstack up: the SITL exited (status 2); stopping"]
     try:
         os.killpg(proc.pid, 0)
         survivors = True
