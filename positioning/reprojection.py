@@ -10,11 +10,13 @@ for k readings.
 
 Outlier test (Baarda's w-test for a 2D observation): at the least-squares pose a reading's residual has the
 covariance s^2 Q, Q = I - J N^-1 J^T (s^2 the variance factor, px^2 per px^2 of area), so
-T = r^T Q^-1 r / s^2 is chi-square with 2 degrees of freedom. `reading_tests` returns r^T Q^-1 r; a reading
+T = r^T Q^-1 r / s^2 is chi-square with 2 degrees of freedom. `reprojection` gives r^T Q^-1 r; a reading
 the other readings fix completely (Q singular: nothing to test it against) gets 0.
 
 Arrays: uv (N, S, 2) px for N markers and S units, area (N, S) px^2, NaN where unit s does not see marker m.
 """
+
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -23,76 +25,89 @@ from positioning.marker import Rig
 from positioning.pose import Layout
 
 
-def pose_covariance(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, position: np.ndarray,
-                    rotation: np.ndarray) -> tuple[np.ndarray, float, int]:
-    """The normal matrix N (6, 6) of the readings at the pose (position m, rotation body -> K_E) for
-    (position, K_E rotation vector); the weighted residual sum of squares (px^2 / px^2) and its degrees of
-    freedom 2k - 6."""
-    normal, residual, k = _normal_matrix(rig.P, *_contiguous(uv, area, position, rotation), layout.body)
-    return normal, residual, 2 * k - 6
+class Reprojection(NamedTuple):
+    """A vehicle's readings at a pose."""
+
+    normal: np.ndarray  # (6, 6) N for (CoG position, K_E rotation vector)
+    residual: float  # the weighted residual sum of squares, px^2 / px^2
+    dof: int  # its degrees of freedom, 2k - 6
+    tests: np.ndarray  # (N, S) r^T Q^-1 r per reading, px^2 / px^2; NaN where missing (all NaN if N is singular)
+    worst: tuple[int, int]  # (marker, unit) of the largest test
 
 
-def reading_tests(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, position: np.ndarray,
-                  rotation: np.ndarray, normal: np.ndarray) -> np.ndarray:
-    """(N, S) r^T Q^-1 r of every reading (px^2 / px^2; NaN where missing) at the pose, N its normal matrix
-    (pose_covariance's)."""
-    return _reading_tests(rig.P, *_contiguous(uv, area, position, rotation), layout.body, np.linalg.inv(normal))
-
-
-def _contiguous(uv, area, position, rotation):
-    return tuple(np.ascontiguousarray(a, dtype=float) for a in (uv, area, position, rotation))
+def reprojection(rig: Rig, uv: np.ndarray, area: np.ndarray, layout: Layout, position: np.ndarray,
+                 rotation: np.ndarray) -> Reprojection:
+    """The readings uv, area at the pose (position m, rotation body -> K_E)."""
+    normal, residual, k, tests, m, s = _reprojection(rig.P, *(np.ascontiguousarray(a, dtype=float) for a in (
+        uv, area, position, rotation)), layout.body)
+    return Reprojection(normal, residual, 2 * k - 6, tests, (m, s))
 
 
 @njit(cache=True)
 def _weighted_reading(P, uv, area, X, arm, J):
-    """A reading's weighted residual (2,) at its marker's position X (m, K_E, arm = R b); its weighted Jacobian
-    into J (2, 6)."""
-    M = P[:, :3]
-    h = P[:, 3].copy()
-    for c in range(3):
-        h += M[:, c] * X[c]
-    proj = np.array([h[0] / h[2], h[1] / h[2]])
+    """A reading's weighted residual (u, v) at its marker's position X (m, K_E; arm = R b); its weighted
+    Jacobian into J (2, 6)."""
+    h0 = P[0, 3] + P[0, 0] * X[0] + P[0, 1] * X[1] + P[0, 2] * X[2]
+    h1 = P[1, 3] + P[1, 0] * X[0] + P[1, 1] * X[1] + P[1, 2] * X[2]
+    h2 = P[2, 3] + P[2, 0] * X[0] + P[2, 1] * X[1] + P[2, 2] * X[2]
     root = np.sqrt(1.0 / area)
-    for r in range(2):
-        duv = (M[r] - proj[r] * M[2]) / h[2]  # d(u or v)/dX
-        J[r, :3] = duv * root
+    for r, proj in ((0, h0 / h2), (1, h1 / h2)):
+        d0 = (P[r, 0] - proj * P[2, 0]) / h2 * root  # d(u or v)/dX, weighted
+        d1 = (P[r, 1] - proj * P[2, 1]) / h2 * root
+        d2 = (P[r, 2] - proj * P[2, 2]) / h2 * root
+        J[r, 0], J[r, 1], J[r, 2] = d0, d1, d2
         # dX/dw = -[R b x], so d(u or v)/dw = -duv [R b x] = R b x duv
-        J[r, 3] = (arm[1] * duv[2] - arm[2] * duv[1]) * root
-        J[r, 4] = (arm[2] * duv[0] - arm[0] * duv[2]) * root
-        J[r, 5] = (arm[0] * duv[1] - arm[1] * duv[0]) * root
-    return (proj - uv) * root
+        J[r, 3] = arm[1] * d2 - arm[2] * d1
+        J[r, 4] = arm[2] * d0 - arm[0] * d2
+        J[r, 5] = arm[0] * d1 - arm[1] * d0
+    return (h0 / h2 - uv[0]) * root, (h1 / h2 - uv[1]) * root
 
 
 @njit(cache=True)
-def _normal_matrix(P, uv, area, position, rotation, body):
+def _reprojection(P, uv, area, position, rotation, body):
+    n_markers, n_units = area.shape
     normal, residual, k = np.zeros((6, 6)), 0.0, 0
     J = np.empty((2, 6))
-    for m in range(uv.shape[0]):
-        arm = rotation @ body[m]
-        for s in range(uv.shape[1]):
+    X, arm = np.empty(3), np.empty(3)
+    for m in range(n_markers):
+        for c in range(3):
+            arm[c] = rotation[c, 0] * body[m, 0] + rotation[c, 1] * body[m, 1] + rotation[c, 2] * body[m, 2]
+            X[c] = position[c] + arm[c]
+        for s in range(n_units):
             if np.isnan(uv[m, s, 0]):
                 continue
             k += 1
-            r = _weighted_reading(P[s], uv[m, s], area[m, s], position + arm, arm, J)
-            residual += r @ r
-            normal += J.T @ J
-    return normal, residual, k
-
-
-@njit(cache=True)
-def _reading_tests(P, uv, area, position, rotation, body, normal_inv):
-    tests = np.full(area.shape, np.nan)
-    J = np.empty((2, 6))
-    for m in range(uv.shape[0]):
-        arm = rotation @ body[m]
-        for s in range(uv.shape[1]):
+            ru, rv = _weighted_reading(P[s], uv[m, s], area[m, s], X, arm, J)
+            residual += ru * ru + rv * rv
+            for i in range(6):
+                for j in range(6):
+                    normal[i, j] += J[0, i] * J[0, j] + J[1, i] * J[1, j]
+    tests = np.full((n_markers, n_units), np.nan)
+    worst_m, worst_s, worst = 0, 0, -1.0
+    if not np.all(np.isfinite(normal)) or abs(np.linalg.det(normal)) < 1e-300:
+        return normal, residual, k, tests, worst_m, worst_s
+    inverse = np.linalg.inv(normal)
+    A = np.empty((2, 6))
+    for m in range(n_markers):
+        for c in range(3):
+            arm[c] = rotation[c, 0] * body[m, 0] + rotation[c, 1] * body[m, 1] + rotation[c, 2] * body[m, 2]
+            X[c] = position[c] + arm[c]
+        for s in range(n_units):
             if np.isnan(uv[m, s, 0]):
                 continue
-            r = _weighted_reading(P[s], uv[m, s], area[m, s], position + arm, arm, J)
-            Q = np.eye(2) - J @ normal_inv @ J.T
-            det = Q[0, 0] * Q[1, 1] - Q[0, 1] * Q[1, 0]
-            if det <= 1e-9:
-                tests[m, s] = 0.0
-                continue
-            tests[m, s] = (Q[1, 1] * r[0] ** 2 - 2.0 * Q[0, 1] * r[0] * r[1] + Q[0, 0] * r[1] ** 2) / det
-    return tests
+            ru, rv = _weighted_reading(P[s], uv[m, s], area[m, s], X, arm, J)
+            for r in range(2):
+                for j in range(6):
+                    A[r, j] = J[r, 0] * inverse[0, j] + J[r, 1] * inverse[1, j] + J[r, 2] * inverse[2, j] \
+                        + J[r, 3] * inverse[3, j] + J[r, 4] * inverse[4, j] + J[r, 5] * inverse[5, j]
+            q00, q01, q11 = 1.0, 0.0, 1.0  # Q = I - J N^-1 J^T
+            for j in range(6):
+                q00 -= A[0, j] * J[0, j]
+                q01 -= A[0, j] * J[1, j]
+                q11 -= A[1, j] * J[1, j]
+            det = q00 * q11 - q01 * q01
+            test = (q11 * ru * ru - 2.0 * q01 * ru * rv + q00 * rv * rv) / det if det > 1e-9 else 0.0
+            tests[m, s] = test
+            if not test <= worst:  # NaN wins: it fails every test
+                worst_m, worst_s, worst = m, s, test
+    return normal, residual, k, tests, worst_m, worst_s

@@ -23,21 +23,25 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 - Covariance. First order, from the reprojection model at the estimated pose (positioning.reprojection): J
   (2k x 6) the derivative of the k readings' projections with respect to the CoG position and a rotation
   vector in K_E, the readings weighted by 1/area (the premise of (3.15): a window centre's variance grows
-  with the window's area), so cov = s^2 (J^T W J)^-1. The scale s^2 (px^2 per px^2 of area) is empirical: the weighted reprojection
-  residuals' sum of squares over its 2k - 6 degrees of freedom, averaged per vehicle over the last frames
-  (exponentially, VARIANCE_SMOOTHING). The rotation part is mapped to roll, pitch, yaw of (2.1) by
-  R_r^-1 R^T. It does not hold the calibration's own error, which is the same in every frame.
-- Outlying readings. A pose whose own factor exceeds MAX_VARIANCE_FACTOR, or OUTLIER_RATIO times the
-  vehicle's average (readings no rigid pose of the layout explains: a corrupted pixel, a reflection), or
-  whose worst reading fails its w-test (positioning.reprojection: chi-square with 2 degrees of freedom over
-  the vehicle's average factor, p = 1e-6) is solved again without that reading, at most MAX_REJECTED times
-  per vehicle and instant (Baarda's data snooping; counted `rejected_readings`). A pose still inconsistent
-  then (e.g. absurd pixels throughout) is counted `inconsistent` and neither sent nor averaged in; so is one
-  that is not finite. After OUTLIER_RESET of them in a row the average is forgotten, and a factor
+  with the window's area), so cov = s^2 (J^T W J)^-1. The scale s^2 (px^2 per px^2 of area) is empirical:
+  the weighted reprojection residuals' sum of squares over its 2k - 6 degrees of freedom, averaged per
+  vehicle over the last frames (exponentially, VARIANCE_SMOOTHING). The rotation part is mapped to roll,
+  pitch, yaw of (2.1) by R_r^-1 R^T. It does not hold the calibration's own error, which is the same in
+  every frame.
+- Outlying readings. Once the vehicle has an average factor, a pose whose own factor exceeds
+  MAX_VARIANCE_FACTOR or OUTLIER_RATIO times the average (readings no rigid pose of the layout explains: a
+  corrupted pixel, a reflection), or whose worst reading fails its w-test (positioning.reprojection:
+  chi-square with 2 degrees of freedom over the average factor, p = 1e-6), is solved again without that
+  reading, at most MAX_REJECTED times per vehicle and instant (Baarda's data snooping; counted
+  `rejected_readings`). A pose solved again counts only with every reading passing its test and a factor
+  within REJECTED_RATIO of the average: dropping readings must not fit nonsense. A pose still inconsistent
+  (e.g. absurd pixels throughout, or no average yet) is counted `inconsistent` and neither sent nor averaged
+  in; so is one that is not finite. After OUTLIER_RESET of them in a row the average is forgotten, and a factor
   OUTLIER_RATIO below the average replaces it, so that a changed noise level is taken up again.
 - Predicted windows. For every located vehicle, each marker (the layout placed at the pose) that a unit did
-  not report, or reported off the pose (a rejected reading), but whose back-projection (3.5.1) falls on that unit's panel goes back to the unit as a
-  predicted window for its next frame: a unit that lost a marker locks it again at once. Every frame is
+  not report, or reported off the pose (a rejected reading), but whose back-projection (3.5.1) falls on that
+  unit's panel goes back to the unit as a predicted window for its next frame: a unit that lost a marker
+  locks it again at once. Every frame is
   answered, with no windows if there is nothing to predict (or it came late): the answer also tells the unit
   that its frame has been dealt with (the SITL's units wait for it, to run in lockstep with the service).
 
@@ -56,7 +60,7 @@ from positioning.camera import Camera
 from positioning.marker import Rig, back_project
 from positioning.pose import Layout, estimate_pose, rotation_matrix
 from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
-from positioning.reprojection import pose_covariance, reading_tests
+from positioning.reprojection import reprojection
 
 RECENT_SOLVED = 64  # instants remembered as solved, beside the quorum's watermark
 DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
@@ -289,36 +293,45 @@ class PositioningService:
     def _estimate(self, sid: int, time_ns: int, uv, area, ready_ns: int) -> tuple[PoseEstimate, np.ndarray] | None:
         """The pose of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing) with its covariance, and
         the readings it kept (bool (N, S)); None (the variance factor untouched) without a pose, if it stays
-        inconsistent, or if any of it is not finite. While the pose is inconsistent, or its worst reading's
-        w-test exceeds CHI2_READING (the vehicle's variance factor known), that reading is dropped and the pose
-        solved again: at most MAX_REJECTED of them, and never below three markers seen by two units."""
+        inconsistent, or if any of it is not finite. With the vehicle's average factor known, while the pose is
+        inconsistent or its worst reading's w-test exceeds CHI2_READING times the average, that reading is
+        dropped and the pose solved again: at most MAX_REJECTED of them, never below three markers seen by two
+        units."""
         average = self.variance.get(sid)
         limit = min(MAX_VARIANCE_FACTOR, math.inf if average is None else OUTLIER_RATIO * average)
+        chosen = first = None  # first: the fit of every reading when consistent, kept if dropping finds no better
         for rejected in range(MAX_REJECTED + 1):
-            pose = estimate_pose(self.rig, uv, area, self.layout, self.method)
-            if pose is None or not (np.all(np.isfinite(pose.position)) and np.all(np.isfinite(pose.quaternion))):
-                return None
-            rotation = rotation_matrix(pose.quaternion)
-            normal, residual, dof = pose_covariance(self.rig, uv, area, self.layout, pose.position, rotation)
-            if not np.all(np.isfinite(normal)):
-                return None
-            s2 = residual / dof
-            tests = reading_tests(self.rig, uv, area, self.layout, pose.position, rotation, normal)
-            worst = np.unravel_index(np.argmax(np.where(np.isnan(tests), -np.inf, tests)), tests.shape)
+            fit = self._fit(uv, area)
+            if fit is None:
+                if rejected == 0:
+                    return None
+                break
+            s2, (tests, worst) = fit[3], fit[4]
             outlying = average is not None and not tests[worst] <= CHI2_READING * average  # NaN too
             consistent = s2 <= (limit if rejected == 0 else REJECTED_RATIO * average)  # not NaN
-            droppable = average is not None and rejected < MAX_REJECTED and _solvable_without(uv, worst)
-            if consistent and not outlying or consistent and rejected == 0 and not droppable:
+            if consistent and not outlying:
+                chosen = fit, rejected, uv
                 break
+            droppable = average is not None and rejected < MAX_REJECTED and _solvable_without(uv, worst)
+            if consistent and rejected == 0 and not droppable:  # as before: nothing to drop
+                chosen = fit, rejected, uv
+                break
+            if rejected == 0 and consistent:
+                first = fit, 0, uv
             if not droppable:
-                self.stats["inconsistent"] += 1
-                self._outliers[sid] = self._outliers.get(sid, 0) + 1
-                if self._outliers[sid] >= OUTLIER_RESET:
-                    self.variance.pop(sid, None)
-                return None
+                break
             if rejected == 0:
                 uv, area = uv.copy(), area.copy()
             uv[worst], area[worst] = np.nan, np.nan
+        if chosen is None:
+            chosen = first
+        if chosen is None:
+            self.stats["inconsistent"] += 1
+            self._outliers[sid] = self._outliers.get(sid, 0) + 1
+            if self._outliers[sid] >= OUTLIER_RESET:
+                self.variance.pop(sid, None)
+            return None
+        (pose, rotation, normal, s2, _), rejected, uv = chosen
         self.stats["rejected_readings"] += rejected
         if average is not None and s2 * OUTLIER_RATIO >= average:
             s2 = average + VARIANCE_SMOOTHING * (s2 - average)
@@ -330,6 +343,19 @@ class PositioningService:
         self._outliers[sid] = 0
         return PoseEstimate(sid, time_ns, pose.position, pose.quaternion, attitude, covariance, self.seen[sid],
                             ready_ns), ~np.isnan(uv[..., 0])
+
+    def _fit(self, uv, area):
+        """The pose of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing), its rotation matrix,
+        normal matrix, variance factor (px^2 per px^2 of area) and the readings' w-tests (N, S) with the worst's
+        (marker, unit); None without a pose, with any of it not finite or its normal matrix singular."""
+        pose = estimate_pose(self.rig, uv, area, self.layout, self.method)
+        if pose is None or not (np.all(np.isfinite(pose.position)) and np.all(np.isfinite(pose.quaternion))):
+            return None
+        rotation = rotation_matrix(pose.quaternion)
+        r = reprojection(self.rig, uv, area, self.layout, pose.position, rotation)
+        if not np.all(np.isfinite(r.normal)) or np.isnan(r.tests).all():  # the pose's normal matrix singular
+            return None
+        return pose, rotation, r.normal, r.residual / r.dof, (r.tests, r.worst)
 
 
 def _solvable_without(uv: np.ndarray, reading: tuple) -> bool:
