@@ -349,8 +349,8 @@ def _signing(args) -> int:
 
 def _up(args) -> int:
     """The positioning service and the SITL with N vehicles in subprocesses, the ground station here. Ctrl-C
-    (or SIGTERM) stops all three; if the SITL or the service dies (its reason on stderr), the other one and
-    the ground station stop too, and the exit status is 1."""
+    (or SIGTERM) stops all three; if the SITL or the service exits (its reason on stderr), the other one and
+    the ground station stop too, and the exit status is 1 if it failed."""
     import os
     import signal
     import subprocess
@@ -371,17 +371,19 @@ def _up(args) -> int:
                              "--data-dir", args.data_dir, "--positioning", units])
     children = {"the SITL": sitl, "the positioning service": service}
     stopping = threading.Event()
+    first_exit = threading.Lock()  # held by the watcher of the child that exits first: the others' exits follow
     failed: list[str] = []
 
     def watch(name: str, proc: subprocess.Popen) -> None:
         status = proc.wait()
-        if stopping.is_set():
+        if stopping.is_set() or not first_exit.acquire(blocking=False):
             return
-        failed.append(name)
         print(f"quadstack up: {name} exited (status {status}); stopping", file=sys.stderr, flush=True)
-        for other in children.values():  # now: a SIGTERM before the ground station handles it ends this process
-            if other.poll() is None:
-                other.terminate()
+        if status != 0:  # not a Ctrl-C, which stops every child with status 0
+            failed.append(name)
+            for other in children.values():  # now: a SIGTERM before the ground station handles it ends this process
+                if other.poll() is None:
+                    other.terminate()
         while not stopping.is_set():  # again each second until it stops: one between handler and loop is lost
             os.kill(os.getpid(), signal.SIGTERM)
             stopping.wait(1.0)
