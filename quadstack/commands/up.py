@@ -3,7 +3,7 @@
 import sys
 
 from quadstack.commands import gcs
-from quadstack.commands.arguments import port
+from quadstack.commands.arguments import port, refuse
 
 
 def add_arguments(parser) -> None:
@@ -26,7 +26,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     """The positioning service and the SITL with N vehicles in subprocesses, the ground station here. Ctrl-C
-    (or SIGTERM) stops all three; if the SITL or the service dies, the ground station stops too."""
+    (or SIGTERM) stops all three; if the SITL or the service exits (its reason on stderr), the other one and
+    the ground station stop too, and the exit status is 1 if it failed."""
     import os
     import signal
     import subprocess
@@ -34,6 +35,9 @@ def run(args) -> int:
 
     from quadstack.signing_setup import signing_options
 
+    for option, number in (("--mavlink-port", args.mavlink_port), ("--positioning-port", args.positioning_port)):
+        if number == 0:
+            return refuse("up", f"{option} 0: the SITL and the positioning service send there, give a port")
     units, mavlink = f"udp:127.0.0.1:{args.positioning_port}", f"udp:127.0.0.1:{args.mavlink_port}"
     service = subprocess.Popen([sys.executable, "-m", "quadstack.cli", "positioning", "serve", "--listen", units,
                                 "--gcs", mavlink, "--data-dir", args.data_dir]
@@ -44,17 +48,28 @@ def run(args) -> int:
                              "--data-dir", args.data_dir, "--positioning", units])
     children = {"the SITL": sitl, "the positioning service": service}
     stopping = threading.Event()
+    first_exit = threading.Lock()  # held by the watcher of the child that exits first: the others' exits follow
+    failed: list[str] = []
 
     def watch(name: str, proc: subprocess.Popen) -> None:
         status = proc.wait()
-        if not stopping.is_set():
-            print(f"quadstack up: {name} exited (status {status}); stopping", file=sys.stderr, flush=True)
+        if stopping.is_set() or not first_exit.acquire(blocking=False):
+            return
+        print(f"quadstack up: {name} exited (status {status}); stopping", file=sys.stderr, flush=True)
+        if status != 0:  # not a Ctrl-C, which stops every child with status 0
+            failed.append(name)
+            for other in children.values():  # now: a SIGTERM before the ground station handles it ends this process
+                if other.poll() is None:
+                    other.terminate()
+        while not stopping.is_set():  # again each second until it stops: one between handler and loop is lost
             os.kill(os.getpid(), signal.SIGTERM)
+            stopping.wait(1.0)
     for name, proc in children.items():
         threading.Thread(target=watch, args=(name, proc), daemon=True).start()
     try:
         args.connect = f"udpin:127.0.0.1:{args.mavlink_port}"
-        return gcs.run(args)
+        status = gcs.run(args)
+        return 1 if failed and status == 0 else status
     finally:
         stopping.set()
         for proc in children.values():
