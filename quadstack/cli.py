@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
+from quadstack import formation_fly, formation_run
 from quadstack.addresses import LISTEN, listen_address, send_address, vehicle_address
 from quadstack.addresses import parse as parse_address
 
@@ -67,6 +68,8 @@ def _registry(assignments: list[str]) -> ParamRegistry:
 
 
 def _fly(args) -> int:
+    if args.mission == "formation":
+        return formation_fly.run(args)
     from quadstack.pentagon import fly_pentagon, metrics
 
     flight = fly_pentagon(args.seed, _registry(args.param), log=Path(args.log) if args.log else None)
@@ -419,7 +422,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     fly = sub.add_parser("fly", help="fly a mission headless and print its metrics as one JSON line")
-    fly.add_argument("mission", choices=["pentagon"])
+    fly.add_argument("mission", choices=["pentagon", "formation"])
     fly.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
     fly.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
     fly.add_argument("--plot", metavar="DIR", help="write PNG figures (Figs. 2.10-2.13 and estimates) to DIR")
@@ -428,6 +431,7 @@ def build_parser() -> argparse.ArgumentParser:
                      type=_checked(lambda text: _set_param(ParamRegistry(), text)),
                      help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
     fly.set_defaults(run=_fly)
+    formation_fly.add_arguments(fly)
 
     bench = sub.add_parser("bench", help="benchmarks that print one JSON line")
     bench.add_argument("target", choices=["sim", "mavlink", "gcs", "log", "replay", "positioning",
@@ -555,6 +559,10 @@ def build_parser() -> argparse.ArgumentParser:
                        help="virtual-target sphere radius around fixed points, in ds (default 2, as 4.6.2)")
     fplan.add_argument("--no-virtual-targets", action="store_true", help="plan without virtual targets")
     fplan.set_defaults(run=_formation_plan)
+    frun = formation_sub.add_parser("run", help="fly a formation plan over MAVLink (OFFBOARD on simulated time), "
+                                                "HOLD all when two estimates come too close; one JSON line")
+    formation_run.add_arguments(frun)
+    frun.set_defaults(run=formation_run.run)
 
     positioning = sub.add_parser("positioning", help="the indoor positioning system (chapter 3)")
     positioning_sub = positioning.add_subparsers(dest="action", required=True)
