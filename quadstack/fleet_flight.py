@@ -70,7 +70,7 @@ class FleetFlight:
         return {
             "vehicles": len(self.instance.starts), "ds_m": ds, "v_max_mps": self.instance.v_max,
             "planning_s": round(self.plan.planning_s, 4), "plan_steps": len(self.plan.steps),
-            "makespan_s": round(self.plan.makespan, 3), "lead_s": self.lead_s,
+            "makespan_s": round(self.plan.makespan, 3), "lead_s": round(self.lead_s, 3),
             "arrival_error_m": [round(e, 4) for e in arrival],
             "max_arrival_error_m": round(max(arrival), 4) if arrival else None,
             "all_arrived": bool(arrival) and max(arrival) <= ARRIVAL_TOLERANCE_M,
