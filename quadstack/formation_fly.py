@@ -37,6 +37,9 @@ def run(args) -> int:
     except (ValueError, PlanRefused) as err:
         print(json.dumps({"vehicles": args.vehicles, "refused": str(err)}))
         return 2
+    except RuntimeError as err:  # a vehicle refused what the flight asked of it
+        print(json.dumps({"vehicles": args.vehicles, "failed": str(err)}))
+        return 1
     result = flight.metrics()
     line = json.dumps(result)
     print(line)

@@ -5,6 +5,7 @@ parser per vehicle address, a GCS HEARTBEAT to each vehicle every wall second. C
 timeout puts every vehicle in HOLD before exiting.
 """
 
+import argparse
 import json
 import socket
 import sys
@@ -17,6 +18,16 @@ DRAIN_S = 10.0  # wall s to see every vehicle in HOLD after an abort
 DEFAULT_BASE_PORT = 14600  # quadstack sitl: vehicle K on 127.0.0.1:(14600 + K)
 
 
+def _link(text: str) -> tuple[int, tuple[str, int]]:
+    """An argparse type: 'K=udp:HOST:PORT' as (K, (host, port))."""
+    from quadstack.addresses import vehicle_address
+
+    try:
+        return vehicle_address(text)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+
+
 def add_arguments(parser) -> None:
     source = parser.add_mutually_exclusive_group(required=True)
     source.add_argument("--plan", metavar="FILE", help="a plan JSON (quadstack formation plan --json, or --save-plan)")
@@ -25,7 +36,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--ds", type=float, help="with --vehicles: safety distance, m (default: the demo's)")
     parser.add_argument("--v-max", type=float, help="with --vehicles: the plan's speed limit, m/s")
     parser.add_argument("--save-plan", metavar="FILE", help="with --vehicles: also write the plan flown")
-    parser.add_argument("--connect", action="append", default=[], metavar="K=udp:HOST:PORT",
+    parser.add_argument("--connect", action="append", default=[], metavar="K=udp:HOST:PORT", type=_link,
                         help="plan vehicle k (in the order given) is system id K there (repeatable; default "
                              "K=udp:127.0.0.1:(BASE_PORT + K) for K = 1..N, the SITL's addresses)")
     parser.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="the SITL's --base-port (14600)")
@@ -57,18 +68,18 @@ def run(args) -> int:
     """Exit status 0: every vehicle flew the plan, arrived within 10 cm and landed; 1: aborted (every vehicle
     told to HOLD) or arrived farther; 2: bad input, or no plan."""
     from formation.plan import PlanRefused
-    from quadstack.addresses import AddressError, vehicle_address
     from quadstack.formation_executor import DEFAULT_MARGIN_M, FormationExecutor
 
     try:
         paths, ds, planning_s = _plan_paths(args)
-        links = [vehicle_address(text) for text in args.connect] or [
-            (k, ("127.0.0.1", args.base_port + k)) for k in range(1, len(paths) + 1)]
+        links = args.connect or [(k, ("127.0.0.1", args.base_port + k)) for k in range(1, len(paths) + 1)]
+        if not all(0 < port < 65536 for _, (_, port) in links):
+            raise ValueError(f"--base-port {args.base_port}: the vehicles' ports must lie in 1..65535")
         if len(links) != len(paths):
             raise ValueError(f"{len(links)} --connect addresses for a plan of {len(paths)} vehicles")
         executor = FormationExecutor(paths, [k for k, _ in links], ds,
                                      DEFAULT_MARGIN_M if args.margin is None else args.margin)
-    except (OSError, KeyError, ValueError, AddressError, PlanRefused) as err:
+    except (OSError, KeyError, ValueError, PlanRefused) as err:
         print(f"quadstack formation run: {err}", file=sys.stderr)
         return 2
     started = time.monotonic()

@@ -12,8 +12,17 @@ from pymavlink.dialects.v20 import common as M
 
 from formation.setpoints import PlanSetpoints, there_and_back
 from frames.ned import enu_to_ned, ned_to_enu
-from quadstack.formation_executor import (HOLD_AT_TARGETS_S, PX4_AUTO, PX4_LAND, PX4_LOITER, PX4_OFFBOARD,
-                                          PX4_TAKEOFF, SETPOINT_PERIOD_S, FormationExecutor, Phase)
+from quadstack.formation_executor import (
+    HOLD_AT_TARGETS_S,
+    PX4_AUTO,
+    PX4_LAND,
+    PX4_LOITER,
+    PX4_OFFBOARD,
+    PX4_TAKEOFF,
+    SETPOINT_PERIOD_S,
+    FormationExecutor,
+    Phase,
+)
 
 DS = 0.8
 # three vehicles standing 1 m apart below their starts; vehicles 1 and 2 swap sides at 1 m height offset
