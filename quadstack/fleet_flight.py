@@ -3,8 +3,9 @@
 Every vehicle is a LockstepVehicle with its Commander, as in the SITL (vehicle k: system id k + 1, seed
 SeedSequence([seed, k + 1]), standing on the SITL's spawn grid), all stepped together in one process. The
 flight: the filters settle on the floor, every vehicle takes off straight up to its start, OFFBOARD setpoints
-(formation.setpoints, the plan there and back, led by the prefilter's lag) fly the plan, hold ARRIVAL_HOLD_S
-at the targets (the arrival error is measured at its end), fly it back, and every vehicle lands straight down.
+(formation.setpoints: the plan there and back on a smooth common clock, through the prefilter's inverse) fly
+the plan, hold ARRIVAL_HOLD_S at the targets (the arrival error is measured at its end), fly it back, and
+every vehicle lands straight down.
 The simulator reports rotor discs closer than the clearance (sim.proximity) on stderr and in the flight logs.
 """
 
@@ -19,7 +20,7 @@ from flightstack.commander import Commander, LandedState, Mode
 from formation.instance import Instance
 from formation.plan import Plan
 from formation.planner import plan_formation, warm_up
-from formation.setpoints import PlanSetpoints, prefilter_lead, there_and_back
+from formation.setpoints import FlightProgram, there_and_back
 from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.sitl import spawn_positions
@@ -31,11 +32,10 @@ from sim.world import World
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
 START_TOLERANCE_M = 0.05  # every vehicle this close to its start, and
 START_STILL_MPS = 0.05  # this slow, before the plan's clock starts
-PRE_ROLL_S = 2.0  # s of OFFBOARD setpoints at the starts before the plan's clock reaches 0
-ARRIVAL_HOLD_S = 6.0  # s at the targets between the plan and its return
-#: The prefilter's time constant (REF_TF_POS, s) for the flight: the default 0.5 s rounds a plan's corner off
-#: by 0.67 T_f v (0.17 m at 0.5 m/s) even with the setpoints led by 3 T_f; with 0.2 s five vehicles flew within
-#: 7 cm of their plans (with 0.1 s and 0.05 s, 8 and 9 cm: the cascades lag then).
+PRE_ROLL_S = 2.0  # s of OFFBOARD setpoints at the starts before the program's clock reaches 0
+ARRIVAL_HOLD_S = 4.0  # s of plan time at the targets between the plan and its return (7.5 s flown)
+#: The prefilter's time constant (REF_TF_POS, s) for the flight, shorter than the default 0.5 s: the setpoints
+#: undo the prefilter, and run ahead of the plan by about 3 T_f v, which must stay inside the geofence.
 FORMATION_TF_POS = 0.2
 ARRIVAL_TOLERANCE_M = 0.10  # an arrival error within this counts as arrived
 PHASE_TIMEOUT_S = 60.0  # s of simulated time for the take-off and for the landing
@@ -49,10 +49,10 @@ class FleetFlight:
 
     instance: Instance
     plan: Plan
-    lead_s: float
+    program_s: float  # flight time of the plan there and back (s)
     arrival_error_m: list[float]
     min_distance_m: float = np.inf  # true centre distance over the plan there and back
-    min_distance_t_s: float = 0.0
+    min_distance_t_s: float = 0.0  # plan time
     min_distance_pair: tuple[int, int] = (-1, -1)
     flight_min_distance_m: float = np.inf  # the same from take-off to touch-down
     max_deviation_m: float = 0.0  # true position against the plan's, over the plan there and back
@@ -70,7 +70,7 @@ class FleetFlight:
         return {
             "vehicles": len(self.instance.starts), "ds_m": ds, "v_max_mps": self.instance.v_max,
             "planning_s": round(self.plan.planning_s, 4), "plan_steps": len(self.plan.steps),
-            "makespan_s": round(self.plan.makespan, 3), "lead_s": round(self.lead_s, 3),
+            "makespan_s": round(self.plan.makespan, 3), "program_s": round(self.program_s, 3),
             "arrival_error_m": [round(e, 4) for e in arrival],
             "max_arrival_error_m": round(max(arrival), 4) if arrival else None,
             "all_arrived": bool(arrival) and max(arrival) <= ARRIVAL_TOLERANCE_M,
@@ -159,9 +159,8 @@ def fly_formation(instance: Instance, seed: int, clearance: float = DEFAULT_CLEA
     fleet = Fleet(len(instance.starts), seed, clearance, log_dir)
     for v in fleet.vehicles:
         v.stack.params.set("REF_TF_POS", tf_pos)
-    lead = prefilter_lead(tf_pos)
-    program = PlanSetpoints(there_and_back(plan.paths(), ARRIVAL_HOLD_S), lead)
-    flight = FleetFlight(instance, plan, lead, [])
+    program = FlightProgram(there_and_back(plan.paths(), ARRIVAL_HOLD_S), tf_pos)
+    flight = FleetFlight(instance, plan, program.duration, [])
     period = CONTROL_PERIOD_NS / NS
     wall = time.perf_counter()
     try:
@@ -211,13 +210,13 @@ def _settle_and_take_off(fleet: Fleet, instance: Instance, flight: FleetFlight) 
                 return
 
 
-def _fly_program(fleet: Fleet, plan: Plan, program: PlanSetpoints, flight: FleetFlight, period: float) -> None:
-    """OFFBOARD from PRE_ROLL_S + lead before the plan's 0 to the return's end; the plan's metrics."""
+def _fly_program(fleet: Fleet, plan: Plan, program: FlightProgram, flight: FleetFlight, period: float) -> None:
+    """OFFBOARD from PRE_ROLL_S before the program's 0 to PRE_ROLL_S after its end (flight time t); the metrics."""
     n = len(fleet.vehicles)
     pair_i, pair_j = np.triu_indices(n, 1)
-    t = -PRE_ROLL_S - program.lead_s
-    arrival_t = plan.makespan + ARRIVAL_HOLD_S - program.lead_s  # the last instant before the return's setpoints
-    end_t = program.makespan + PRE_ROLL_S
+    t = -PRE_ROLL_S
+    arrival_t = program.flight_time(plan.makespan + ARRIVAL_HOLD_S)  # the hold's end, the return's start
+    end_t = program.duration + PRE_ROLL_S
     started = False
     while t <= end_t:
         positions, velocities = program.all_setpoints(t)
@@ -237,10 +236,10 @@ def _fly_program(fleet: Fleet, plan: Plan, program: PlanSetpoints, flight: Fleet
         d = np.linalg.norm(true[pair_i] - true[pair_j], axis=1)
         k = int(np.argmin(d))
         if d[k] < flight.min_distance_m:
-            flight.min_distance_m, flight.min_distance_t_s = float(d[k]), t
+            flight.min_distance_m, flight.min_distance_t_s = float(d[k]), program.plan_time(t)
             flight.min_distance_pair = (int(pair_i[k]), int(pair_j[k]))
         flight.flight_min_distance_m = min(flight.flight_min_distance_m, float(d[k]))
-        if 0.0 <= t <= program.makespan:
+        if 0.0 <= t <= program.duration:
             deviation = np.linalg.norm(true - program.all_planned(t), axis=1)
             flight.max_deviation_m = max(flight.max_deviation_m, float(deviation.max()))
         if not flight.arrival_error_m and t >= arrival_t:

@@ -4,11 +4,11 @@ The vehicles are PX4-identity MAVLink systems (quadstack sitl) whose LOCAL_POSIT
 origin (the floor at the room's centre); vehicle k of the plan is system id system_ids[k] and stands below
 its start. In order:
 1. every vehicle heard (HEARTBEAT); LOCAL_POSITION_NED asked for at 50 Hz; REF_TF_POS read, then set to the
-   flight's prefilter time constant (the setpoints are led by its lag, formation.setpoints);
+   flight's prefilter time constant (the setpoints undo the prefilter: formation.setpoints.FlightProgram);
 2. armed, taken off straight up to its start's height (NAV_TAKEOFF, relative), until all hover there;
 3. OFFBOARD: SET_POSITION_TARGET_LOCAL_NED (position and velocity) streamed every SETPOINT_PERIOD_S of the
-   vehicles' SIMULATED time (LOCAL_POSITION_NED time_boot_ms), so `--speed` changes nothing; the plan there,
-   a hold at the targets (the arrival errors are taken at its end), the plan back;
+   vehicles' SIMULATED time (their time_boot_ms), so `--speed` changes nothing; the plan there, a hold at the
+   targets (the arrival errors are taken at its end), the plan back, on the program's smooth common clock;
 4. LAND, every vehicle disarmed, REF_TF_POS restored.
 Whenever two position estimates come closer than ds - margin, every vehicle is put in HOLD (AUTO.LOITER) and
 the executor stops there (aborted). Requests are repeated every RETRY_S of simulated time until their effect
@@ -25,7 +25,7 @@ from enum import Enum
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from formation.setpoints import PlanSetpoints, prefilter_lead, there_and_back
+from formation.setpoints import FlightProgram, PlanSetpoints, there_and_back
 from frames.ned import enu_to_ned, ned_to_enu
 
 # PX4's custom_mode: main mode in bits 16-23, AUTO sub-mode in bits 24-31 (flightstack/mavlink/modes.py)
@@ -39,8 +39,8 @@ MAX_TRIES = 10
 START_XY_TOLERANCE_M = 0.3  # a vehicle must stand this close below its start
 START_TOLERANCE_M = 0.05  # every vehicle this close to its start's height, and
 START_STILL_MPS = 0.05  # this slow, before the setpoints start
-PRE_ROLL_S = 2.0  # simulated s of setpoints at the starts before the plan's clock reaches 0
-HOLD_AT_TARGETS_S = 6.0  # simulated s at the targets between the plan and its return
+PRE_ROLL_S = 2.0  # simulated s of setpoints at the starts before the program's clock reaches 0
+HOLD_AT_TARGETS_S = 4.0  # s of plan time at the targets between the plan and its return (7.5 s flown)
 SETTLE_AFTER_S = 2.0  # simulated s of setpoints at the starts after the return, before landing
 PHASE_TIMEOUT_S = 90.0  # simulated s for the take-off and for the landing
 DEFAULT_TF_POS = 0.2  # s: REF_TF_POS during the flight (quadstack/fleet_flight.py: FORMATION_TF_POS)
@@ -110,7 +110,7 @@ class ExecutorResult:
     arrival_error_m: list[float] = field(default_factory=list)
     min_estimated_distance_m: float = math.inf
     min_estimated_pair: tuple[int, int] | None = None  # system ids
-    min_estimated_t_s: float | None = None  # plan time
+    min_estimated_t_s: float | None = None  # plan time (the return starts at makespan + HOLD_AT_TARGETS_S)
 
     def as_json(self, ds: float) -> dict:
         arrival = self.arrival_error_m
@@ -141,7 +141,7 @@ class FormationExecutor:
         if not 0.0 <= margin < ds:
             raise ValueError("the margin must lie in [0, ds)")
         self.plan = PlanSetpoints(paths)
-        self.program = PlanSetpoints(there_and_back(paths, HOLD_AT_TARGETS_S), prefilter_lead(tf_pos))
+        self.program = FlightProgram(there_and_back(paths, HOLD_AT_TARGETS_S), tf_pos)
         self.system_ids = list(system_ids)
         self.vehicles = {s: VehicleView(s) for s in system_ids}
         self.ds, self.margin, self.tf_pos = ds, margin, tf_pos
@@ -150,7 +150,7 @@ class FormationExecutor:
         self.now_s: float | None = None  # the vehicles' simulated time
         self._requests: list[_Request] = []
         self._phase_since_s: float | None = None
-        self._plan_t0_s: float | None = None  # simulated time at which the plan's clock is 0
+        self._plan_t0_s: float | None = None  # simulated time at which the program's flight time is 0
         self._last_setpoint_s = -math.inf
         self._steps = {Phase.CONNECT: self._connect, Phase.CONFIGURE: self._configure, Phase.TAKEOFF: self._takeoff,
                        Phase.OFFBOARD: self._offboard, Phase.PLAN: self._plan, Phase.LAND: self._land,
@@ -190,8 +190,8 @@ class FormationExecutor:
         """Whether requests still wait for their effect (after an abort: vehicles not yet seen in HOLD)."""
         return bool(self._requests)
 
-    def plan_time(self) -> float | None:
-        """The plan's clock (s), once it runs."""
+    def flight_time(self) -> float | None:
+        """The program's flight time (s), once it runs."""
         return None if self._plan_t0_s is None or self.now_s is None else self.now_s - self._plan_t0_s
 
     # ----- output -----
@@ -267,7 +267,7 @@ class FormationExecutor:
                     for k, v in enumerate(self.vehicles[s] for s in self.system_ids))
         if ready:
             self._enter(Phase.OFFBOARD)
-            self._plan_t0_s = self.now_s + PRE_ROLL_S + self.program.lead_s
+            self._plan_t0_s = self.now_s + PRE_ROLL_S
             for s in self.system_ids:
                 self._request(s, [self._mode_command(s, PX4_OFFBOARD, 0)], lambda v=self.vehicles[s]: v.offboard,
                               f"vehicle {s} to OFFBOARD")
@@ -281,15 +281,15 @@ class FormationExecutor:
 
     def _plan(self, out) -> None:
         self._stream(out)
-        t = self.plan_time()
-        arrival_t = self.plan.makespan + HOLD_AT_TARGETS_S - self.program.lead_s
+        t = self.flight_time()
+        arrival_t = self.program.flight_time(self.plan.makespan + HOLD_AT_TARGETS_S)
         if not self.result.arrival_error_m and t >= arrival_t:
             self.result.arrival_error_m = [float(np.linalg.norm(self.vehicles[s].position - self.plan.end(k)))
                                            for k, s in enumerate(self.system_ids)]
         if any(not self.vehicles[s].offboard for s in self.system_ids):
             left = [s for s in self.system_ids if not self.vehicles[s].offboard]
             self.abort(f"vehicles {left} left OFFBOARD")
-        elif t >= self.program.makespan + SETTLE_AFTER_S:
+        elif t >= self.program.duration + SETTLE_AFTER_S:
             self._enter(Phase.LAND)
             for s in self.system_ids:
                 self._request(s, [self._command(s, M.MAV_CMD_NAV_LAND, 0, 0, 0, math.nan, math.nan, math.nan, 0)],
@@ -318,7 +318,7 @@ class FormationExecutor:
         if self.now_s - self._last_setpoint_s < SETPOINT_PERIOD_S - 1e-6:
             return
         self._last_setpoint_s = self.now_s
-        t = self.plan_time()
+        t = self.flight_time()
         time_ms = int(self.now_s * 1000) & 0xFFFFFFFF
         for k, s in enumerate(self.system_ids):
             p, vel = (enu_to_ned(a) for a in self.program.setpoint(k, t))
@@ -339,7 +339,7 @@ class FormationExecutor:
         pair = (self.system_ids[i[k]], self.system_ids[j[k]])
         if self.phase in (Phase.OFFBOARD, Phase.PLAN) and d[k] < self.result.min_estimated_distance_m:
             self.result.min_estimated_distance_m, self.result.min_estimated_pair = float(d[k]), pair
-            self.result.min_estimated_t_s = self.plan_time()
+            self.result.min_estimated_t_s = self.program.plan_time(self.flight_time())
         if d[k] < self.ds - self.margin:
             self.abort(f"vehicles {pair[0]} and {pair[1]} estimated {d[k]:.3f} m apart, below ds - margin "
                        f"({self.ds - self.margin:.3f} m): every vehicle to HOLD")

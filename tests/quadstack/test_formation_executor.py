@@ -1,15 +1,18 @@
 """The MAVLink formation executor, sans-IO: fed messages and simulated time, checked on what it sends.
 
-The vehicles here are scripted: kinematic points that take any accepted setpoint as their position, and answer
+The vehicles here are scripted: points that follow their OFFBOARD setpoints through the flight stack's own
+reference prefilter (REF_TF_POS), as the reference a vehicle's cascades track would, and answer
 arming, take-off, mode, landing and parameter requests as quadstack's vehicle does (HEARTBEAT with PX4's
 custom_mode, LOCAL_POSITION_NED, PARAM_VALUE); time advances only when the test says so."""
 
+import functools
 import math
 
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
 
+from flightstack.guidance.prefilter import third_order_lag
 from formation.setpoints import PlanSetpoints, there_and_back
 from frames.ned import enu_to_ned, ned_to_enu
 from quadstack.formation_executor import (
@@ -46,6 +49,8 @@ class ScriptedVehicles:
         self.commands: list[tuple[int, int, tuple]] = []  # (system id, command, params)
         self.replies: list = []
         self.displaced: dict[int, np.ndarray] = {}  # estimate offsets added to what the vehicle reports
+        self.target: dict[int, np.ndarray] = {}  # the last OFFBOARD setpoint
+        self.reference: dict[int, np.ndarray] = {}  # prefilter state (value, rate, acceleration) x (x, y, z)
 
     def handle(self, system_id, msg) -> None:
         kind = msg.get_type()
@@ -64,18 +69,22 @@ class ScriptedVehicles:
                 self.target_z[system_id] = self.pos[system_id][2] + p[6]
             elif msg.command == M.MAV_CMD_DO_SET_MODE:
                 self.mode[system_id] = (int(p[1]), int(p[2]))
+                self.reference[system_id] = np.vstack([self.pos[system_id], np.zeros((2, 3))])
             elif msg.command == M.MAV_CMD_NAV_LAND:
                 self.mode[system_id] = (PX4_AUTO, PX4_LAND)
         elif kind == "SET_POSITION_TARGET_LOCAL_NED":
             self.setpoints[system_id] += 1
-            if self.mode[system_id][0] == PX4_OFFBOARD:
-                self.pos[system_id] = ned_to_enu([msg.x, msg.y, msg.z])
+            self.target[system_id] = ned_to_enu([msg.x, msg.y, msg.z])
 
     def advance(self, seconds: float) -> None:
         """Simulated time passes: take-offs reach their height and hold, landings touch down and disarm."""
         self.now_ms += int(round(seconds * 1000))
         for k in self.pos:
-            if self.mode[k] == (PX4_AUTO, PX4_TAKEOFF):
+            if self.mode[k][0] == PX4_OFFBOARD and k in self.target and seconds > 0:
+                a, b = _lag(self.tf_pos[k], seconds)
+                self.reference[k] = a @ self.reference[k] + np.outer(b, self.target[k])
+                self.pos[k] = self.reference[k][0].copy()
+            elif self.mode[k] == (PX4_AUTO, PX4_TAKEOFF):
                 self.pos[k][2] = self.target_z[k]
                 self.mode[k] = (PX4_AUTO, PX4_LOITER)
             elif self.mode[k] == (PX4_AUTO, PX4_LAND):
@@ -94,6 +103,11 @@ class ScriptedVehicles:
             yield k, M.MAVLink_local_position_ned_message(self.now_ms, x, y, z, 0.0, 0.0, 0.0)
         replies, self.replies = self.replies, []
         yield from replies
+
+
+@functools.lru_cache
+def _lag(tf: float, dt: float):
+    return third_order_lag(tf, dt)
 
 
 def _from(system_id: int, msg):
@@ -134,7 +148,7 @@ def test_a_whole_flight_on_scripted_vehicles():
     assert not any(vehicles.armed.values())
     out = ex.result.as_json(DS)
     assert out["landed"] and out["all_arrived"] and out["max_arrival_error_m"] < 1e-6
-    # the scripted vehicles sit on their setpoints: estimates apart by the plan's least distance led by 0.6 s
+    # the scripted vehicles' references are the plan: their least distance is the plan's there and back
     program = PlanSetpoints(there_and_back(PATHS, HOLD_AT_TARGETS_S))
     times = np.linspace(0.0, program.makespan, 2001)
     planned = np.array([program.all_planned(t) for t in times])
@@ -166,7 +180,7 @@ def test_estimates_too_close_put_every_vehicle_in_hold():
     vehicles = ScriptedVehicles(SPAWN)
     ex = FormationExecutor(PATHS, [1, 2, 3], DS, margin=0.15)
     _run_until(ex, vehicles, lambda: ex.phase is Phase.PLAN)
-    _run_until(ex, vehicles, lambda: ex.plan_time() > 1.0)
+    _run_until(ex, vehicles, lambda: ex.flight_time() > 3.0)
     streamed = dict(vehicles.setpoints)
     # vehicle 3's estimate jumps to 0.6 m from vehicle 1's: below ds - margin = 0.65 m
     vehicles.displaced[3] = vehicles.pos[1] + np.array([0.6, 0.0, 0.0]) - vehicles.pos[3]
