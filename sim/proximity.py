@@ -4,7 +4,7 @@ Each vehicle carries four rotor discs of radius ROTOR_RADIUS in its body x-y pla
 at (+-l, 0, 0) and (0, +-l, 0) (l = QuadrotorParams.arm, 0.23 m). Two discs that do not intersect have a
 closest pair of points of which at least one lies on a rim, so the distance between discs A and B is the
 least of rim(A) to disc(B) and rim(B) to disc(A); rims are sampled at RIM_POINTS points, which overestimates
-the distance by at most r (1 - cos(pi / RIM_POINTS)), 0.2 mm. Positions in K_E (m, z up).
+the distance by at most r (1 - cos(pi / RIM_POINTS)), 0.24 mm. Positions in K_E (m, z up).
 """
 
 import math
