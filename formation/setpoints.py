@@ -20,6 +20,11 @@ import numpy as np
 STRETCH = 1.875
 #: Shortest flight time of an interval (s): shorter ones would need setpoints above 2 m/s (see `FlightProgram`).
 MIN_INTERVAL_S = 2.0
+#: The prefilter's time constant (REF_TF_POS, s) to fly with, shorter than the flight stack's default 0.5 s:
+#: the setpoints undo the prefilter and run about 3 T_f v ahead of the plan, which must stay inside the geofence.
+FLIGHT_TF_POS = 0.2
+#: Plan time (s) at the targets between a plan and its return in `there_and_back` as flown (7.5 s of flight).
+HOLD_AT_TARGETS_S = 4.0
 
 
 class PlanSetpoints:

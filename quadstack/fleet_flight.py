@@ -4,7 +4,7 @@ Every vehicle is a LockstepVehicle with its Commander, as in the SITL (vehicle k
 SeedSequence([seed, k + 1]), standing on the SITL's spawn grid), all stepped together in one process. The
 flight: the filters settle on the floor, every vehicle takes off straight up to its start, OFFBOARD setpoints
 (formation.setpoints: the plan there and back on a smooth common clock, through the prefilter's inverse) fly
-the plan, hold ARRIVAL_HOLD_S at the targets (the arrival error is measured at its end), fly it back, and
+the plan, hold HOLD_AT_TARGETS_S at the targets (the arrival error is measured at its end), fly it back, and
 every vehicle lands straight down.
 The simulator reports rotor discs closer than the clearance (sim.proximity) on stderr and in the flight logs.
 """
@@ -20,7 +20,7 @@ from flightstack.commander import Commander, LandedState, Mode
 from formation.instance import Instance
 from formation.plan import Plan
 from formation.planner import plan_formation, warm_up
-from formation.setpoints import FlightProgram, there_and_back
+from formation.setpoints import FLIGHT_TF_POS, HOLD_AT_TARGETS_S, FlightProgram, there_and_back
 from logs.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.sitl import spawn_positions
@@ -33,10 +33,6 @@ GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge 
 START_TOLERANCE_M = 0.05  # every vehicle this close to its start, and
 START_STILL_MPS = 0.05  # this slow, before the plan's clock starts
 PRE_ROLL_S = 2.0  # s of OFFBOARD setpoints at the starts before the program's clock reaches 0
-ARRIVAL_HOLD_S = 4.0  # s of plan time at the targets between the plan and its return (7.5 s flown)
-#: The prefilter's time constant (REF_TF_POS, s) for the flight, shorter than the default 0.5 s: the setpoints
-#: undo the prefilter, and run ahead of the plan by about 3 T_f v, which must stay inside the geofence.
-FORMATION_TF_POS = 0.2
 ARRIVAL_TOLERANCE_M = 0.10  # an arrival error within this counts as arrived
 PHASE_TIMEOUT_S = 60.0  # s of simulated time for the take-off and for the landing
 DEFAULT_CLEARANCE_M = 0.05  # rotor discs closer than this are a near-collision
@@ -150,7 +146,7 @@ class Fleet:
 
 
 def fly_formation(instance: Instance, seed: int, clearance: float = DEFAULT_CLEARANCE_M,
-                  log_dir: Path | None = None, tf_pos: float = FORMATION_TF_POS) -> FleetFlight:
+                  log_dir: Path | None = None, tf_pos: float = FLIGHT_TF_POS) -> FleetFlight:
     """Plan the instance (vehicle k starts above spawn point k), fly it there and back with REF_TF_POS = tf_pos
     (s), land; see the module."""
     compile_kernels()
@@ -159,7 +155,7 @@ def fly_formation(instance: Instance, seed: int, clearance: float = DEFAULT_CLEA
     fleet = Fleet(len(instance.starts), seed, clearance, log_dir)
     for v in fleet.vehicles:
         v.stack.params.set("REF_TF_POS", tf_pos)
-    program = FlightProgram(there_and_back(plan.paths(), ARRIVAL_HOLD_S), tf_pos)
+    program = FlightProgram(there_and_back(plan.paths(), HOLD_AT_TARGETS_S), tf_pos)
     flight = FleetFlight(instance, plan, program.duration, [])
     period = CONTROL_PERIOD_NS / NS
     wall = time.perf_counter()
@@ -215,7 +211,7 @@ def _fly_program(fleet: Fleet, plan: Plan, program: FlightProgram, flight: Fleet
     n = len(fleet.vehicles)
     pair_i, pair_j = np.triu_indices(n, 1)
     t = -PRE_ROLL_S
-    arrival_t = program.flight_time(plan.makespan + ARRIVAL_HOLD_S)  # the hold's end, the return's start
+    arrival_t = program.flight_time(plan.makespan + HOLD_AT_TARGETS_S)  # the hold's end, the return's start
     end_t = program.duration + PRE_ROLL_S
     started = False
     while t <= end_t:

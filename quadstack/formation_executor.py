@@ -25,7 +25,7 @@ from enum import Enum
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from formation.setpoints import FlightProgram, PlanSetpoints, there_and_back
+from formation.setpoints import FLIGHT_TF_POS, HOLD_AT_TARGETS_S, FlightProgram, PlanSetpoints, there_and_back
 from frames.ned import enu_to_ned, ned_to_enu
 
 # PX4's custom_mode: main mode in bits 16-23, AUTO sub-mode in bits 24-31 (flightstack/mavlink/modes.py)
@@ -40,10 +40,8 @@ START_XY_TOLERANCE_M = 0.3  # a vehicle must stand this close below its start
 START_TOLERANCE_M = 0.05  # every vehicle this close to its start's height, and
 START_STILL_MPS = 0.05  # this slow, before the setpoints start
 PRE_ROLL_S = 2.0  # simulated s of setpoints at the starts before the program's clock reaches 0
-HOLD_AT_TARGETS_S = 4.0  # s of plan time at the targets between the plan and its return (7.5 s flown)
 SETTLE_AFTER_S = 2.0  # simulated s of setpoints at the starts after the return, before landing
 PHASE_TIMEOUT_S = 90.0  # simulated s for the take-off and for the landing
-DEFAULT_TF_POS = 0.2  # s: REF_TF_POS during the flight (quadstack/fleet_flight.py: FORMATION_TF_POS)
 DEFAULT_MARGIN_M = 0.15  # HOLD all when two estimates come closer than ds - this
 ARRIVAL_TOLERANCE_M = 0.10
 AIRBORNE_M = 0.3  # an estimate this high is off the floor (flightstack/geofence.py AIRBORNE_HEIGHT)
@@ -135,7 +133,7 @@ class FormationExecutor:
     there is nothing more to do (DONE or ABORTED)."""
 
     def __init__(self, paths: list[np.ndarray], system_ids: list[int], ds: float,
-                 margin: float = DEFAULT_MARGIN_M, tf_pos: float = DEFAULT_TF_POS):
+                 margin: float = DEFAULT_MARGIN_M, tf_pos: float = FLIGHT_TF_POS):
         if len(paths) != len(system_ids) or len(set(system_ids)) != len(system_ids):
             raise ValueError("one distinct system id per path")
         if not 0.0 <= margin < ds:

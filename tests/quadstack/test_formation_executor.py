@@ -13,10 +13,9 @@ import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.guidance.prefilter import third_order_lag
-from formation.setpoints import PlanSetpoints, there_and_back
+from formation.setpoints import HOLD_AT_TARGETS_S, PlanSetpoints, there_and_back
 from frames.ned import enu_to_ned, ned_to_enu
 from quadstack.formation_executor import (
-    HOLD_AT_TARGETS_S,
     PX4_AUTO,
     PX4_LAND,
     PX4_LOITER,
