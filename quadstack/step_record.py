@@ -17,12 +17,12 @@ import orjson
 from flightstack.estimation.estimator import INPUTS, Estimate
 from flightstack.navigator import Phase
 from flightstack.onboard import OUT
+from frames.constants import NS
 from frames.rotations import eulers_from_quats, quats_from_eulers
 from logs import topics
 from logs.step_schema import Array, Choice, Column, Nullable, Number, StepSchema, Text, Topic
 from sim import dynamics
 
-NS = 1_000_000_000
 PHASES = tuple(Phase)
 #: The estimate rows ESTIMATE holds, in its order.
 ESTIMATE_FIELDS = ("position", "velocity", "attitude", "omega", "gyro_bias", "accel_bias")

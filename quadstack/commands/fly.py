@@ -1,10 +1,12 @@
-"""`quadstack fly pentagon`: the pentagon flown headless, its metrics as one JSON line (README's table)."""
+"""`quadstack fly pentagon|formation`: the pentagon flown headless, its metrics as one JSON line (README's table);
+a formation change flown by a group (quadstack/commands/fly_formation.py)."""
 
 import json
 import sys
 from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
+from quadstack.commands import fly_formation
 from quadstack.commands.arguments import checked
 
 
@@ -27,7 +29,7 @@ def _registry(assignments: list[str]) -> ParamRegistry:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("mission", choices=["pentagon"])
+    parser.add_argument("mission", choices=["pentagon", "formation"])
     parser.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
     parser.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
     parser.add_argument("--plot", metavar="DIR", help="write PNG figures (Figs. 2.10-2.13 and estimates) to DIR")
@@ -35,9 +37,12 @@ def add_arguments(parser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         type=checked(lambda text: _set_param(ParamRegistry(), text)),
                         help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
+    fly_formation.add_arguments(parser)
 
 
 def run(args) -> int:
+    if args.mission == "formation":
+        return fly_formation.run(args)
     from quadstack.pentagon import fly_pentagon, metrics
 
     flight = fly_pentagon(args.seed, _registry(args.param), log=Path(args.log) if args.log else None)

@@ -1,4 +1,5 @@
-"""`quadstack formation plan`: a formation change planned, validated and printed as one JSON line."""
+"""`quadstack formation plan`: a formation change planned, validated and printed as one JSON line; `quadstack
+formation run`: one flown over MAVLink (quadstack/formation_run.py)."""
 
 
 def _plan(args) -> int:
@@ -26,3 +27,9 @@ def add_arguments(parser) -> None:
                        help="virtual-target sphere radius around fixed points, in ds (default 2, as 4.6.2)")
     fplan.add_argument("--no-virtual-targets", action="store_true", help="plan without virtual targets")
     fplan.set_defaults(run=_plan)
+    frun = formation_sub.add_parser("run", help="fly a formation plan over MAVLink (OFFBOARD on simulated time), "
+                                                "HOLD all when two estimates come too close; one JSON line")
+    from quadstack import formation_run
+
+    formation_run.add_arguments(frun)
+    frun.set_defaults(run=formation_run.run)
