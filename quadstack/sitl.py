@@ -156,11 +156,22 @@ class SitlVehicle:
 
 
 def load_params(registry: ParamRegistry, path: Path) -> list[str]:
-    """Apply a saved parameter file; returns warnings for entries that are unknown or refused."""
+    """Apply a saved parameter file; returns warnings for entries that are unknown or refused. SitlError (one
+    line) if the file is not a JSON object of names and numbers: a vehicle does not fly on defaults its operator
+    did not choose."""
     if not path.exists():
         return []
+    try:
+        saved = json.loads(path.read_bytes())
+    except (OSError, ValueError) as err:  # unreadable, not UTF-8, not JSON
+        raise SitlError(f"{path}: not a parameter file ({err}); fix or remove it") from None
+    if not isinstance(saved, dict):
+        raise SitlError(f"{path}: not a parameter file (a JSON object of NAME: value expected); fix or remove it")
     warnings = []
-    for name, value in json.loads(path.read_text()).items():
+    for name, value in saved.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            warnings.append(f"{path}: {name}: {value!r} is not a number, ignored")
+            continue
         try:
             registry.set(name, value)
         except ParamError as err:
