@@ -149,6 +149,17 @@ class PositioningService:
                                     "resyncs", "duplicate_frames", "instants", "partial_instants", "poses", "unresolved",
                                     "inconsistent", "rejected_readings"), 0)
 
+    @property
+    def pending_instants(self) -> int:
+        """Instants whose frames are being gathered (only plausible ones: MAX_AHEAD_NS ahead of the quorum's newest
+        instant at most, MAX_BEHIND_NS behind)."""
+        return len(self._pending)
+
+    @property
+    def solved_ns(self) -> int:
+        """Units' clock: the newest instant solved with a quorum of the units' frames (-1 before the first)."""
+        return self._solved_ns
+
     def warm_up(self) -> None:
         """Pay the first-use costs (numba's loading, the layout's marker subsets) before serving: a throwaway
         service on the same layout solves a level pose 1.5 m above the room's centre with every marker, then

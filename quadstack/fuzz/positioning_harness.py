@@ -118,14 +118,14 @@ class PositioningHarness:
                 self._violation("pose_not_finite", last, f"vehicle {pose.system_id} | hostile this instant: {hostile}")
             if pose.time_ns <= instant * PERIOD_NS:  # a pose of a good instant (one stamped ahead is not)
                 self._last_pose[pose.system_id] = max(self._last_pose[pose.system_id], pose.time_ns // PERIOD_NS)
-        if len(svc._pending) > MAX_PENDING:
-            self._violation("unbounded_pending", last, f"{len(svc._pending)} instants pending", "pending")
+        if svc.pending_instants > MAX_PENDING:
+            self._violation("unbounded_pending", last, f"{svc.pending_instants} instants pending", "pending")
             return False
         stalled = [sid for sid, seen in self._last_pose.items() if instant - seen > STALL_INSTANTS]
         if stalled:
-            culprit = self._stamps.get(svc._solved_ns, last)
+            culprit = self._stamps.get(svc.solved_ns, last)
             self._violation("poses_stopped", culprit, f"no pose of vehicles {stalled} for {STALL_INSTANTS} instants of "
-                                                   f"good frames; solved up to {svc._solved_ns} ns at instant "
+                                                   f"good frames; solved up to {svc.solved_ns} ns at instant "
                                                    f"{instant} | culprit: {_describe(culprit.data)}")
             return False
         return True
