@@ -156,6 +156,9 @@ class Commander:
             return "estimator not running: no positioning received"
         if airborne(self.stack):
             return f"in the air ({float(est.position[2]):.2f} m above the floor)"
+        refusal = self.stack.arming_refusal()
+        if refusal:
+            return refusal
         if self.pose_age_s() > self._param("FS_POS_TIMEOUT"):
             return "positioning lost"
         pos_std = float(np.sqrt(np.max(np.diag(st.p2)[6:9])))

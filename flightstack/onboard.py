@@ -1,4 +1,4 @@
-"""The on-board flight stack of one vehicle: estimator, navigator, prefilter and backstepping controller.
+"""The on-board flight stack of one vehicle: estimator, navigator, prefilter and controller (backstepping or mu).
 
 The SITL runner (or, later, real hardware) calls `step` every CONTROL_PERIOD with the sensor samples of
 that period and applies the returned motor voltages until the next call. The controller sees only the
@@ -13,6 +13,8 @@ from numba import njit
 from flightstack.config import CONTROL_PERIOD, control_config, estimator_config, estimator_initial_std, imu_mounting
 from flightstack.control import backstepping
 from flightstack.control.backstepping import ControlMemory
+from flightstack.control.mu_onboard import MuController, arming_refusal
+from flightstack.control.mu_onboard import control_step as mu_control_step
 from flightstack.estimation.estimator import Estimate, StateEstimator
 from flightstack.guidance.prefilter import Prefilter, prefilter_step
 from flightstack.mission import MissionItem
@@ -33,11 +35,12 @@ class ControlOutput:
     reference: np.ndarray | None = None  # prefilter state (3, 4): value, rate, accel of x, y, z, yaw
 
 
-#: FlightStack.out, as _reference_and_control writes it: motor voltages (V), lift f (N), torque (N m, K_h),
-#: attitude reference (rad).
-OUT = Layout([("volts", 4), ("lift", 1), ("torque", 3), ("attitude_ref", 3)], size=11)
+#: FlightStack.out, as _reference_and_control (or _reference_and_mu_control) writes it: motor voltages (V), lift f
+#: (N), torque (N m, K_h), attitude reference (rad; the mu controllers have none: 0, 0, Psi_d), the number of
+#: outputs the mu controllers clipped this step (backstepping: 0).
+OUT = Layout([("volts", 4), ("lift", 1), ("torque", 3), ("attitude_ref", 3), ("clips", 1)], size=12)
 OUT_VOLTS, OUT_TORQUE, OUT_ATT_REF = OUT["volts"], OUT["torque"], OUT["attitude_ref"]
-OUT_LIFT = OUT.start("lift")
+OUT_LIFT, OUT_CLIPS = OUT.start("lift"), OUT.start("clips")
 #: _reference_and_control's config: the packed ControlConfig, then the prefilter's a (4x3x3) and b (3x4).
 CONFIG = Layout([("control", backstepping.N_CONFIG), ("prefilter_a", (4, 3, 3)), ("prefilter_b", (3, 4))])
 _CONTROL, _PREFILTER_A, _PREFILTER_B = (CONFIG[name] for name in CONFIG)
@@ -66,6 +69,23 @@ def _reference_and_control(est, rotor_speeds, pf_state, target, memory, config, 
     out[OUT_ATT_REF] = att_ref
 
 
+@njit(cache=True)
+def _reference_and_mu_control(est, rotor_speeds, pf_state, target, memory, mu_state, mu_config, config, out, dt):
+    """Prefilter one step toward the target, then the mu controllers (mu_onboard.control_step) in place of both
+    cascades, the allocation (2.48) and the motor loop (2.46). mu_state, mu_config: mu_onboard's STATE, CONFIG."""
+    prefilter_step(pf_state, config[_PREFILTER_A].reshape(_PREFILTER_A_SHAPE),
+                   config[_PREFILTER_B].reshape(_PREFILTER_B_SHAPE), target)
+    c = backstepping.unpack(config[_CONTROL])
+    torque = out[OUT_TORQUE]
+    torque[0], torque[1], torque[2], lift, clips = mu_control_step(est, pf_state, mu_state, mu_config, c)
+    out[OUT_VOLTS] = backstepping.drive_motors(torque, lift, rotor_speeds, memory[_MEMORY_SPEED_REF],
+                                               memory[_MEMORY_SPEED_REF_RATE], dt, c)
+    out[OUT_LIFT] = lift
+    att_ref = out[OUT_ATT_REF]
+    att_ref[0], att_ref[1], att_ref[2] = 0.0, 0.0, pf_state[0, 3]
+    out[OUT_CLIPS] = clips
+
+
 class FlightStack:
     def __init__(self, registry: ParamRegistry | None = None):
         self.params = registry or ParamRegistry()
@@ -74,6 +94,7 @@ class FlightStack:
                                         estimator_initial_std(self.params))
         self.prefilter = Prefilter(self.params["REF_TF_POS"], self.params["REF_TF_YAW"], self.dt)
         self.memory = ControlMemory()
+        self.mu: MuController | None = None  # the mu controllers when CTRL_TYPE = 1
         self.navigator: Navigator | None = None
         self.armed = False
         self.out = np.zeros(OUT.size)  # the cascades' last output (OUT layout): V, N, N m (K_h), rad
@@ -96,6 +117,11 @@ class FlightStack:
         self._packed_control = CONFIG.pack(control=backstepping.pack(self.control), prefilter_a=self.prefilter.a,
                                            prefilter_b=self.prefilter.b)
         self._apply_voltage_limit()
+        if self.params["CTRL_TYPE"] == 1:
+            self.mu = MuController(self.params["MU_XY_FRAME"] == 1, self.params["MU_TILT_COMP"] == 1,
+                                   self.params["MU_REF_BALANCE"] == 1)
+        else:
+            self.mu = None
         self._config_version = self.params.version
 
     def power_sample(self, voltage: float, current: float) -> None:
@@ -138,18 +164,31 @@ class FlightStack:
     def phase(self) -> Phase | None:
         return self.navigator.phase if self.navigator else None
 
+    def arming_refusal(self) -> str | None:
+        """Why the selected controller may not fly with the present parameters, or None."""
+        self._rebuild()
+        return arming_refusal(self.control) if self.mu is not None else None
+
     def arm(self) -> None:
-        """Motors to idle (MOT_V_IDLE) until a mission starts."""
+        """Motors to idle (MOT_V_IDLE) until a mission starts. Raises RuntimeError when arming_refusal says why not."""
+        why = self.arming_refusal()
+        if why:
+            raise RuntimeError(why)
         self.armed = True
         self.params.armed = True
         self.navigator = None
-        self.memory.reset()
+        self._reset_control()
 
     def disarm(self) -> None:
         self.armed = False
         self.params.armed = False
         self.navigator = None
+        self._reset_control()
+
+    def _reset_control(self) -> None:
         self.memory.reset()
+        if self.mu is not None:
+            self.mu.reset()
 
     def start_mission(self, items: list[MissionItem], home: np.ndarray | None = None) -> None:
         """Arm (if needed) and fly `items` from where the vehicle is. Needs a running estimator.
@@ -170,6 +209,8 @@ class FlightStack:
             self.arm()
         if not flying:
             self.prefilter.reset(est.position, yaw)
+            if self.mu is not None:
+                self.mu.reset()
         self.navigator = Navigator(items, home, yaw, start)
 
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None,
@@ -194,8 +235,15 @@ class FlightStack:
                    p["LND_SPEED"], p["LND_DETECT_T"])
         self.target[:3] = nav.target
         self.target[3] = nav.target_yaw
-        _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
-                               self.memory.buffer, self._packed_control, self.out, self.dt)
+        if self.mu is None:
+            _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
+                                   self.memory.buffer, self._packed_control, self.out, self.dt)
+        else:
+            if not self.mu.started:
+                self.mu.start(est, self.prefilter.state)
+            _reference_and_mu_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
+                                      self.memory.buffer, self.mu.state, self.mu.config, self._packed_control,
+                                      self.out, self.dt)
         return self.out[OUT_VOLTS].copy()
 
 

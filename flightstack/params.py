@@ -52,6 +52,12 @@ PARAMETERS: tuple[Param, ...] = (
     _p("BS_REF_ACC_FF", int, 1, 0, 1, "", "1: feed forward the reference's second derivatives; 0: assume them zero."),
     _p("BS_TILT_MAX", float, 0.5, 0.05, 1.2, "rad", "Largest roll or pitch reference the position loop may ask for."),
     _p("BS_LIFT_MIN", float, 0.5, 0.0, 10.0, "N", "Smallest total lift the position loop may ask for in flight."),
+    # --- controller selection and the mu controllers of section 2.5 (flightstack/control/mu_onboard.py) ---
+    _p("CTRL_TYPE", int, 0, 0, 1, "", "Controller: 0 backstepping (2.4), 1 the mu controllers (2.5), which need a motor loop faster than 0.4 s. Not while armed: switching would need a bumpless transfer.", in_flight=False),
+    _p("MU_XY_FRAME", int, 0, 0, 1, "", "mu x/y controllers: 0 the heading frame (2.69) with unrotated states (the thesis); 1 also rotate their state pairs by each step's yaw increment (against the yaw coupling).", in_flight=False),
+    _p("MU_MEAS_SRC", int, 0, 0, 0, "", "mu controllers' measurements: 0 the estimator's rows. 1 (raw measurements, the thesis) is not built yet.", in_flight=False),
+    _p("MU_REF_BALANCE", int, 1, 0, 1, "", "1: scale each mu controller's reference input so that its DC gain equals the measurement's (no offset from r = y, which without integral action grows with |r|: Psi 1.3 %); 0: the shipped matrices as designed.", in_flight=False),
+    _p("MU_TILT_COMP", int, 0, 0, 1, "", "1: mu lift f = (m g + u') / (cos Phi cos Theta) (not in the thesis); 0: f = m g + u'.", in_flight=False),
     # --- on-board model used by the controller and estimator (Table 2.6, b/d corrected) ---
     _p("MDL_MASS", float, 1.4, 0.1, 10.0, "kg", "Vehicle mass m.", in_flight=False),
     _p("MDL_ARM", float, 0.23, 0.05, 1.0, "m", "Distance l from CoG to motor axes.", in_flight=False),

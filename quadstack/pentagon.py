@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.commander import landed_state
+from flightstack.geofence import AIRBORNE_HEIGHT
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
+from frames.constants import GRAVITY
 from quadstack.flight_log import FlightLogger, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
@@ -29,6 +31,7 @@ class PentagonFlight:
     waypoints_total: int
     landed: bool
     wall_seconds: float
+    hover_lift: float  # m g of the on-board model (MDL_MASS), N
 
 
 def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
@@ -79,7 +82,8 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     if logger is not None:
         logger.close()
     wall = time.perf_counter() - wall
-    return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall)
+    return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall,
+                         stack.params["MDL_MASS"] * GRAVITY)
 
 
 def _status(stack) -> tuple[str, bool, str, None]:
@@ -138,4 +142,21 @@ def metrics(flight: PentagonFlight) -> dict:
         "sim_seconds": round(sim_seconds, 3),
         "wall_seconds": round(wall, 3),
         "realtime_factor": round(sim_seconds / wall, 1) if wall > 0 else None,
+        **_control_bounds(r, flight.hover_lift),
+    }
+
+
+def _control_bounds(r: dict, hover_lift: float) -> dict:
+    """The mu design's bounds (the thesis: tilt < 10 deg, |f - m g| < 2.5 N, |tau_z| < 0.1 N m) over the steps the
+    controller ran in the air (true height above AIRBORNE_HEIGHT: on the floor before lift-off and after
+    touch-down the lift is not the design's), and the steps of the whole flight in which the mu controllers
+    clipped an output."""
+    running = np.isfinite(r["ref_yaw"]) & (r["true_pos"][:, 2] > AIRBORNE_HEIGHT)
+    tilt = np.arccos(np.clip(np.cos(r["true_att"][running, 0]) * np.cos(r["true_att"][running, 1]), -1.0, 1.0))
+    lift_dev = r["lift"][running] - hover_lift
+    return {
+        "max_tilt_deg": round(math.degrees(float(tilt.max())), 6) if running.any() else float("nan"),
+        "max_abs_lift_dev_n": round(float(np.abs(lift_dev).max()), 6) if running.any() else float("nan"),
+        "max_abs_tau_z_nm": round(float(np.abs(r["torque"][running, 2]).max()), 6) if running.any() else float("nan"),
+        "saturation_steps": int(np.count_nonzero(r["clips"] > 0)),
     }

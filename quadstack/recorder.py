@@ -68,6 +68,7 @@ class FlightRecord:
             "ref_yaw": np.where(running[:, 0], reference[:, 3], nan),
             "lift": np.where(running[:, 0], c("control_lift")[:, 0], 0.0),
             "torque": np.where(running, c("control_torque"), 0.0),
+            "clips": np.where(running[:, 0], c("control_clips")[:, 0], 0.0),  # mu outputs clipped
             "volts": c("volts"), "rotor_speed": c("truth_rotor_speeds"), "armed": state >= 1,
             "active_waypoint": c("active_waypoint")[:, 0].astype(int),
             "meas_time": pose_ns * 1e-9, "meas_pos": c("pose_position")[fed], "meas_att": c("pose_attitude")[fed],

@@ -33,7 +33,7 @@ _ESTIMATE_UNITS = {"position": "m", "velocity": "m/s", "attitude": "rad", "omega
 _TRUTH_UNITS = {"position": ("m", "K_E"), "velocity": ("m/s", "K_E"), "quaternion": ("1", "K_h in K_E, (w, x, y, z)"),
                 "omega": ("rad/s", "K_h"), "rotor_speeds": ("rad/s", "motors 1..4")}
 _OUT_UNITS = {"volts": ("V", "motors 1..4"), "lift": ("N", "K_h"), "torque": ("N m", "K_h"),
-              "attitude_ref": ("rad", "K_E")}
+              "attitude_ref": ("rad", "K_E"), "clips": ("1", "")}
 
 HANDED = (
     Column("time_ns", 1, "ns", "", "simulated time at the end of the step", integer=True),

@@ -239,9 +239,7 @@ def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, referenc
 
     Roll and pitch references come from the position loop with no rate or acceleration of their own
     (differencing them amplifies the estimate noise by 1/Ts^2: 50 rad/s^2 of reference acceleration from
-    5 mrad of noise); the yaw reference brings its exact rates from the prefilter. dOmega_d/dt, fed
-    forward by (2.46), is the backward difference of Omega_d through a first-order low-pass of time
-    constant c.mot_rate_tau.
+    5 mrad of noise); the yaw reference brings its exact rates from the prefilter. Then drive_motors.
     """
     lift, phi_d, theta_d = position_control(est_pos, est_vel, est_att, reference[0, 0:3], reference[1, 0:3],
                                             reference[2, 0:3], c)
@@ -251,6 +249,17 @@ def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, referenc
     att_ref_rate[2] = reference[1, 3]
     att_ref_acc[2] = reference[2, 3]
     torque = attitude_control(est_att, est_att_rate, att_ref, att_ref_rate, att_ref_acc, rotor_speeds, c)
+    volts = drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c)
+    return volts, lift, torque, att_ref
+
+
+@njit(cache=True)
+def drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c):
+    """Allocation (2.48) and motor loop (2.46): motor voltages (V) for torque T (N m, K_h) and lift f (N).
+
+    dOmega_d/dt, fed forward by (2.46), is the backward difference of Omega_d through a first-order low-pass
+    of time constant c.mot_rate_tau; the memory arrays are updated in place.
+    """
     speed_ref = rotor_speed_reference(torque, lift, c)
     if not math.isnan(mem_speed_ref[0]):
         alpha = dt / (c.mot_rate_tau + dt)
@@ -258,4 +267,4 @@ def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, referenc
             mem_speed_ref_rate[k] += alpha * ((speed_ref[k] - mem_speed_ref[k]) / dt - mem_speed_ref_rate[k])
     volts = motor_control(speed_ref, mem_speed_ref_rate, rotor_speeds, c)
     mem_speed_ref[:] = speed_ref
-    return volts, lift, torque, att_ref
+    return volts

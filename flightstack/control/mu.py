@@ -58,23 +58,23 @@ def bumpless_state(controller: DiscreteController, inputs: np.ndarray) -> np.nda
 
 
 @njit(cache=True)
-def controller_step(a, b, c, d, state, inputs):
-    """One control period: returns u_k and advances state (in place) to x_{k+1}."""
+def controller_step(a, b, c, d, state, inputs, scratch):
+    """One control period: returns u_k and advances state (in place) to x_{k+1}. scratch: at least as long as
+    state, overwritten (no allocation per step)."""
     n, m = a.shape[0], b.shape[1]
     out = 0.0
     for i in range(n):
         out += c[0, i] * state[i]
     for j in range(m):
         out += d[0, j] * inputs[j]
-    following = np.empty(n)
     for i in range(n):
         acc = 0.0
         for j in range(n):
             acc += a[i, j] * state[j]
         for j in range(m):
             acc += b[i, j] * inputs[j]
-        following[i] = acc
-    state[:] = following
+        scratch[i] = acc
+    state[:] = scratch[:n]
     return out
 
 

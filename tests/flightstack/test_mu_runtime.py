@@ -35,7 +35,8 @@ def test_shipped_controllers_load_without_control_or_slycot():
 
 
 def _run(controller, inputs: np.ndarray, state: np.ndarray) -> np.ndarray:
-    return np.array([controller_step(controller.a, controller.b, controller.c, controller.d, state, y)
+    scratch = np.empty(state.shape[0])
+    return np.array([controller_step(controller.a, controller.b, controller.c, controller.d, state, y, scratch)
                      for y in inputs])
 
 
