@@ -30,8 +30,9 @@ def test_every_column_is_logged_or_derived_from():
     derived_from = {"time_ns", "truth_quaternion", "estimate_attitude", "target", "reference", "control_lift",
                     "control_torque", "control_attitude_ref", "rotor_speed_ref"}
     unused = {c.name for c in STEP_RECORD.row_columns} - named - derived_from
-    # active_waypoint is for the metrics; control_volts comes with FlightStack.out's view (the volts applied are logged)
-    assert unused == {"active_waypoint", "control_volts"}
+    # active_waypoint and control_clips are for the metrics; control_volts comes with FlightStack.out's view (the
+    # volts applied are logged)
+    assert unused == {"active_waypoint", "control_clips", "control_volts"}
 
 
 def test_the_vehicle_arrays_fill_the_gathered_columns_at_their_boundaries():
