@@ -20,6 +20,7 @@ from quadstack.recorder import FlightRecord, attitude_error
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
 TIMEOUT_S = 900.0  # s of simulated time before the flight is declared failed
 AFTER_LANDING_S = 2.0  # s recorded after the motors stop
+TURN_REFERENCE_M = 0.01  # m: the reference is at the corner (yaw_turn_drift_*)
 
 
 @dataclass
@@ -143,7 +144,39 @@ def metrics(flight: PentagonFlight) -> dict:
         "wall_seconds": round(wall, 3),
         "realtime_factor": round(sim_seconds / wall, 1) if wall > 0 else None,
         **_control_bounds(r, flight.hover_lift),
+        **_yaw_turn_drift(r),
     }
+
+
+def _yaw_turn_drift(r: dict) -> dict:
+    """The yaw coupling: the true horizontal distance (m) from the corner while the navigator holds a corner's
+    turn-on-the-spot waypoint (one at the previous waypoint's position) and the reference has arrived there
+    (within TURN_REFERENCE_M), its maximum and RMS, and the direction (deg) of the largest drift from the
+    heading of the edge arriving at the corner (+ to the left)."""
+    active = r["active_waypoint"]
+    first = {w: int(np.argmax(active == w)) for w in np.unique(active[active >= 0])}
+    at = {w: r["target_pos"][k] for w, k in first.items()}
+    drift, direction = [], []
+    for w in at:
+        if w < 2 or w - 1 not in at or w - 2 not in at or not np.array_equal(at[w], at[w - 1]):
+            continue
+        held = (active == w) & (np.linalg.norm(r["ref_pos"][:, :2] - at[w][:2], axis=1) < TURN_REFERENCE_M)
+        if not held.any():
+            continue
+        offset = r["true_pos"][held, :2] - at[w][:2]
+        distance = np.linalg.norm(offset, axis=1)
+        edge = at[w][:2] - at[w - 2][:2]
+        worst = offset[np.argmax(distance)]
+        turn = math.atan2(worst[1], worst[0]) - math.atan2(edge[1], edge[0])
+        drift.append(distance)
+        direction.append((distance.max(), math.degrees(math.remainder(turn, 2.0 * math.pi))))
+    if not drift:
+        return {"yaw_turn_drift_max_m": float("nan"), "yaw_turn_drift_rms_m": float("nan"),
+                "yaw_turn_drift_dir_deg": float("nan")}
+    every = np.concatenate(drift)
+    return {"yaw_turn_drift_max_m": round(float(every.max()), 6),
+            "yaw_turn_drift_rms_m": round(float(np.sqrt(np.mean(every * every))), 6),
+            "yaw_turn_drift_dir_deg": round(max(direction)[1], 3)}
 
 
 def _control_bounds(r: dict, hover_lift: float) -> dict:

@@ -1,5 +1,5 @@
 """The pentagon flown by the mu controllers (CTRL_TYPE = 1, seed 1): the thesis's bounds, the flight log's control
-topic, the real-time factor against backstepping (acceptance tests E8, E9)."""
+topic, the real-time factor and the yaw coupling against backstepping (acceptance tests E8, E9, E10)."""
 
 import json
 
@@ -60,10 +60,29 @@ def test_control_topic_shows_the_mu_outputs(mu_flight):
     assert np.abs(torque[flying]).max() > 1e-3
 
 
-def test_mu_real_time_factor_against_backstepping(mu_flight):
-    """E9: the real-time factor of both controllers on the same seed, printed; the mu run may not be more than
-    half as fast (E9's 10 % is the quiet machine's target; other processes share these cores)."""
-    backstepping = metrics(fly_pentagon(1))
+@pytest.fixture(scope="module")
+def backstepping_metrics():
+    return metrics(fly_pentagon(1))
+
+
+def test_mu_real_time_factor_against_backstepping(backstepping_metrics):
+    """E9: the real-time factor of both controllers on the same seed (both without a log), printed; the mu run
+    may not be more than half as fast (E9's 10 % is the quiet machine's target; other processes share these
+    cores)."""
     mu = metrics(fly_pentagon(1, _registry(CTRL_TYPE=1)))
-    print(f"realtime_factor backstepping {backstepping['realtime_factor']} mu {mu['realtime_factor']}")
-    assert mu["realtime_factor"] > 0.5 * backstepping["realtime_factor"]
+    print(f"realtime_factor backstepping {backstepping_metrics['realtime_factor']} mu {mu['realtime_factor']}")
+    assert mu["realtime_factor"] > 0.5 * backstepping_metrics["realtime_factor"]
+
+
+def test_yaw_coupling_as_the_thesis_reports(mu_flight, backstepping_metrics):
+    """E10: turning on the spot pushes the mu vehicle off the corner far more than backstepping, more with a
+    faster yaw reference (REF_TF_YAW 1 s against 5 s), and rotating the x/y states (MU_XY_FRAME = 1) cuts it."""
+    _, mu, _ = mu_flight
+    fast = metrics(fly_pentagon(1, _registry(CTRL_TYPE=1, REF_TF_YAW=1.0)))
+    rotated = metrics(fly_pentagon(1, _registry(CTRL_TYPE=1, MU_XY_FRAME=1)))
+    print({name: {k: v for k, v in m.items() if k.startswith("yaw_turn")} for name, m in (
+        ("backstepping", backstepping_metrics), ("mu", mu), ("mu REF_TF_YAW=1", fast), ("mu MU_XY_FRAME=1", rotated))})
+    assert mu["yaw_turn_drift_max_m"] > 3.0 * backstepping_metrics["yaw_turn_drift_max_m"]
+    assert fast["yaw_turn_drift_max_m"] > 2.0 * mu["yaw_turn_drift_max_m"]
+    assert rotated["yaw_turn_drift_rms_m"] < 0.5 * mu["yaw_turn_drift_rms_m"]
+    assert rotated["rms_cross_track_m"] < 0.5 * mu["rms_cross_track_m"]
