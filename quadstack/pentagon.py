@@ -21,6 +21,7 @@ GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge 
 TIMEOUT_S = 900.0  # s of simulated time before the flight is declared failed
 AFTER_LANDING_S = 2.0  # s recorded after the motors stop
 TURN_REFERENCE_M = 0.01  # m: the reference is at the corner (yaw_turn_drift_*)
+JITTER_WINDOW_S = 1.0  # s: the centred moving average pos_jitter_rms_m subtracts
 
 
 @dataclass
@@ -145,6 +146,7 @@ def metrics(flight: PentagonFlight) -> dict:
         "realtime_factor": round(sim_seconds / wall, 1) if wall > 0 else None,
         **_control_bounds(r, flight.hover_lift),
         **_yaw_turn_drift(r),
+        **_smoothness(r),
     }
 
 
@@ -179,6 +181,24 @@ def _yaw_turn_drift(r: dict) -> dict:
             "yaw_turn_drift_dir_deg": round(max(direction)[1], 3)}
 
 
+def _smoothness(r: dict) -> dict:
+    """Over the steps the controller ran in the air (one stretch, take-off to touch-down): pos_jitter_rms_m, the
+    RMS of the true position minus its JITTER_WINDOW_S centred moving average; torque_rate_rms_nmps, the RMS of
+    the commanded torque's step difference over Ts (N m/s, the norm over the three axes)."""
+    airborne = np.nonzero(np.isfinite(r["ref_yaw"]) & (r["true_pos"][:, 2] > AIRBORNE_HEIGHT))[0]
+    window = round(JITTER_WINDOW_S * 1e9 / CONTROL_PERIOD_NS) | 1  # odd: centred
+    if len(airborne) < window + 1:
+        return {"pos_jitter_rms_m": float("nan"), "torque_rate_rms_nmps": float("nan")}
+    span = slice(airborne[0], airborne[-1] + 1)
+    pos, torque = r["true_pos"][span], r["torque"][span]
+    kernel = np.ones(window) / window
+    smooth = np.stack([np.convolve(pos[:, i], kernel, mode="valid") for i in range(3)], axis=1)
+    jitter = pos[window // 2: window // 2 + len(smooth)] - smooth
+    rate = np.diff(torque, axis=0) / (CONTROL_PERIOD_NS * 1e-9)
+    return {"pos_jitter_rms_m": round(float(np.sqrt(np.mean(np.sum(jitter * jitter, axis=1)))), 6),
+            "torque_rate_rms_nmps": round(float(np.sqrt(np.mean(np.sum(rate * rate, axis=1)))), 6)}
+
+
 def _control_bounds(r: dict, hover_lift: float) -> dict:
     """The mu design's bounds (the thesis: tilt < 10 deg, |f - m g| < 2.5 N, |tau_z| < 0.1 N m) over the steps the
     controller ran in the air (true height above AIRBORNE_HEIGHT: on the floor before lift-off and after
@@ -190,6 +210,7 @@ def _control_bounds(r: dict, hover_lift: float) -> dict:
     return {
         "max_tilt_deg": round(math.degrees(float(tilt.max())), 6) if running.any() else float("nan"),
         "max_abs_lift_dev_n": round(float(np.abs(lift_dev).max()), 6) if running.any() else float("nan"),
+        "lift_dev_rms_n": round(float(np.sqrt(np.mean(lift_dev * lift_dev))), 6) if running.any() else float("nan"),
         "max_abs_tau_z_nm": round(float(np.abs(r["torque"][running, 2]).max()), 6) if running.any() else float("nan"),
         "saturation_steps": int(np.count_nonzero(r["clips"] > 0)),
     }
