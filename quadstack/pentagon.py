@@ -8,9 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from flightstack.commander import landed_state
+from flightstack.geofence import AIRBORNE_HEIGHT
 from flightstack.mission import Pentagon
 from flightstack.navigator import Phase
 from flightstack.params import ParamRegistry
+from frames.constants import GRAVITY
 from quadstack.flight_log import FlightLogger, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
@@ -18,6 +20,8 @@ from quadstack.recorder import FlightRecord, attitude_error
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
 TIMEOUT_S = 900.0  # s of simulated time before the flight is declared failed
 AFTER_LANDING_S = 2.0  # s recorded after the motors stop
+TURN_REFERENCE_M = 0.01  # m: the reference is at the corner (yaw_turn_drift_*)
+JITTER_WINDOW_S = 1.0  # s: the centred moving average pos_jitter_rms_m subtracts
 
 
 @dataclass
@@ -29,6 +33,7 @@ class PentagonFlight:
     waypoints_total: int
     landed: bool
     wall_seconds: float
+    hover_lift: float  # m g of the on-board model (MDL_MASS), N
 
 
 def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
@@ -79,7 +84,8 @@ def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon:
     if logger is not None:
         logger.close()
     wall = time.perf_counter() - wall
-    return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall)
+    return PentagonFlight(rec, pentagon, legs, nav.reached, nav.waypoint_total, landed_at is not None, wall,
+                         stack.params["MDL_MASS"] * GRAVITY)
 
 
 def _status(stack) -> tuple[str, bool, str, None]:
@@ -138,4 +144,73 @@ def metrics(flight: PentagonFlight) -> dict:
         "sim_seconds": round(sim_seconds, 3),
         "wall_seconds": round(wall, 3),
         "realtime_factor": round(sim_seconds / wall, 1) if wall > 0 else None,
+        **_control_bounds(r, flight.hover_lift),
+        **_yaw_turn_drift(r),
+        **_smoothness(r),
+    }
+
+
+def _yaw_turn_drift(r: dict) -> dict:
+    """The yaw coupling: the true horizontal distance (m) from the corner while the navigator holds a corner's
+    turn-on-the-spot waypoint (one at the previous waypoint's position) and the reference has arrived there
+    (within TURN_REFERENCE_M), its maximum and RMS, and the direction (deg) of the largest drift from the
+    heading of the edge arriving at the corner (+ to the left)."""
+    active = r["active_waypoint"]
+    first = {w: int(np.argmax(active == w)) for w in np.unique(active[active >= 0])}
+    at = {w: r["target_pos"][k] for w, k in first.items()}
+    drift, direction = [], []
+    for w in at:
+        if w < 2 or w - 1 not in at or w - 2 not in at or not np.array_equal(at[w], at[w - 1]):
+            continue
+        held = (active == w) & (np.linalg.norm(r["ref_pos"][:, :2] - at[w][:2], axis=1) < TURN_REFERENCE_M)
+        if not held.any():
+            continue
+        offset = r["true_pos"][held, :2] - at[w][:2]
+        distance = np.linalg.norm(offset, axis=1)
+        edge = at[w][:2] - at[w - 2][:2]
+        worst = offset[np.argmax(distance)]
+        turn = math.atan2(worst[1], worst[0]) - math.atan2(edge[1], edge[0])
+        drift.append(distance)
+        direction.append((distance.max(), math.degrees(math.remainder(turn, 2.0 * math.pi))))
+    if not drift:
+        return {"yaw_turn_drift_max_m": float("nan"), "yaw_turn_drift_rms_m": float("nan"),
+                "yaw_turn_drift_dir_deg": float("nan")}
+    every = np.concatenate(drift)
+    return {"yaw_turn_drift_max_m": round(float(every.max()), 6),
+            "yaw_turn_drift_rms_m": round(float(np.sqrt(np.mean(every * every))), 6),
+            "yaw_turn_drift_dir_deg": round(max(direction)[1], 3)}
+
+
+def _smoothness(r: dict) -> dict:
+    """Over the steps the controller ran in the air (one stretch, take-off to touch-down): pos_jitter_rms_m, the
+    RMS of the true position minus its JITTER_WINDOW_S centred moving average; torque_rate_rms_nmps, the RMS of
+    the commanded torque's step difference over Ts (N m/s, the norm over the three axes)."""
+    airborne = np.nonzero(np.isfinite(r["ref_yaw"]) & (r["true_pos"][:, 2] > AIRBORNE_HEIGHT))[0]
+    window = round(JITTER_WINDOW_S * 1e9 / CONTROL_PERIOD_NS) | 1  # odd: centred
+    if len(airborne) < window + 1:
+        return {"pos_jitter_rms_m": float("nan"), "torque_rate_rms_nmps": float("nan")}
+    span = slice(airborne[0], airborne[-1] + 1)
+    pos, torque = r["true_pos"][span], r["torque"][span]
+    kernel = np.ones(window) / window
+    smooth = np.stack([np.convolve(pos[:, i], kernel, mode="valid") for i in range(3)], axis=1)
+    jitter = pos[window // 2: window // 2 + len(smooth)] - smooth
+    rate = np.diff(torque, axis=0) / (CONTROL_PERIOD_NS * 1e-9)
+    return {"pos_jitter_rms_m": round(float(np.sqrt(np.mean(np.sum(jitter * jitter, axis=1)))), 6),
+            "torque_rate_rms_nmps": round(float(np.sqrt(np.mean(np.sum(rate * rate, axis=1)))), 6)}
+
+
+def _control_bounds(r: dict, hover_lift: float) -> dict:
+    """The mu design's bounds (the thesis: tilt < 10 deg, |f - m g| < 2.5 N, |tau_z| < 0.1 N m) over the steps the
+    controller ran in the air (true height above AIRBORNE_HEIGHT: on the floor before lift-off and after
+    touch-down the lift is not the design's), and the steps of the whole flight in which the mu controllers
+    clipped an output."""
+    running = np.isfinite(r["ref_yaw"]) & (r["true_pos"][:, 2] > AIRBORNE_HEIGHT)
+    tilt = np.arccos(np.clip(np.cos(r["true_att"][running, 0]) * np.cos(r["true_att"][running, 1]), -1.0, 1.0))
+    lift_dev = r["lift"][running] - hover_lift
+    return {
+        "max_tilt_deg": round(math.degrees(float(tilt.max())), 6) if running.any() else float("nan"),
+        "max_abs_lift_dev_n": round(float(np.abs(lift_dev).max()), 6) if running.any() else float("nan"),
+        "lift_dev_rms_n": round(float(np.sqrt(np.mean(lift_dev * lift_dev))), 6) if running.any() else float("nan"),
+        "max_abs_tau_z_nm": round(float(np.abs(r["torque"][running, 2]).max()), 6) if running.any() else float("nan"),
+        "saturation_steps": int(np.count_nonzero(r["clips"] > 0)),
     }
