@@ -64,15 +64,21 @@ def _weighted_reading(P, uv, area, X, arm, J):
 
 
 @njit(cache=True)
+def _marker_point(rotation, marker, position, arm, X):
+    """arm = R marker (the marker's offset in K_E, m) and X = position + arm (the marker in K_E, m), in place."""
+    for c in range(3):
+        arm[c] = rotation[c, 0] * marker[0] + rotation[c, 1] * marker[1] + rotation[c, 2] * marker[2]
+        X[c] = position[c] + arm[c]
+
+
+@njit(cache=True)
 def _reprojection(P, uv, area, position, rotation, body):
     n_markers, n_units = area.shape
     normal, residual, k = np.zeros((6, 6)), 0.0, 0
     J = np.empty((2, 6))
     X, arm = np.empty(3), np.empty(3)
     for m in range(n_markers):
-        for c in range(3):
-            arm[c] = rotation[c, 0] * body[m, 0] + rotation[c, 1] * body[m, 1] + rotation[c, 2] * body[m, 2]
-            X[c] = position[c] + arm[c]
+        _marker_point(rotation, body[m], position, arm, X)
         for s in range(n_units):
             if np.isnan(uv[m, s, 0]):
                 continue
@@ -89,9 +95,7 @@ def _reprojection(P, uv, area, position, rotation, body):
     inverse = np.linalg.inv(normal)
     A = np.empty((2, 6))
     for m in range(n_markers):
-        for c in range(3):
-            arm[c] = rotation[c, 0] * body[m, 0] + rotation[c, 1] * body[m, 1] + rotation[c, 2] * body[m, 2]
-            X[c] = position[c] + arm[c]
+        _marker_point(rotation, body[m], position, arm, X)
         for s in range(n_units):
             if np.isnan(uv[m, s, 0]):
                 continue

@@ -25,6 +25,15 @@ def _poses_arrive(vehicle_port: int, timeout: float) -> bool:
         link.close()
 
 
+
+def session_alive(group: int) -> bool:
+    """Whether any process of the process group (a session started with start_new_session) still runs."""
+    try:
+        os.killpg(group, 0)
+    except ProcessLookupError:
+        return False
+    return True
+
 def test_up_serves_the_page_and_ctrl_c_stops_everything(tmp_path):
     web, mavlink, base = free_tcp_port(), free_udp_port(), free_udp_port()
     proc, output = start_process([sys.executable, "-m", "quadstack.cli", "up", "--vehicles", "2", "--port", str(web),
@@ -48,13 +57,7 @@ def test_up_serves_the_page_and_ctrl_c_stops_everything(tmp_path):
     assert served and int(served.group(1)) > 0, out  # the SITL's units reached it, its poses left
     assert (tmp_path / "positioning" / "calibration.json").exists()  # simulated, there being none
     assert (tmp_path / "params" / "vehicle-2.json").exists()
-    # nothing of the session is left running: its process group is empty
-    try:
-        os.killpg(proc.pid, 0)
-        survivors = True
-    except ProcessLookupError:
-        survivors = False
-    assert not survivors
+    assert not session_alive(proc.pid)  # nothing of the session is left running
 
 
 def test_up_with_a_vehicle_port_taken_says_why_and_stops_everything(tmp_path):
@@ -79,9 +82,4 @@ def test_up_with_a_vehicle_port_taken_says_why_and_stops_everything(tmp_path):
     assert proc.returncode == 1 and "Traceback" not in err, err
     assert err.splitlines() == [f"quadstack sitl: vehicle 1: udp 127.0.0.1:{port}: Address already in use",
                                 "quadstack up: the SITL exited (status 2); stopping"]
-    try:
-        os.killpg(proc.pid, 0)
-        survivors = True
-    except ProcessLookupError:
-        survivors = False
-    assert not survivors
+    assert not session_alive(proc.pid)

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import STEPS_PER_S, Rig, upload_mission
+from vehicle_rig import POSITION_ONLY, STEPS_PER_S, Rig, upload_mission
 
 from frames.ned import GeoOrigin, enu_to_ned, euler_enu_to_ned
 from quadstack.lockstep import CONTROL_PERIOD_NS
@@ -21,11 +21,6 @@ from sim.world import World
 NAN = math.nan
 MAIN_AUTO, MAIN_POSCTL, MAIN_OFFBOARD = 4, 3, 6
 SUB_TAKEOFF, SUB_LOITER, SUB_RTL, SUB_LAND = 2, 3, 5, 6
-#: SET_POSITION_TARGET_LOCAL_NED: position and yaw used; velocity, acceleration and yaw rate ignored.
-POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
 @pytest.fixture

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import Rig, hover, upload_mission
+from vehicle_rig import POSITION_ONLY, Rig, hover, upload_mission
 
 from flightstack.geofence import Geofence, outside_room
 from flightstack.mavlink.telemetry.status import sys_status
@@ -16,10 +16,6 @@ from frames.ned import GeoOrigin, enu_to_ned
 
 NAN = math.nan
 LOCAL = M.MAV_FRAME_LOCAL_NED
-POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 
 
 # ----- the box -----

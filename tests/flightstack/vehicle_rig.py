@@ -14,6 +14,12 @@ from quadstack.lockstep import CONTROL_PERIOD_NS
 from quadstack.sitl import SitlVehicle
 from sim.world import World
 
+#: SET_POSITION_TARGET_LOCAL_NED: position and yaw used; velocity, acceleration and yaw rate ignored.
+POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+
 STEPS_PER_S = 100
 GCS_ADDRESS = ("127.0.0.1", 9)  # the ground station's link (a configured one: telemetry flows from the start)
 

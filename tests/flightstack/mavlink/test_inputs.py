@@ -9,7 +9,7 @@ import tracemalloc
 import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as M
-from vehicle_rig import Rig, hover, upload_mission
+from vehicle_rig import POSITION_ONLY, Rig, hover, upload_mission
 
 from flightstack.mission import MissionItem
 from flightstack.params import ParamError, ParamRegistry
@@ -18,10 +18,6 @@ from frames.ned import enu_to_ned, euler_enu_to_ned
 NAN, INF = math.nan, math.inf
 LOCAL = M.MAV_FRAME_LOCAL_NED
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-POSITION_ONLY = (M.POSITION_TARGET_TYPEMASK_VX_IGNORE | M.POSITION_TARGET_TYPEMASK_VY_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_VZ_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                 | M.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
 VELOCITY_ONLY = (M.POSITION_TARGET_TYPEMASK_X_IGNORE | M.POSITION_TARGET_TYPEMASK_Y_IGNORE
                  | M.POSITION_TARGET_TYPEMASK_Z_IGNORE | M.POSITION_TARGET_TYPEMASK_AX_IGNORE
                  | M.POSITION_TARGET_TYPEMASK_AY_IGNORE | M.POSITION_TARGET_TYPEMASK_AZ_IGNORE
