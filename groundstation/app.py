@@ -15,6 +15,7 @@ import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
+from groundstation.formation_panel import FormationPanel
 from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
@@ -26,6 +27,9 @@ from groundstation.tuning_panel import TuningPanel
 
 FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
 PANEL_HZ = 4.0  # status text, plots, progress bars
+#: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
+#: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
+VEHICLE_SCALE = 2.5
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
                 "OFFBOARD": (6, 0)}
@@ -71,6 +75,9 @@ class GroundStationApp:
             self.positioning_md = gui.add_markdown("positioning service: not heard")
             self.camera_mode = gui.add_dropdown("Camera", options=["free", "top", "follow"], initial_value="free")
             self.camera_mode.on_update(lambda _: self._camera_preset())
+            self.vehicle_scale = gui.add_slider("Vehicle size (x true)", min=1.0, max=5.0, step=0.5,
+                                                initial_value=VEHICLE_SCALE)
+            self.vehicle_scale.on_update(lambda _: self._scale_vehicles())
             self.log_md = gui.add_markdown("")
             self.signing = SigningPanel(gui, self)
         with tabs.add_tab("Commands"):
@@ -88,6 +95,8 @@ class GroundStationApp:
             self.missions = MissionsPanel(gui, self.server.scene, self)
         with tabs.add_tab("Tuning"):
             self.tuning = TuningPanel(gui, self)
+        with tabs.add_tab("Formation"):
+            self.formation = FormationPanel(gui, self.server.scene, self)
         with tabs.add_tab("Parameters"):
             self.parameters = ParametersPanel(gui, self, metadata)
         with tabs.add_tab("Logs"):
@@ -96,6 +105,10 @@ class GroundStationApp:
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
         self.parameters.refresh()
+
+    def _scale_vehicles(self) -> None:
+        for model in list(self.models.values()):
+            model.set_scale(self.vehicle_scale.value)
 
     def _camera_preset(self) -> None:
         mode = self.camera_mode.value
@@ -172,6 +185,7 @@ class GroundStationApp:
         for sid, v in list(self.link.vehicles.items()):
             if sid not in self.models:
                 self.models[sid] = VehicleModel(self.server.scene, sid)
+                self.models[sid].set_scale(self.vehicle_scale.value)
                 options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
                 self.vehicle_select.options = options
                 if self.selected is None:
@@ -185,6 +199,7 @@ class GroundStationApp:
         self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
                               now)
         self.tuning.tick(now)
+        self.formation.tick(now)
         if self.camera_mode.value == "follow":
             self._camera_preset()
 
@@ -197,6 +212,7 @@ class GroundStationApp:
         self.missions.refresh()
         self.logs.refresh()
         self.signing.refresh()
+        self.formation.refresh()
 
     def run(self) -> None:
         """Scene at FRAME_HZ, panels at PANEL_HZ, until `stop`."""

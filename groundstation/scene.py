@@ -47,14 +47,17 @@ class VehicleModel:
         root = f"/vehicles/{system_id}"
         self.frame = scene.add_frame(root, show_axes=False)
         arms = np.array([[[-ARM, 0, 0], [ARM, 0, 0]], [[0, -ARM, 0], [0, ARM, 0]]])
-        scene.add_line_segments(f"{root}/arms", arms, color, thickness=0.025)
+        self.parts = [scene.add_line_segments(f"{root}/arms", arms, color, thickness=0.025)]
         for k, (x, y) in enumerate(((ARM, 0), (0, -ARM), (-ARM, 0), (0, ARM))):
             rotor_color = (230, 60, 60) if k == 0 else color  # motor 1 at the front is red
-            scene.add_cylinder(f"{root}/rotor{k + 1}", radius=ROTOR_RADIUS, height=0.012, color=rotor_color,
-                               opacity=0.6, position=(x, y, 0.03))
-        scene.add_box(f"{root}/body", color=color, dimensions=(0.12, 0.12, 0.05))
-        scene.add_box(f"{root}/heading", color=(230, 60, 60), dimensions=(0.12, 0.03, 0.03), position=(0.14, 0, 0.03))
+            self.parts.append(scene.add_cylinder(f"{root}/rotor{k + 1}", radius=ROTOR_RADIUS, height=0.012,
+                                                 color=rotor_color, opacity=0.6, position=(x, y, 0.03)))
+        self.parts.append(scene.add_box(f"{root}/body", color=color, dimensions=(0.12, 0.12, 0.05)))
+        self.parts.append(scene.add_box(f"{root}/heading", color=(230, 60, 60), dimensions=(0.12, 0.03, 0.03),
+                                        position=(0.14, 0, 0.03)))
         self.label = scene.add_label(f"{root}/label", f"#{system_id}", position=(0, 0, 0.25))
+        self._part_positions = [np.array(part.position, float) for part in self.parts + [self.label]]
+        self.scale = 1.0
         self.setpoint = scene.add_icosphere(f"/setpoints/{system_id}", radius=0.04, color=color, opacity=0.5,
                                             visible=False)
         self.trail_handle = None
@@ -64,6 +67,15 @@ class VehicleModel:
         self.mission_handle = None
         self.active_handle = None
         self._mission_shown: tuple | None = None
+
+    def set_scale(self, scale: float) -> None:
+        """Draw the model `scale` times its true size (the trail and setpoint keep theirs), so that a vehicle
+        stays visible in a view of the whole room; the label stays just above it."""
+        self.scale = float(scale)
+        for part, position in zip(self.parts + [self.label], self._part_positions):
+            part.position = tuple(position * self.scale)
+        for part in self.parts:
+            part.scale = self.scale
 
     def update(self, position, quaternion, label: str, now_s: float) -> None:
         """Move the model to a K_E pose (m; quaternion w, x, y, z of FLU in ENU); now_s paces the trail."""
