@@ -32,26 +32,28 @@ def _column(samples, axis: int) -> tuple[np.ndarray, np.ndarray]:
 
 def tracking_window(series: dict, quantity: str, axis: int, span_s: float):
     """(t, estimate, setpoint) over the last `span_s` seconds of vehicle time, with t relative to the newest
-    sample (<= 0), or None when there is nothing to draw. The setpoint is interpolated onto the estimate's
-    times; samples without a setpoint within MAX_GAP_S are left out (uPlot cannot scale NaN). Angles are
+    sample (<= 0), or None when there is no estimate to draw. The setpoint is interpolated onto the estimate's
+    times and is NaN where there is none within MAX_GAP_S (a vehicle on the ground, or in a mode that sends
+    none): uPlot leaves NaN out of its scales and draws nothing there, so the estimate shows alone. Angles are
     unwrapped so that a yaw crossing +-180 deg draws as one curve."""
     q = QUANTITIES[quantity]
     estimate, setpoint = list(series[quantity]), list(series[f"{quantity}_sp"])
-    if len(estimate) < 2 or len(setpoint) < 2:
+    if len(estimate) < 2:
         return None
     t, y = _column(estimate, axis)
-    ts, ys = _column(setpoint, axis)
     keep = t >= t[-1] - span_s
     t, y = t[keep], y[keep]
     if quantity == "attitude":
-        y, ys = np.unwrap(y), np.unwrap(ys)
-    nearest = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
-    gap = np.minimum(np.abs(t - ts[nearest - 1]), np.abs(ts[nearest] - t))
-    present = (gap <= MAX_GAP_S) & (t >= ts[0] - MAX_GAP_S) & (t <= ts[-1] + MAX_GAP_S)
-    if present.sum() < 2:
-        return None
-    t, y = t[present], y[present]
-    sp = np.interp(t, ts, ys)
-    if quantity == "attitude":  # estimate and setpoint unwrapped independently: put them on the same turn
-        sp += 2 * math.pi * np.round((y - sp) / (2 * math.pi))
+        y = np.unwrap(y)
+    sp = np.full(len(t), np.nan)
+    if len(setpoint) >= 2:
+        ts, ys = _column(setpoint, axis)
+        if quantity == "attitude":
+            ys = np.unwrap(ys)
+        nearest = np.clip(np.searchsorted(ts, t), 1, len(ts) - 1)
+        gap = np.minimum(np.abs(t - ts[nearest - 1]), np.abs(ts[nearest] - t))
+        present = (gap <= MAX_GAP_S) & (t >= ts[0] - MAX_GAP_S) & (t <= ts[-1] + MAX_GAP_S)
+        sp[present] = np.interp(t[present], ts, ys)
+        if quantity == "attitude":  # estimate and setpoint unwrapped independently: put them on the same turn
+            sp += 2 * math.pi * np.round((y - sp) / (2 * math.pi))
     return t - t[-1], y * q.scale, sp * q.scale
