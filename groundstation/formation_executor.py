@@ -8,7 +8,9 @@ X times faster and a stalled simulation stalls the plan. Phases:
 
 - lead: every vehicle is streamed its start (OFFBOARD needs a fresh stream before the switch), then after
   LEAD_S of vehicle time all are asked for OFFBOARD; the clock starts when all report OFFBOARD;
-- running: setpoints at plan time t; at the makespan the final points are held and every vehicle put in HOLD;
+- running: setpoints at plan time t;
+- settling: from the makespan the final points are streamed until every estimate is within ARRIVAL_M of its
+  own (the vehicles' reference prefilter lags the stream) or SETTLE_MAX_S have passed, then all go to HOLD;
 - done, or held: proximity (two estimates closer than ds - margin), an abort, or a refused OFFBOARD put every
   vehicle in HOLD at once.
 """
@@ -25,6 +27,8 @@ LEAD_S = 1.0  # s of vehicle time streaming the starts before OFFBOARD is asked 
 OFFBOARD_WAIT_S = 5.0  # s of vehicle time after the request for every vehicle to report OFFBOARD
 SETPOINT_PERIOD_S = 0.05  # s of vehicle time between setpoints (20 Hz; OFB_TIMEOUT is 0.5 s)
 PROXIMITY_MARGIN_M = 0.1  # HOLD all when two estimates come closer than ds minus this
+ARRIVAL_M = 0.05  # a vehicle this close to its final point has arrived
+SETTLE_MAX_S = 10.0  # s of vehicle time after the makespan before HOLD regardless
 START_TOLERANCE_M = 0.3  # a vehicle may start the plan this far from its path's start
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: position and velocity used; acceleration, yaw and yaw rate ignored.
 POSITION_AND_VELOCITY = (M.POSITION_TARGET_TYPEMASK_AX_IGNORE | M.POSITION_TARGET_TYPEMASK_AY_IGNORE
@@ -109,7 +113,7 @@ class FormationExecutor:
         self.paths = {sid: np.asarray(p, float) for sid, p in zip(system_ids, paths)}
         self.makespan = max(float(p[-1, 0]) for p in self.paths.values())
         self.hold_distance = ds - margin  # m
-        self.phase = "lead"  # lead -> running -> done, or held
+        self.phase = "lead"  # lead -> running -> settling -> done, or held
         self.reason = ""  # why it is held, or what it is waiting for
         self.plan_time = 0.0  # s on the plan's clock (0 until running)
         self.min_distance: tuple[float, int, int] | None = None  # the closest pair seen so far (m, ids)
@@ -119,7 +123,7 @@ class FormationExecutor:
 
     @property
     def active(self) -> bool:
-        return self.phase in ("lead", "running")
+        return self.phase in ("lead", "running", "settling")
 
     def _elapsed(self, vehicle_time_s: dict[int, float]) -> float | None:
         """Vehicle time (s) since the phase's clock started: the slowest vehicle's, None until all have one."""
@@ -172,12 +176,17 @@ class FormationExecutor:
             elif elapsed >= LEAD_S + OFFBOARD_WAIT_S:
                 late = [sid for sid in self.paths if modes.get(sid) != "OFFBOARD"]
                 return self._hold_all("held", f"vehicles {late} not in OFFBOARD after {OFFBOARD_WAIT_S:g} s")
-        finished = self.phase == "running" and elapsed >= self.makespan
-        if self.phase == "running":
+        if self.phase == "running" and elapsed >= self.makespan:
+            self.phase, self.reason = "settling", "waiting for every vehicle to arrive"
+            self._last_setpoint_s = -math.inf  # the final points go out now
+        if self.phase != "lead":
             self.plan_time = min(elapsed, self.makespan)
-        if elapsed - self._last_setpoint_s >= SETPOINT_PERIOD_S or out or finished:
+        if elapsed - self._last_setpoint_s >= SETPOINT_PERIOD_S or out:
             self._last_setpoint_s = elapsed
             out += [Setpoint(sid, *path_state(path, self.plan_time)) for sid, path in self.paths.items()]
-        if finished:
-            out += self._hold_all("done", "")
+        if self.phase == "settling":
+            arrived = all(sid in estimates and np.linalg.norm(estimates[sid] - path[-1, 1:]) <= ARRIVAL_M
+                          for sid, path in self.paths.items())
+            if arrived or elapsed >= self.makespan + SETTLE_MAX_S:
+                out += self._hold_all("done", "" if arrived else f"not every vehicle arrived in {SETTLE_MAX_S:g} s")
         return out

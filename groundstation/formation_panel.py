@@ -248,8 +248,8 @@ class FormationPanel:
             return
         seen = "" if ex.min_distance is None else (f", closest {ex.min_distance[0]:.2f} m "
                                                     f"(#{ex.min_distance[1]}-#{ex.min_distance[2]})")
-        text = {"lead": f"streaming the starts; {ex.reason}", "running": "flying",
-                "done": "done: every vehicle in HOLD at its target", "held": f"**HOLD all**: {ex.reason}"}[ex.phase]
+        text = {"lead": f"streaming the starts; {ex.reason}", "running": "flying", "settling": ex.reason,
+                "done": f"done, every vehicle in HOLD {ex.reason or 'at its target'}", "held": f"**HOLD all**: {ex.reason}"}[ex.phase]
         set_text(self.flight_md, f"{text} (plan time {ex.plan_time:.1f} / {ex.makespan:.1f} s{seen})")
 
 

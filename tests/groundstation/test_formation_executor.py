@@ -8,9 +8,11 @@ from pymavlink.dialects.v20 import common as M
 from formation.instance import Instance
 from formation.planner import plan_formation
 from groundstation.formation_executor import (
+    ARRIVAL_M,
     LEAD_S,
     OFFBOARD_WAIT_S,
     SETPOINT_PERIOD_S,
+    SETTLE_MAX_S,
     FormationExecutor,
     ModeRequest,
     Setpoint,
@@ -153,3 +155,25 @@ def test_a_planned_change_is_flown_safely():
     assert ex.min_distance[0] >= plan.validation.min_distance_m - 0.05
     for sid, target in zip(ids, plan.assignment):
         assert fleet.position[sid] == pytest.approx(inst.targets[target])
+
+
+def test_settles_until_every_vehicle_arrives():
+    """The vehicles' prefilter lags the stream: the final points are streamed until every estimate is there."""
+    finals = {3: PATHS[0][-1, 1:], 7: PATHS[1][-1, 1:]}
+    lagging = {3: finals[3] - [2 * ARRIVAL_M, 0, 0], 7: finals[7]}
+    for arrives, reason in ((True, ""), (False, "not every vehicle arrived")):
+        fleet, ex = Fleet(), FormationExecutor(PATHS, IDS, ds=0.45)
+        fleet.run(ex, LEAD_S + 0.1)
+        settling_setpoints, settled_s = [], 0.0
+        while ex.active and settled_s < SETTLE_MAX_S + 1.0:
+            for sid in IDS:
+                fleet.time[sid] += 0.01
+            arrived = arrives and settled_s > 1.0
+            actions = ex.update(fleet.time, {**lagging, 3: finals[3]} if arrived else lagging, fleet.mode)
+            if ex.phase == "settling":
+                settled_s += 0.01
+                settling_setpoints += [a for a in actions if isinstance(a, Setpoint)]
+        assert ex.phase == "done" and ex.reason.startswith(reason)
+        assert settled_s == pytest.approx(1.0 if arrives else SETTLE_MAX_S, abs=0.03)
+        assert len(settling_setpoints) > 20
+        assert all(np.array_equal(a.position, finals[a.system_id]) and not a.velocity.any() for a in settling_setpoints)
