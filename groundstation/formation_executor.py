@@ -9,8 +9,9 @@ X times faster and a stalled simulation stalls the plan. Phases:
 - lead: every vehicle is streamed its start (OFFBOARD needs a fresh stream before the switch), then after
   LEAD_S of vehicle time all are asked for OFFBOARD; the clock starts when all report OFFBOARD;
 - running: setpoints at plan time t;
-- settling: from the makespan the final points are streamed until every estimate is within ARRIVAL_M of its
-  own (the vehicles' reference prefilter lags the stream) or SETTLE_MAX_S have passed, then all go to HOLD;
+- settling: from the makespan the final points are streamed until every estimate has stayed within ARRIVAL_M
+  of its own for ARRIVAL_S (the vehicles' reference prefilter lags the stream, and HOLD holds where a vehicle
+  is when it switches) or SETTLE_MAX_S have passed, then all go to HOLD;
 - done, or held: proximity (two estimates closer than ds - margin), an abort, or a refused OFFBOARD put every
   vehicle in HOLD at once.
 """
@@ -27,7 +28,8 @@ LEAD_S = 1.0  # s of vehicle time streaming the starts before OFFBOARD is asked 
 OFFBOARD_WAIT_S = 5.0  # s of vehicle time after the request for every vehicle to report OFFBOARD
 SETPOINT_PERIOD_S = 0.05  # s of vehicle time between setpoints (20 Hz; OFB_TIMEOUT is 0.5 s)
 PROXIMITY_MARGIN_M = 0.1  # HOLD all when two estimates come closer than ds minus this
-ARRIVAL_M = 0.05  # a vehicle this close to its final point has arrived
+ARRIVAL_M = 0.05  # a vehicle this close to its final point for ARRIVAL_S has arrived
+ARRIVAL_S = 1.0
 SETTLE_MAX_S = 10.0  # s of vehicle time after the makespan before HOLD regardless
 START_TOLERANCE_M = 0.3  # a vehicle may start the plan this far from its path's start
 #: SET_POSITION_TARGET_LOCAL_NED type_mask: position and velocity used; acceleration, yaw and yaw rate ignored.
@@ -120,6 +122,7 @@ class FormationExecutor:
         self._anchor: dict[int, float] = {}  # each vehicle's time (s) when the phase's clock started
         self._offboard_asked = False
         self._last_setpoint_s = -math.inf
+        self._apart_s = 0.0  # vehicle time (s) when a vehicle was last away from its final point
 
     @property
     def active(self) -> bool:
@@ -185,8 +188,10 @@ class FormationExecutor:
             self._last_setpoint_s = elapsed
             out += [Setpoint(sid, *path_state(path, self.plan_time)) for sid, path in self.paths.items()]
         if self.phase == "settling":
-            arrived = all(sid in estimates and np.linalg.norm(estimates[sid] - path[-1, 1:]) <= ARRIVAL_M
-                          for sid, path in self.paths.items())
+            if not all(sid in estimates and np.linalg.norm(estimates[sid] - path[-1, 1:]) <= ARRIVAL_M
+                       for sid, path in self.paths.items()):
+                self._apart_s = elapsed
+            arrived = elapsed - self._apart_s >= ARRIVAL_S
             if arrived or elapsed >= self.makespan + SETTLE_MAX_S:
                 out += self._hold_all("done", "" if arrived else f"not every vehicle arrived in {SETTLE_MAX_S:g} s")
         return out

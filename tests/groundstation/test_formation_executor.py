@@ -9,6 +9,7 @@ from formation.instance import Instance
 from formation.planner import plan_formation
 from groundstation.formation_executor import (
     ARRIVAL_M,
+    ARRIVAL_S,
     LEAD_S,
     OFFBOARD_WAIT_S,
     SETPOINT_PERIOD_S,
@@ -174,6 +175,6 @@ def test_settles_until_every_vehicle_arrives():
                 settled_s += 0.01
                 settling_setpoints += [a for a in actions if isinstance(a, Setpoint)]
         assert ex.phase == "done" and ex.reason.startswith(reason)
-        assert settled_s == pytest.approx(1.0 if arrives else SETTLE_MAX_S, abs=0.03)
+        assert settled_s == pytest.approx(1.0 + ARRIVAL_S if arrives else SETTLE_MAX_S, abs=0.03)
         assert len(settling_setpoints) > 20
         assert all(np.array_equal(a.position, finals[a.system_id]) and not a.velocity.any() for a in settling_setpoints)
