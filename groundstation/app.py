@@ -15,7 +15,7 @@ import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
-from groundstation.formation_panel import FormationPanel
+from groundstation.formation_panel import FormationPanel, set_text
 from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
@@ -30,6 +30,7 @@ PANEL_HZ = 4.0  # status text, plots, progress bars
 #: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
 #: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
 VEHICLE_SCALE = 2.5
+HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
                 "OFFBOARD": (6, 0)}
@@ -157,10 +158,13 @@ class GroundStationApp:
         now = self.clock()
         for sid in sorted(self.link.vehicles):
             s = self.link.vehicles[sid].state
-            hb = f"{now - s.last_heartbeat_s:.1f} s" if s.last_heartbeat_s else "-"
-            battery = f"{s.battery_voltage:.2f} V {s.battery_percent}%" if s.battery_voltage else "-"
+            # coarse enough to change only when something happens: the table is rewritten only when its text
+            # changes, and each rewrite reflows the panel under the operator's pointer
+            age = now - s.last_heartbeat_s if s.last_heartbeat_s else None
+            hb = "-" if age is None else "ok" if age < HEARTBEAT_LATE_S else f"{age:.0f} s"
+            battery = f"{s.battery_voltage:.1f} V {s.battery_percent}%" if s.battery_voltage else "-"
             rows.append(f"| {sid} | {'yes' if s.armed else 'no'} | {s.mode} | {s.landed} | {battery} | "
-                        f"{100 * s.packet_loss:.1f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
+                        f"{100 * s.packet_loss:.0f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
                         f"{'ok' if s.estimator_ok else '-'} | "
                         f"{f'{s.mission_current + 1}/{s.mission_total}' if s.mission_total else '-'} |")
         return "\n".join(rows)
@@ -204,9 +208,9 @@ class GroundStationApp:
             self._camera_preset()
 
     def refresh_panels(self) -> None:
-        self.status_md.content = self._status_markdown()
-        self.positioning_md.content = self.positioning.health.markdown(self.clock())
-        self.log_md.content = self._log_markdown()
+        set_text(self.status_md, self._status_markdown())
+        set_text(self.positioning_md, self.positioning.health.markdown(self.clock()))
+        set_text(self.log_md, self._log_markdown())
         self.parameters.refresh()
         self.tuning.refresh()
         self.missions.refresh()
