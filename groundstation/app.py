@@ -30,6 +30,10 @@ PANEL_HZ = 4.0  # status text, plots, progress bars
 #: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
 #: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
 VEHICLE_SCALE = 2.5
+#: (m, deg): a disarmed vehicle's estimate moving less than this is not redrawn. Its jitter (0.2 mm median, 2 mm
+#: at the 90th percentile per pose) is invisible, and each scene update makes every browser render the view
+#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs).
+DISARMED_STILL = (0.005, 0.5)
 HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
@@ -196,9 +200,12 @@ class GroundStationApp:
                     self.vehicle_select.value = options[0]
                     self._select(options[0])
             s = v.state
-            if self._pose_seen.get(sid) != s.pose_updates:
+            label = f"#{sid} {s.mode}{' armed' if s.armed else ''}"
+            if self._pose_seen.get(sid) != s.pose_updates and (
+                    s.armed or label != self.models[sid].label.text
+                    or self.models[sid].moved(s.position, s.quaternion, *DISARMED_STILL)):
                 self._pose_seen[sid] = s.pose_updates
-                self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}", now)
+                self.models[sid].update(s.position, s.quaternion, label, now)
                 self.models[sid].show_setpoint(s.setpoint)
         self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
                               now)

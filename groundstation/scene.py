@@ -90,6 +90,12 @@ class VehicleModel:
             self._trail_drawn_s, self._trail_dirty = now_s, False
             self._draw_trail()
 
+    def moved(self, position, quaternion, metres: float, degrees: float) -> bool:
+        """Whether a pose (K_E, m; w, x, y, z) is farther than metres or degrees from the one drawn."""
+        drawn_p, drawn_q = np.asarray(self.frame.position, float), np.asarray(self.frame.wxyz, float)
+        turned = 2.0 * math.degrees(math.acos(min(1.0, abs(float(np.dot(drawn_q, quaternion))))))
+        return bool(np.linalg.norm(np.asarray(position, float) - drawn_p) > metres or turned > degrees)
+
     def move(self, position, quaternion, label: str) -> None:
         """Pose and label only (K_E, m; quaternion w, x, y, z of FLU in ENU)."""
         self.frame.position = tuple(position)
