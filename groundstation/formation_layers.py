@@ -20,7 +20,7 @@ PHASE_COLORS = {"direct": (44, 160, 44), "correction": (255, 127, 14), "trapped"
                 "capt": (23, 190, 207)}
 SAFE_COLOR = (40, 170, 40)
 UNSAFE_COLOR = (230, 20, 20)
-CROSS_M = 0.08  # half-length of a start's cross arm
+CROSS_M = 0.12  # half-length of a start's cross arm
 NOWHERE = np.zeros((1, 2, 3))  # a hidden layer's one degenerate segment
 
 
@@ -40,21 +40,20 @@ class FormationLayers:
     def __init__(self, scene: viser.SceneApi):
         self.scene = scene
         root = "/formation"
-        self.starts = scene.add_line_segments(f"{root}/starts", NOWHERE, START_COLOR, thickness=0.02, visible=False)
-        self.targets = scene.add_point_cloud(f"{root}/targets", np.zeros((1, 3)), TARGET_COLOR, point_size=0.1,
+        self.starts = scene.add_line_segments(f"{root}/starts", NOWHERE, START_COLOR, thickness=0.03, visible=False)
+        self.targets = scene.add_point_cloud(f"{root}/targets", np.zeros((1, 3)), TARGET_COLOR, point_size=0.14,
                                              point_shape="circle", visible=False)
-        self.fixed = scene.add_line_segments(f"{root}/malfunctioning", NOWHERE, FIXED_COLOR, thickness=0.035,
+        self.fixed = scene.add_line_segments(f"{root}/malfunctioning", NOWHERE, FIXED_COLOR, thickness=0.05,
                                              visible=False)
-        self.virtual = scene.add_line_segments(f"{root}/virtual", NOWHERE, VIRTUAL_COLOR, thickness=0.01,
+        self.virtual = scene.add_line_segments(f"{root}/virtual", NOWHERE, VIRTUAL_COLOR, thickness=0.02,
                                                visible=False)
-        self.routes = {phase: scene.add_line_segments(f"{root}/routes/{phase}", NOWHERE, color, thickness=0.018,
+        self.routes = {phase: scene.add_line_segments(f"{root}/routes/{phase}", NOWHERE, color, thickness=0.03,
                                                       visible=False) for phase, color in PHASE_COLORS.items()}
-        self.chords = scene.add_line_segments(f"{root}/routes/chords", NOWHERE, FIXED_COLOR, thickness=0.008,
+        self.chords = scene.add_line_segments(f"{root}/routes/chords", NOWHERE, FIXED_COLOR, thickness=0.012,
                                               visible=False)
-        self.vehicles = scene.add_point_cloud(f"{root}/preview", np.zeros((1, 3)), START_COLOR, point_size=0.16,
+        self.vehicles = scene.add_point_cloud(f"{root}/preview", np.zeros((1, 3)), START_COLOR, point_size=0.18,
                                               point_shape="circle", visible=False)
-        self.pair = scene.add_line_segments(f"{root}/closest/line", NOWHERE, SAFE_COLOR, thickness=0.04,
-                                            visible=False)
+        self.pair = scene.add_line_segments(f"{root}/closest/line", NOWHERE, SAFE_COLOR, thickness=0.05, visible=False)
         self.pair_label = scene.add_label(f"{root}/closest/label", "", visible=False)
         self._step_shown: tuple | None = None
 

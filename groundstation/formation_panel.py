@@ -197,7 +197,8 @@ class FormationPanel:
                 if v is None:
                     continue
                 if isinstance(a, ModeRequest):
-                    done = None if a.mode == "HOLD" else (lambda r, text, s=a.system_id: self._offboard_answer(s, r, text))
+                    done = None if a.mode == "HOLD" else (
+                        lambda r, text, s=a.system_id: self._offboard_answer(s, r, text))
                     v.commands.command(M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_MODES[a.mode]],
                                        self.app.clock(), done)
                 else:
@@ -249,7 +250,8 @@ class FormationPanel:
         seen = "" if ex.min_distance is None else (f", closest {ex.min_distance[0]:.2f} m "
                                                     f"(#{ex.min_distance[1]}-#{ex.min_distance[2]})")
         text = {"lead": f"streaming the starts; {ex.reason}", "running": "flying", "settling": ex.reason,
-                "done": f"done, every vehicle in HOLD {ex.reason or 'at its target'}", "held": f"**HOLD all**: {ex.reason}"}[ex.phase]
+                "done": f"done, every vehicle in HOLD {ex.reason or 'at its target'}",
+                "held": f"**HOLD all**: {ex.reason}"}[ex.phase]
         set_text(self.flight_md, f"{text} (plan time {ex.plan_time:.1f} / {ex.makespan:.1f} s{seen})")
 
 

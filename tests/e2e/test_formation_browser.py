@@ -1,15 +1,17 @@
-"""The Formation tab and the group operator's view in headless chromium against a live SITL of 2 and of 25
-vehicles: the Vehicles and Commands tabs take a click within Playwright's default timeout (the page is not kept
-busy re-rendering vehicles that stand still; the click times are printed), the vehicles draw large enough to see, the tuning plot of a vehicle on the ground draws its estimate, and a change planned for
-the connected vehicles is previewed in the 3D view while the page keeps receiving every vehicle's pose. The
-pose rate during the preview is printed; screenshots go to test-artifacts/formation-*.png."""
+"""The group operator's view and the Formation tab in headless chromium against a live SITL of 2 and of 25
+vehicles: with the vehicles on the ground the Vehicles and Commands tabs take a click within Playwright's
+default timeout (vehicles that stand still are not redrawn, so the page is not kept busy; the click times are
+printed), vehicle 1 draws large enough to see, its tuning plot draws the estimate without a setpoint, a change
+planned in the page for the connected vehicles is previewed (starts and targets drawn), and after "Arm and take
+off all" the page keeps receiving every hovering vehicle's pose while the preview plays (the rate is printed).
+Screenshots go to test-artifacts/formation-*.png."""
 
 import sys
 import time
 
 import pytest
 from sitl_helpers import free_tcp_port, free_udp_port, start_process, stop_process, wait_until
-from test_browser import ARTIFACTS, BROWSER_ARGS, CHROMIUM, PAGE_TIMEOUT_MS
+from test_browser import ARTIFACTS, BROWSER_ARGS, CHROMIUM, PAGE_TIMEOUT_MS, _vehicle_pixels
 
 from quadstack.bench_gcs import pose_rates, summarize_frame
 
@@ -53,7 +55,7 @@ def test_formation_tab_and_a_steady_panel(start_sitl, vehicles):
                     clicks.append(round(time.monotonic() - started, 2))
             print(f"\n{vehicles} vehicles on the ground: Commands/Vehicles tab clicks took {clicks} s")
             page.screenshot(path=ARTIFACTS / f"formation-{vehicles}-overview.png")
-            assert _pixels(ARTIFACTS / f"formation-{vehicles}-overview.png", (31, 119, 180)) > 150  # vehicle 1's blue
+            assert _vehicle_pixels(ARTIFACTS / f"formation-{vehicles}-overview.png") > 150  # vehicle 1, 2.5x its size
 
             page.get_by_role("tab", name="Tuning").click()
             page.locator(".uplot").first.wait_for()
@@ -66,19 +68,25 @@ def test_formation_tab_and_a_steady_panel(start_sitl, vehicles):
 
             page.get_by_role("tab", name="Formation").click()
             page.get_by_role("button", name="Plan", exact=True).click()
-            page.get_by_text("; safe").first.wait_for(timeout=120_000)  # the first plan compiles nothing: cached
+            page.get_by_text("; safe").first.wait_for()
+            page.get_by_label("Play", exact=True).check()
+            page.get_by_text("Fig. 4.18").first.wait_for()
+            shot = ARTIFACTS / f"formation-{vehicles}-preview.png"
+            wait_until(lambda: page.screenshot(path=shot) and _pixels(shot, (220, 30, 30)) > 50
+                       and _pixels(shot, (30, 90, 230)) > 50, 60, interval=0.5, what="starts and targets drawn")
+
+            page.get_by_role("button", name="Arm and take off all").click()
+            wait_until(lambda: page.get_by_role("cell", name="in air", exact=True).count() == vehicles, 300,
+                       interval=1.0, what="every vehicle in the air")
             page.get_by_label("Play", exact=True).check()
             t0 = time.monotonic()
-            page.get_by_text("Fig. 4.18").first.wait_for()
-            time.sleep(3.0)  # for the measurement and the screenshot only: the preview plays
+            page.wait_for_timeout(5000)  # the measurement's window: the preview plays, every vehicle hovers
             t1 = time.monotonic()
-            page.screenshot(path=ARTIFACTS / f"formation-{vehicles}-preview.png")
+            page.screenshot(path=ARTIFACTS / f"formation-{vehicles}-flying.png")
             rates = pose_rates(frames, t0, t1, list(range(1, vehicles + 1)))
-            print(f"\n{vehicles} vehicles, preview playing: pose updates per vehicle min {rates['pose_hz_min']} "
-                  f"median {rates['pose_hz_median']} Hz, {rates['ws_frames_per_s']} websocket frames/s, "
-                  f"{rates['ws_kbytes_per_s']} kB/s")
-            shot = ARTIFACTS / f"formation-{vehicles}-preview.png"
-            assert _pixels(shot, (220, 30, 30)) > 50 and _pixels(shot, (30, 90, 230)) > 50  # starts and targets
+            print(f"\n{vehicles} vehicles hovering, preview playing: pose updates per vehicle min "
+                  f"{rates['pose_hz_min']} median {rates['pose_hz_median']} Hz, {rates['ws_frames_per_s']} websocket "
+                  f"frames/s, {rates['ws_kbytes_per_s']} kB/s")
             assert rates["pose_hz_min"] >= 10.0
             browser.close()
     finally:
