@@ -73,7 +73,7 @@ class FormationPanel:
         self.plan_button.on_click(lambda _: self.make_plan())
         self.plan_md = gui.add_markdown("no plan")
         with gui.add_folder("Preview"):
-            self.time = gui.add_slider("Plan time (s)", min=0.0, max=1.0, step=0.05, initial_value=0.0)
+            self.time = gui.add_slider("Plan time (s)", min=0.0, max=1.0, step=0.01, initial_value=0.0)
             self.play = gui.add_checkbox("Play", initial_value=False)
             self.show_vehicles = gui.add_checkbox("Plan's vehicles in the view", initial_value=True)
             self.figure_vehicle = gui.add_dropdown("Fig. 4.18 vehicle", options=["-"], initial_value="-")
@@ -122,7 +122,7 @@ class FormationPanel:
         self.paths = plan.paths()
         self.plan = plan
         self.layers.draw_plan(plan, virtual_targets(instance) if plan.planner == "thesis" else np.empty((0, 3)))
-        self.time.max = max(plan.makespan, 0.05)
+        self.time.max = max(math.ceil(plan.makespan * 100) / 100, 0.05)  # s, on the slider's 0.01 s steps
         self.time.value = 0.0
         set_text(self.plan_md, plan_markdown(plan))
         options = [str(s) for s in self.system_ids]

@@ -23,7 +23,7 @@ def test_plan_and_preview(gs):
     assert plan is not None and len(plan.instance.starts) == 2 and panel.system_ids == [1, 2]
     assert "thesis:" in panel.plan_md.content and "; safe" in panel.plan_md.content
     assert panel.layers.starts.visible and panel.layers.targets.visible and not panel.layers.fixed.visible
-    assert panel.time.max == pytest.approx(plan.makespan)
+    assert plan.makespan <= panel.time.max <= plan.makespan + 0.01
     assert panel.figure is not None and len(panel.figure.series) == 4  # t, ds, least of all pairs, to the other
     panel.play.value = True
     gs.run_until(lambda: not panel.play.value, plan.makespan + 5.0, "the preview played to the end")
