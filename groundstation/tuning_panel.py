@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as M
 from viser import uplot
 
 from groundstation.step_test import AXES, SETPOINT_HZ, StepTest, position_target_message
-from groundstation.tuning import QUANTITIES, tracking_window
+from groundstation.tuning import QUANTITIES, plot_range, tracking_window
 
 PLOT_SPAN_S = 30.0  # seconds of history in the plot
 OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
@@ -67,6 +67,10 @@ class TuningPanel:
         window = tracking_window(v.state.series, self.quantity.value, q.axes.index(self.axis.value), PLOT_SPAN_S)
         if window is not None:
             self.plot.data = window
+            y_range = plot_range(*window[1:])
+            scales = {"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(range=y_range)}
+            if self.plot.scales != scales:
+                self.plot.scales = scales
 
     # ----- step test -----
     def start_step_test(self) -> None:

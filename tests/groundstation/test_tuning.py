@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.tuning import MAX_GAP_S, tracking_window
+from groundstation.tuning import MAX_GAP_S, plot_range, tracking_window
 from groundstation.vehicle_state import SERIES
 
 
@@ -38,3 +38,12 @@ def test_yaw_across_the_wrap_is_one_curve_on_the_setpoints_turn():
     s["attitude_sp"] = [(k * 0.02, np.array([0.0, 0.0, -math.pi + 0.2])) for k in range(100)]
     t, y, sp = tracking_window(s, "attitude", 2, 30.0)
     assert np.all(np.diff(y) > 0) and abs(sp[-1] - y[-1]) < 180.0
+
+
+def test_the_y_range_ignores_missing_setpoints_and_small_changes():
+    low, high = plot_range(np.array([0.0, 0.998]), np.full(2, np.nan))
+    assert low <= 0.0 - 0.04 and high >= 0.998 + 0.04 and high - low < 1.3
+    assert plot_range(np.array([0.0, 0.9981]), np.full(2, np.nan)) == (low, high)  # 0.1 mm: the same range
+    low, high = plot_range(np.array([1.5, 1.5]))
+    assert low < 1.5 < high and high - low == pytest.approx(0.11, abs=0.02)  # a still vehicle: 10 cm span
+    assert plot_range(np.full(3, np.nan)) is None
