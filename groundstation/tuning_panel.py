@@ -9,7 +9,7 @@ from pymavlink.dialects.v20 import common as M
 from viser import uplot
 
 from groundstation.step_test import AXES, SETPOINT_HZ, StepTest, position_target_message
-from groundstation.tuning import QUANTITIES, plot_range, tracking_window
+from groundstation.tuning import QUANTITIES, tracking_window
 
 PLOT_SPAN_S = 30.0  # seconds of history in the plot
 OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
@@ -23,7 +23,7 @@ def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str):
         data=(empty, empty, empty),
         series=(uplot.Series(label=time_label),
                 uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
-                uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
+                uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0), show=True)),
         scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
         title=title, aspect=1.4)
 
@@ -65,12 +65,13 @@ class TuningPanel:
             return
         q = QUANTITIES[self.quantity.value]
         window = tracking_window(v.state.series, self.quantity.value, q.axes.index(self.axis.value), PLOT_SPAN_S)
-        if window is not None:
-            self.plot.data = window
-            y_range = plot_range(*window[1:])
-            scales = {"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(range=y_range)}
-            if self.plot.scales != scales:
-                self.plot.scales = scales
+        if window is None:
+            return
+        t, estimate, setpoint = window
+        shown = setpoint is not None
+        if self.plot.series[2]["show"] != shown:  # hidden, the setpoint takes no part in the y range
+            self.plot.series = (*self.plot.series[:2], {**self.plot.series[2], "show": shown})
+        self.plot.data = (t, estimate, setpoint if shown else estimate)
 
     # ----- step test -----
     def start_step_test(self) -> None:
