@@ -12,6 +12,7 @@ from groundstation.step_test import AXES, SETPOINT_HZ, StepTest, position_target
 from groundstation.tuning import QUANTITIES, tracking_window
 
 PLOT_SPAN_S = 30.0  # seconds of history in the plot
+NO_SETPOINT = "no setpoint from the vehicle (on the ground, or a mode without one): the dashed line repeats the estimate"
 OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
 HOLD = (4, 3)
 
@@ -23,7 +24,7 @@ def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str):
         data=(empty, empty, empty),
         series=(uplot.Series(label=time_label),
                 uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
-                uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0), show=True)),
+                uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
         scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
         title=title, aspect=1.4)
 
@@ -37,6 +38,7 @@ class TuningPanel:
         self.axis = gui.add_dropdown("Axis", options=list(QUANTITIES["position"].axes), initial_value="z")
         self.quantity.on_update(lambda _: self._quantity_changed())
         self.plot = add_tracking_plot(gui, self._title(), "time (s)")
+        self.plot_note = gui.add_markdown("")
         with gui.add_folder("Step test"):
             self.step_axis = gui.add_dropdown("Step axis", options=list(AXES), initial_value="z")
             self.step_size = gui.add_number("Step size (m or deg)", initial_value=0.5, min=-90.0, max=90.0, step=0.05)
@@ -68,10 +70,13 @@ class TuningPanel:
         if window is None:
             return
         t, estimate, setpoint = window
-        shown = setpoint is not None
-        if self.plot.series[2]["show"] != shown:  # hidden, the setpoint takes no part in the y range
-            self.plot.series = (*self.plot.series[:2], {**self.plot.series[2], "show": shown})
-        self.plot.data = (t, estimate, setpoint if shown else estimate)
+        # Without a setpoint the dashed line is drawn on the estimate and the note says so: a series shown or
+        # hidden, a title or a y range changed at run time make uPlot build a new chart, and one built while
+        # its tab is hidden keeps a broken x axis; NaN empties the plot.
+        self.plot.data = (t, estimate, estimate if setpoint is None else setpoint)
+        note = NO_SETPOINT if setpoint is None else ""
+        if self.plot_note.content != note:
+            self.plot_note.content = note
 
     # ----- step test -----
     def start_step_test(self) -> None:
