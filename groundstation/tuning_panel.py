@@ -12,7 +12,8 @@ from groundstation.step_test import AXES, SETPOINT_HZ, StepTest, position_target
 from groundstation.tuning import QUANTITIES, tracking_window
 
 PLOT_SPAN_S = 30.0  # seconds of history in the plot
-NO_SETPOINT = "no setpoint from the vehicle (on the ground, or a mode without one): the dashed line repeats the estimate"
+NO_SETPOINT = ("no setpoint from the vehicle (on the ground, or in a mode without one): the dashed line repeats "
+               "the estimate")
 OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
 HOLD = (4, 3)
 
