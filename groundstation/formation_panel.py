@@ -63,6 +63,8 @@ class FormationPanel:
         self._planning = threading.Lock()
         self._next_layers_s = 0.0
         self._last_tick_s: float | None = None
+        self._to_take_off: set[int] = set()  # system ids to arm and take off once their pre-arm checks pass
+        self._takeoff_height = 1.5  # m
         self.planner = gui.add_dropdown("Planner", options=list(PLANNERS), initial_value="thesis")
         self.ds = gui.add_number("ds (m)", initial_value=0.45, min=0.1, max=2.0, step=0.05)
         self.seed = gui.add_number("Seed", initial_value=0, min=0, max=1_000_000, step=1)
@@ -153,17 +155,28 @@ class FormationPanel:
 
     # ----- flight -----
     def take_off_all(self) -> None:
-        """Arm every connected vehicle, then (once it accepted) take it off to the Commands tab's height."""
-        height = float(self.app.takeoff_alt.value)
-        for sid, v in sorted(self.app.link.vehicles.items()):
+        """Arm every connected vehicle as soon as its pre-arm checks pass, and take it off (once armed) to the
+        Commands tab's height."""
+        self._to_take_off = set(self.app.link.vehicles)
+        self._takeoff_height = float(self.app.takeoff_alt.value)
+        set_text(self.flight_md, f"taking off {len(self._to_take_off)} vehicles to {self._takeoff_height:g} m "
+                                 "as their pre-arm checks pass")
+
+    def _arm_ready(self) -> None:
+        for sid in sorted(self._to_take_off):
+            v = self.app.link.vehicles.get(sid)
+            if v is None or not v.state.prearm_ok:
+                continue
+            self._to_take_off.discard(sid)
+
             def armed(result, text, v=v, sid=sid):
                 if result == M.MAV_RESULT_ACCEPTED:
-                    v.commands.command(M.MAV_CMD_NAV_TAKEOFF, [math.nan] * 6 + [height], self.app.clock())
+                    v.commands.command(M.MAV_CMD_NAV_TAKEOFF, [math.nan] * 6 + [self._takeoff_height],
+                                       self.app.clock())
                 else:
                     set_text(self.flight_md, f"vehicle {sid}: arm {text}")
             with self.app.lock:
                 v.commands.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], self.app.clock(), armed)
-        set_text(self.flight_md, f"arming and taking off {len(self.app.link.vehicles)} vehicles to {height:g} m")
 
     def execute(self) -> None:
         if self.plan is None:
@@ -213,6 +226,8 @@ class FormationPanel:
         """Fly the executor, advance a playing preview, redraw the layers (at LAYER_HZ)."""
         dt = 0.0 if self._last_tick_s is None else now_s - self._last_tick_s
         self._last_tick_s = now_s
+        if self._to_take_off:
+            self._arm_ready()
         vehicles = self.app.link.vehicles
         ex = self.executor
         if ex is not None and ex.active:
