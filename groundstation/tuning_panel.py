@@ -18,16 +18,17 @@ OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
 HOLD = (4, 3)
 
 
-def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str):
-    """A uPlot of estimate (solid) against setpoint (dashed) over time: the tuning plots' one look."""
+def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str, time_range: tuple[float, float] | None = None):
+    """A uPlot of estimate (solid) against setpoint (dashed) over time: the tuning plots' one look. time_range
+    (s) fixes the x axis; None scales it to the data."""
     empty = np.zeros(2)
+    x_scale = uplot.Scale(time=False, auto=True) if time_range is None else uplot.Scale(time=False, range=time_range)
     return gui.add_uplot(
         data=(empty, empty, empty),
         series=(uplot.Series(label=time_label),
                 uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
                 uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
-        scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-        title=title, aspect=1.4)
+        scales={"x": x_scale, "y": uplot.Scale(auto=True)}, title=title, aspect=1.4)
 
 
 class TuningPanel:
@@ -38,7 +39,9 @@ class TuningPanel:
         self.quantity = gui.add_dropdown("Quantity", options=list(QUANTITIES), initial_value="position")
         self.axis = gui.add_dropdown("Axis", options=list(QUANTITIES["position"].axes), initial_value="z")
         self.quantity.on_update(lambda _: self._quantity_changed())
-        self.plot = add_tracking_plot(gui, self._title(), "time (s)")
+        # the window's times are relative to its newest sample: a fixed x axis (a chart first filled while its tab
+        # was hidden kept the x range of its empty start)
+        self.plot = add_tracking_plot(gui, self._title(), "time (s)", (-PLOT_SPAN_S, 0.0))
         self.plot_note = gui.add_markdown("")
         with gui.add_folder("Step test"):
             self.step_axis = gui.add_dropdown("Step axis", options=list(AXES), initial_value="z")
