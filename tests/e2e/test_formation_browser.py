@@ -76,8 +76,10 @@ def test_formation_tab_and_a_steady_panel(start_sitl, vehicles):
                        and _pixels(shot, (30, 90, 230)) > 50, 60, interval=0.5, what="starts and targets drawn")
 
             page.get_by_role("button", name="Arm and take off all").click()
+            page.get_by_role("tab", name="Vehicles").click()  # the status table: hidden cells are not counted
             wait_until(lambda: page.get_by_role("cell", name="in air", exact=True).count() == vehicles, 300,
                        interval=1.0, what="every vehicle in the air")
+            page.get_by_role("tab", name="Formation").click()
             page.get_by_label("Play", exact=True).check()
             t0 = time.monotonic()
             page.wait_for_timeout(5000)  # the measurement's window: the preview plays, every vehicle hovers
