@@ -242,7 +242,8 @@ class FormationPanel:
         if ex is not None and ex.active:
             t = ex.plan_time
         elif self.play.value:
-            t = self.time.value + PLAY_RATE * max(dt, 1.0 / LAYER_HZ)
+            start = 0.0 if self.time.value >= self.plan.makespan - 0.01 else self.time.value  # at the end: again
+            t = start + PLAY_RATE * max(dt, 1.0 / LAYER_HZ)
             if t >= self.plan.makespan:
                 t, self.play.value = self.plan.makespan, False
         else:

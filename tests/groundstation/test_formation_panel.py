@@ -31,6 +31,9 @@ def test_plan_and_preview(gs):
     assert panel.layers.vehicles.visible
     assert np.asarray(panel.layers.vehicles.points) == pytest.approx(plan.instance.targets[plan.assignment], abs=1e-3)
     assert panel.layers.pair_label.visible and panel.layers.pair_label.text.endswith("(#1-#2)")
+    panel.play.value = True  # played to the end, Play starts it again
+    gs.run(0.3)
+    assert panel.play.value and 0.0 < panel.time.value < plan.makespan
     panel.planner.value = "capt"
     assert panel.make_plan().planner == "capt" and "capt:" in panel.plan_md.content
 
