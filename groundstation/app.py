@@ -15,6 +15,7 @@ import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
+from groundstation.formation_panel import FormationPanel, set_text
 from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
@@ -26,6 +27,14 @@ from groundstation.tuning_panel import TuningPanel
 
 FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
 PANEL_HZ = 4.0  # status text, plots, progress bars
+#: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
+#: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
+VEHICLE_SCALE = 2.5
+#: (m, deg): a disarmed vehicle's estimate moving less than this is not redrawn. Its jitter (0.2 mm median, 2 mm
+#: at the 90th percentile per pose) is invisible, and each scene update makes every browser render the view
+#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs).
+DISARMED_STILL = (0.005, 0.5)
+HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
                 "OFFBOARD": (6, 0)}
@@ -71,6 +80,9 @@ class GroundStationApp:
             self.positioning_md = gui.add_markdown("positioning service: not heard")
             self.camera_mode = gui.add_dropdown("Camera", options=["free", "top", "follow"], initial_value="free")
             self.camera_mode.on_update(lambda _: self._camera_preset())
+            self.vehicle_scale = gui.add_slider("Vehicle size (x true)", min=1.0, max=5.0, step=0.5,
+                                                initial_value=VEHICLE_SCALE)
+            self.vehicle_scale.on_update(lambda _: self._scale_vehicles())
             self.log_md = gui.add_markdown("")
             self.signing = SigningPanel(gui, self)
         with tabs.add_tab("Commands"):
@@ -88,6 +100,8 @@ class GroundStationApp:
             self.missions = MissionsPanel(gui, self.server.scene, self)
         with tabs.add_tab("Tuning"):
             self.tuning = TuningPanel(gui, self)
+        with tabs.add_tab("Formation"):
+            self.formation = FormationPanel(gui, self.server.scene, self)
         with tabs.add_tab("Parameters"):
             self.parameters = ParametersPanel(gui, self, metadata)
         with tabs.add_tab("Logs"):
@@ -96,6 +110,10 @@ class GroundStationApp:
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
         self.parameters.refresh()
+
+    def _scale_vehicles(self) -> None:
+        for model in list(self.models.values()):
+            model.set_scale(self.vehicle_scale.value)
 
     def _camera_preset(self) -> None:
         mode = self.camera_mode.value
@@ -144,10 +162,13 @@ class GroundStationApp:
         now = self.clock()
         for sid in sorted(self.link.vehicles):
             s = self.link.vehicles[sid].state
-            hb = f"{now - s.last_heartbeat_s:.1f} s" if s.last_heartbeat_s else "-"
-            battery = f"{s.battery_voltage:.2f} V {s.battery_percent}%" if s.battery_voltage else "-"
+            # coarse enough to change only when something happens: the table is rewritten only when its text
+            # changes, and each rewrite reflows the panel under the operator's pointer
+            age = now - s.last_heartbeat_s if s.last_heartbeat_s else None
+            hb = "-" if age is None else "ok" if age < HEARTBEAT_LATE_S else f"{age:.0f} s"
+            battery = f"{s.battery_voltage:.1f} V {s.battery_percent}%" if s.battery_voltage else "-"
             rows.append(f"| {sid} | {'yes' if s.armed else 'no'} | {s.mode} | {s.landed} | {battery} | "
-                        f"{100 * s.packet_loss:.1f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
+                        f"{100 * s.packet_loss:.0f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
                         f"{'ok' if s.estimator_ok else '-'} | "
                         f"{f'{s.mission_current + 1}/{s.mission_total}' if s.mission_total else '-'} |")
         return "\n".join(rows)
@@ -172,31 +193,37 @@ class GroundStationApp:
         for sid, v in list(self.link.vehicles.items()):
             if sid not in self.models:
                 self.models[sid] = VehicleModel(self.server.scene, sid)
+                self.models[sid].set_scale(self.vehicle_scale.value)
                 options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
                 self.vehicle_select.options = options
                 if self.selected is None:
                     self.vehicle_select.value = options[0]
                     self._select(options[0])
             s = v.state
-            if self._pose_seen.get(sid) != s.pose_updates:
+            label = f"#{sid} {s.mode}{' armed' if s.armed else ''}"
+            if self._pose_seen.get(sid) != s.pose_updates and (
+                    s.armed or label != self.models[sid].label.text
+                    or self.models[sid].moved(s.position, s.quaternion, *DISARMED_STILL)):
                 self._pose_seen[sid] = s.pose_updates
-                self.models[sid].update(s.position, s.quaternion, f"#{sid} {s.mode}{' armed' if s.armed else ''}", now)
+                self.models[sid].update(s.position, s.quaternion, label, now)
                 self.models[sid].show_setpoint(s.setpoint)
         self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
                               now)
         self.tuning.tick(now)
+        self.formation.tick(now)
         if self.camera_mode.value == "follow":
             self._camera_preset()
 
     def refresh_panels(self) -> None:
-        self.status_md.content = self._status_markdown()
-        self.positioning_md.content = self.positioning.health.markdown(self.clock())
-        self.log_md.content = self._log_markdown()
+        set_text(self.status_md, self._status_markdown())
+        set_text(self.positioning_md, self.positioning.health.markdown(self.clock()))
+        set_text(self.log_md, self._log_markdown())
         self.parameters.refresh()
         self.tuning.refresh()
         self.missions.refresh()
         self.logs.refresh()
         self.signing.refresh()
+        self.formation.refresh()
 
     def run(self) -> None:
         """Scene at FRAME_HZ, panels at PANEL_HZ, until `stop`."""

@@ -12,20 +12,23 @@ from groundstation.step_test import AXES, SETPOINT_HZ, StepTest, position_target
 from groundstation.tuning import QUANTITIES, tracking_window
 
 PLOT_SPAN_S = 30.0  # seconds of history in the plot
+NO_SETPOINT = ("no setpoint from the vehicle (on the ground, or in a mode without one): the dashed line repeats "
+               "the estimate")
 OFFBOARD = (6, 0)  # PX4 main mode, sub-mode
 HOLD = (4, 3)
 
 
-def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str):
-    """A uPlot of estimate (solid) against setpoint (dashed) over time: the tuning plots' one look."""
+def add_tracking_plot(gui: viser.GuiApi, title: str, time_label: str, time_range: tuple[float, float] | None = None):
+    """A uPlot of estimate (solid) against setpoint (dashed) over time: the tuning plots' one look. time_range
+    (s) fixes the x axis; None scales it to the data."""
     empty = np.zeros(2)
+    x_scale = uplot.Scale(time=False, auto=True) if time_range is None else uplot.Scale(time=False, range=time_range)
     return gui.add_uplot(
         data=(empty, empty, empty),
         series=(uplot.Series(label=time_label),
                 uplot.Series(label="estimate", stroke="#1f77b4", width=1.5),
                 uplot.Series(label="setpoint", stroke="#ff7f0e", width=1.5, dash=(6.0, 4.0))),
-        scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
-        title=title, aspect=1.4)
+        scales={"x": x_scale, "y": uplot.Scale(auto=True)}, title=title, aspect=1.4)
 
 
 class TuningPanel:
@@ -36,7 +39,10 @@ class TuningPanel:
         self.quantity = gui.add_dropdown("Quantity", options=list(QUANTITIES), initial_value="position")
         self.axis = gui.add_dropdown("Axis", options=list(QUANTITIES["position"].axes), initial_value="z")
         self.quantity.on_update(lambda _: self._quantity_changed())
-        self.plot = add_tracking_plot(gui, self._title(), "time (s)")
+        # the window's times are relative to its newest sample: a fixed x axis (a chart first filled while its tab
+        # was hidden kept the x range of its empty start)
+        self.plot = add_tracking_plot(gui, self._title(), "time (s)", (-PLOT_SPAN_S, 0.0))
+        self.plot_note = gui.add_markdown("")
         with gui.add_folder("Step test"):
             self.step_axis = gui.add_dropdown("Step axis", options=list(AXES), initial_value="z")
             self.step_size = gui.add_number("Step size (m or deg)", initial_value=0.5, min=-90.0, max=90.0, step=0.05)
@@ -65,8 +71,16 @@ class TuningPanel:
             return
         q = QUANTITIES[self.quantity.value]
         window = tracking_window(v.state.series, self.quantity.value, q.axes.index(self.axis.value), PLOT_SPAN_S)
-        if window is not None:
-            self.plot.data = window
+        if window is None:
+            return
+        t, estimate, setpoint = window
+        # Without a setpoint the dashed line is drawn on the estimate and the note says so: a series shown or
+        # hidden, a title or a y range changed at run time make uPlot build a new chart, and one built while
+        # its tab is hidden keeps a broken x axis; NaN empties the plot.
+        self.plot.data = (t, estimate, estimate if setpoint is None else setpoint)
+        note = NO_SETPOINT if setpoint is None else ""
+        if self.plot_note.content != note:
+            self.plot_note.content = note
 
     # ----- step test -----
     def start_step_test(self) -> None:
