@@ -119,13 +119,19 @@ class GroundStationApp:
         mode = self.camera_mode.value
         v = self.selected_vehicle()
         for client in self.server.get_clients().values():
-            if mode == "top":
-                client.camera.position = (0.0, -0.01, 9.0)
-                client.camera.look_at = (0.0, 0.0, 0.0)
-            elif mode == "follow" and v is not None and np.all(np.isfinite(v.state.position)):
-                p = v.state.position
-                client.camera.position = (p[0] - 2.5, p[1] - 2.5, p[2] + 1.5)
-                client.camera.look_at = tuple(p)
+            try:
+                if mode == "top":
+                    client.camera.position = (0.0, -0.01, 9.0)
+                    client.camera.look_at = (0.0, 0.0, 0.0)
+                elif mode == "follow" and v is not None and np.all(np.isfinite(v.state.position)):
+                    p = v.state.position
+                    client.camera.position = (p[0] - 2.5, p[1] - 2.5, p[2] + 1.5)
+                    client.camera.look_at = tuple(p)
+            except RuntimeError:
+                # viser sets its per-client asyncio.Event from this thread as well as from its loop; while a page
+                # disconnects, the loop's removal of that client's waiter can race the set ("deque mutated during
+                # iteration"). That client is gone: its camera does not matter, the ground station must go on.
+                continue
 
     # ----- commands (each through MAVLink, each ACK shown) -----
     def _command(self, label: str, command: int, params) -> None:
