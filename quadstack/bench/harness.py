@@ -21,6 +21,25 @@ def free_port(kind: int = socket.SOCK_DGRAM) -> int:
         return s.getsockname()[1]
 
 
+def free_base_port(vehicles: int) -> int:
+    """A SITL --base-port whose vehicles' UDP ports (base + 1 ... base + vehicles) are all free now: free_port
+    vouches only for the base itself, and a neighbour taken by another process stops the SITL."""
+    while True:
+        base = free_port()
+        sockets = []
+        try:
+            for k in range(1, vehicles + 1):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                sockets.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+
+
 def quadstack_command(*arguments: str) -> list[str]:
     """The command line of `quadstack ARGUMENTS...` run by this interpreter."""
     return [sys.executable, "-m", "quadstack.cli", *arguments]

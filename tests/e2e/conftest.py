@@ -4,7 +4,9 @@ import json
 import sys
 
 import pytest
-from sitl_helpers import SitlProcess, free_udp_port, start_process
+from sitl_helpers import SitlProcess, start_process
+
+from quadstack.bench.harness import free_base_port
 
 
 @pytest.fixture
@@ -18,7 +20,7 @@ def start_sitl(tmp_path):
             (data_dir / "params").mkdir(parents=True)
             for k in range(1, vehicles + 1):
                 (data_dir / "params" / f"vehicle-{k}.json").write_text(json.dumps(params))
-        base = free_udp_port()
+        base = free_base_port(vehicles)
         cmd = [sys.executable, "-m", "quadstack.cli", "sitl", "--vehicles", str(vehicles), "--speed", str(speed),
                "--seed", str(seed), "--base-port", str(base), "--data-dir", str(data_dir)]
         for port in gcs_ports:

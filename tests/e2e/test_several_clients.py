@@ -81,9 +81,14 @@ async def _grpc_client(port: int) -> dict:
     entries = await asyncio.wait_for(drone.log_files.get_entries(), 30)
     out = {"params": len(every.float_params) + len(every.int_params), "logs": len(entries),
            "window_start": time.monotonic()}
+    return await _attitude_window(out, drone.telemetry.attitude_euler())
+
+
+async def _attitude_window(out: dict, angles) -> dict:
+    """out with the attitude stamps (ms) of the stream `angles` over WINDOW_S wall seconds and the window's end."""
     stamps = []
     end = time.monotonic() + WINDOW_S
-    async for angle in drone.telemetry.attitude_euler():
+    async for angle in angles:
         stamps.append(angle.timestamp_us / 1000.0)
         if time.monotonic() > end:
             break
@@ -108,15 +113,7 @@ async def _native_client(port: int) -> dict:
         entries = await asyncio.wait_for(LogFilesAsync(system).get_entries(), 30)
         out = {"params": len(every.float_params) + len(every.int_params), "logs": len(entries),
                "window_start": time.monotonic()}
-        stamps = []
-        end = time.monotonic() + WINDOW_S
-        async for angle in telemetry.subscribe_attitude_euler():
-            stamps.append(angle.timestamp_us / 1000.0)
-            if time.monotonic() > end:
-                break
-        out["attitude_ms"] = stamps
-        out["window_end"] = time.monotonic()
-        return out
+        return await _attitude_window(out, telemetry.subscribe_attitude_euler())
 
 
 @pytest.mark.parametrize("binding", ["grpc", "native"])

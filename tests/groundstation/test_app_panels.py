@@ -13,6 +13,7 @@ from groundstation.app import GroundStationApp
 from groundstation.link import GroundLink
 from groundstation.mission_plan import pentagon_plan
 from groundstation.param_file import format_qgc, parse
+from quadstack.bench.harness import free_base_port
 from quadstack.sitl import Sitl
 
 
@@ -25,7 +26,7 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
 class Harness:
     def __init__(self, tmp_path):
         self.link = GroundLink(("127.0.0.1", 0))
-        self.sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{self.link.address[1]}"], base_port=free_port(),
+        self.sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{self.link.address[1]}"], base_port=free_base_port(2),
                          data_dir=tmp_path)
         self.app = GroundStationApp(self.link, ParamRegistry().metadata(), port=free_port(socket.SOCK_STREAM))
         self.t = 0.0
@@ -52,14 +53,6 @@ class Harness:
     def close(self):
         self.app.close()
         self.sitl.close()
-
-
-@pytest.fixture
-def gs(tmp_path):
-    h = Harness(tmp_path)
-    h.run(2.0)
-    yield h
-    h.close()
 
 
 def test_streams_are_requested_and_vehicles_drawn(gs):

@@ -4,17 +4,8 @@ vehicles are, execute over the ground station's link, and check the vehicles' tr
 
 import numpy as np
 import pytest
-from test_app_panels import Harness
 
 from groundstation.formation_executor import PROXIMITY_MARGIN_M
-
-
-@pytest.fixture
-def gs(tmp_path):
-    h = Harness(tmp_path)
-    h.run(2.0)
-    yield h
-    h.close()
 
 
 def test_plan_and_preview(gs):

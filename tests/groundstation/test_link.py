@@ -10,15 +10,8 @@ from pymavlink.dialects.v20 import common as M
 
 from groundstation.link import GroundLink
 from groundstation.vehicle_state import SERIES
+from quadstack.bench.harness import free_base_port
 from quadstack.sitl import Sitl, spawn_positions
-
-
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 NOW_PER_STEP = 0.01  # the test's ground-station clock follows simulated time
 
@@ -27,7 +20,7 @@ NOW_PER_STEP = 0.01  # the test's ground-station clock follows simulated time
 def setup(tmp_path):
     statuses = []
     link = GroundLink(("127.0.0.1", 0), on_status=lambda sid, line: statuses.append((sid, line.text)))
-    sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_udp_port(), data_dir=tmp_path)
+    sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_base_port(2), data_dir=tmp_path)
     clock = {"t": 0.0}
 
     def run(seconds: float):

@@ -8,25 +8,19 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.signing import frame_signature, key_from_passphrase
 from groundstation.link import GroundLink
+from quadstack.bench.harness import free_base_port
 from quadstack.sitl import Sitl
 
 KEY = key_from_passphrase("ground station")
 NOW_PER_STEP = 0.01  # the ground station's clock follows simulated time
 
 
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_link_sets_up_signing_signs_its_sets_and_turns_signing_off(tmp_path):
     link = GroundLink(("127.0.0.1", 0))
     heard = []  # the stranger's STATUSTEXT lines
     stranger = GroundLink(("127.0.0.1", 0), on_status=lambda sid, line: heard.append(line.text))  # no key
-    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_udp_port(), data_dir=tmp_path)
+    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_base_port(1), data_dir=tmp_path)
     clock = {"t": 0.0}
 
     def run(seconds: float):

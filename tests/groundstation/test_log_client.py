@@ -14,17 +14,11 @@ from flightstack.mavlink.links import Link as VehicleLink
 from flightstack.mavlink.log_protocol import DATA_LEN, LogProtocol
 from groundstation.link import GroundLink
 from groundstation.log_client import DATA_TIMEOUT_S, LIST_TIMEOUT_S, MAX_RETRIES, LogClient, LogEntry
+from quadstack.bench.harness import free_base_port
 from quadstack.sitl import Sitl
 
 STEP_S = 0.01  # one control period of the vehicle; the ground's clock follows it
 
-
-def free_udp_port() -> int:
-    import socket
-
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Link:
@@ -250,7 +244,7 @@ def test_over_udp_from_a_sitl_vehicle(tmp_path):
     the list and a 200 kB download, with telemetry flowing alongside."""
     contents = write_logs(tmp_path / "logs", [200_001, 777])
     link = GroundLink(("127.0.0.1", 0))
-    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_udp_port(), data_dir=tmp_path)
+    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_base_port(1), data_dir=tmp_path)
     sitl.vehicles[0].endpoint.log_dir = tmp_path / "logs"
     t = 0.0
     try:

@@ -3,7 +3,6 @@ one transfer at a time), then against the real vehicle in process (tests/flights
 the ground link's UDP socket to a SITL vehicle."""
 
 import math
-import socket
 import sys
 from pathlib import Path
 
@@ -21,6 +20,8 @@ from quadstack.sitl import Sitl
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "flightstack"))  # vehicle_rig lives there
 from vehicle_rig import Rig
+
+from quadstack.bench.harness import free_base_port
 
 GCS, VEHICLE = (255, 190), (1, 1)
 MISSION, FENCE = M.MAV_MISSION_TYPE_MISSION, M.MAV_MISSION_TYPE_FENCE
@@ -400,17 +401,12 @@ def test_under_20_percent_loss_both_sides_retries_keep_the_transfers_exact(tmp_p
 
 # ----- through the ground link -----
 
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
 
 def test_the_ground_link_holds_a_mission_client_per_vehicle(tmp_path):
     """Over UDP to a SITL vehicle: the link's state takes GPS_GLOBAL_ORIGIN, its mission client uploads the
     pentagon (ticked and fed by poll) and the vehicle's MISSION_CURRENT then counts 8 items."""
     link = GroundLink(("127.0.0.1", 0))
-    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_udp_port(), data_dir=tmp_path)
+    sitl = Sitl(1, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_base_port(1), data_dir=tmp_path)
     clock = {"t": 0.0}
 
     def run(seconds: float, until=lambda: False):

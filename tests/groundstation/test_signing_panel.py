@@ -3,17 +3,8 @@ SITL vehicles over loopback MAVLink): give the selected vehicle a key, the stati
 edits still reach both vehicles (the other one does not sign and takes anything), then turn it off."""
 
 import pytest
-from test_app_panels import Harness
 
 from groundstation.signing_panel import key_of
-
-
-@pytest.fixture
-def gs(tmp_path):
-    h = Harness(tmp_path)
-    h.run(2.0)
-    yield h
-    h.close()
 
 
 def test_signing_panel_sets_up_the_selected_vehicle_and_turns_it_off(gs):

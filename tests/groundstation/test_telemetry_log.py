@@ -22,15 +22,11 @@ from pymavlink.generator.mavcrc import x25crc
 
 from groundstation.link import GroundLink
 from groundstation.telemetry_log import FLUSH_S, TelemetryRecorder, default_path
+from quadstack.bench.harness import free_base_port
 from quadstack.sitl import Sitl
 
 UNKNOWN_ID = 42424  # a message id the common dialect does not have
 
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def unknown_frame(system_id: int, component_id: int, seq: int) -> bytes:
@@ -78,7 +74,7 @@ def recorded(tmp_path_factory):
     path = tmp / "telemetry" / "run.mcap"
     recorder = TelemetryRecorder(path, "udpin:127.0.0.1:0")
     link = GroundLink(("127.0.0.1", 0), recorder=recorder)
-    sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_udp_port(), data_dir=tmp)
+    sitl = Sitl(2, speed=0.0, gcs=[f"udp:127.0.0.1:{link.address[1]}"], base_port=free_base_port(2), data_dir=tmp)
     other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     companion = M.MAVLink(None, 1, 191)
     start_ns, polled, t = time.time_ns(), 0, 0.0

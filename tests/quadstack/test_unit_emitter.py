@@ -9,6 +9,7 @@ import pytest
 
 from positioning.readings_wire import ReadingsFrame, Window, WindowsFrame, decode, encode
 from quadstack import unit_emitter
+from quadstack.bench.harness import free_base_port
 from quadstack.positioning_calibrate import ROOM_SEED, room_units, simulate_procedure
 from quadstack.sitl import Sitl
 from quadstack.unit_emitter import FRAME_PERIOD_NS, UnitEmitter, UnitLink, marker_frequencies, room_sensor_units
@@ -101,7 +102,7 @@ def test_pos_source(tmp_path, positioning):
     file's POS_SOURCE = 1 is kept and warned about."""
     (tmp_path / "params").mkdir()
     (tmp_path / "params" / "vehicle-2.json").write_text(json.dumps({"POS_SOURCE": 1}))
-    sitl = Sitl(2, speed=0.0, gcs=[], base_port=free_port(), data_dir=tmp_path,
+    sitl = Sitl(2, speed=0.0, gcs=[], base_port=free_base_port(2), data_dir=tmp_path,
                 positioning=f"udp:127.0.0.1:{free_port()}" if positioning else None)
     try:
         sources = [v.vehicle.stack.params["POS_SOURCE"] for v in sitl.vehicles]
