@@ -12,7 +12,9 @@ slycot = pytest.importorskip("slycot")
 from flightstack.control.mu import SHIPPED  # noqa: E402
 from flightstack.control.mu_design.design import (  # noqa: E402
     REDUCED_ORDER,
+    REDUCTION_METHODS,
     SAMPLE_TIME_S,
+    THESIS_ORDER,
     discrete_loop_radius,
 )
 from flightstack.control.mu_design.hinf import balanced, hinf_synthesis  # noqa: E402
@@ -24,9 +26,9 @@ from flightstack.control.mu_design.lti import (  # noqa: E402
     spectral_radius,
     upper_lft_static,
 )
-from flightstack.control.mu_design.mu_analysis import OMEGA, analyse  # noqa: E402
-from flightstack.control.mu_design.plants import CHANNELS, channel_plant  # noqa: E402
-from flightstack.control.mu_design.reduction import ncf_reduce  # noqa: E402
+from flightstack.control.mu_design.mu_analysis import OMEGA, analyse, reference_floor  # noqa: E402
+from flightstack.control.mu_design.plants import CHANNELS, channel_plant, model_constants  # noqa: E402
+from flightstack.control.mu_design.reduction import balanced_residualisation, left_coprime_factors, ncf_reduce  # noqa: E402
 from flightstack.control.mu_design.scales import fit_scale  # noqa: E402
 from flightstack.params import ParamRegistry  # noqa: E402
 
@@ -80,12 +82,43 @@ def test_shipped_controllers_robust_performance(channel):
 
 @pytest.mark.parametrize("channel", CHANNELS)
 def test_reduced_order_is_the_thesis_order_or_the_least_that_keeps_mu_below_1(channel):
-    """E4: orders 8, 8, 5, 5 where they keep mu < 1 with the full P; above that only if one state less fails."""
+    """E4: orders 8, 8, 5 and Psi's runtime order 7 where they keep mu < 1 with the full P; above that only if one
+    state less fails by both methods. The shipped controller is the first method's (truncation, then
+    residualisation) that keeps mu < 1 at its order."""
     record = DATA["channels"][channel]
+    full, plant = _shipped(channel, "continuous_full"), channel_plant(channel)
     assert record["order_reduced"] >= REDUCED_ORDER[channel]
     if record["order_reduced"] > REDUCED_ORDER[channel]:
-        smaller, _ = ncf_reduce(_shipped(channel, "continuous_full"), record["order_reduced"] - 1)
-        assert analyse(channel_plant(channel), smaller, OMEGA, mixed_bound=False).mu_complex >= 1.0
+        for method in REDUCTION_METHODS:
+            smaller, _ = ncf_reduce(full, record["order_reduced"] - 1, method)
+            assert analyse(plant, smaller, OMEGA, mixed_bound=False).mu_complex >= 1.0
+    for method in REDUCTION_METHODS:
+        reduced, _ = ncf_reduce(full, record["order_reduced"], method)
+        if analyse(plant, reduced, OMEGA, mixed_bound=False).mu_complex < 1.0:
+            break
+    omega = np.logspace(-2, 2, 20)
+    np.testing.assert_allclose(frequency_response(reduced, omega),
+                               frequency_response(_shipped(channel, "continuous"), omega), rtol=1e-6, atol=1e-9)
+
+
+def test_psi_at_the_thesis_order_5_keeps_robust_performance_by_residualisation():
+    """Psi's order 5 (the thesis's): NCF truncation loses robust performance, residualisation of the same balanced
+    factors keeps it (mixed mu < 1 with the full P) and robust stability at every corner, continuous and at 10 ms,
+    with W_a and with the motor loop. Shipping it waits for the on-board runtime's state layout (order 7)."""
+    full, plant = _shipped("psi", "continuous_full"), channel_plant("psi")
+    truncated, _ = ncf_reduce(full, THESIS_ORDER["psi"], "truncate")
+    assert analyse(plant, truncated, OMEGA, mixed_bound=False).mu_complex >= 1.0
+    reduced, _ = ncf_reduce(full, THESIS_ORDER["psi"], "residualise")
+    assert reduced.nstates == 5 and spectral_abscissa(reduced) < 0
+    assert analyse(plant, reduced, OMEGA).mu_mixed < 0.9
+    tustin = ct.c2d(reduced, SAMPLE_TIME_S, "tustin")
+    for actuator in (None, motor_loop_actuator()):
+        corner_plant = channel_plant("psi", actuator=actuator)
+        for delta in _corners(corner_plant):
+            perturbed = upper_lft_static(corner_plant.system, delta)
+            assert spectral_abscissa(lower_lft(perturbed, reduced, plant.n_y, plant.n_u)) < 0
+            discrete = ct.c2d(perturbed, SAMPLE_TIME_S, "zoh")
+            assert spectral_radius(lower_lft(discrete, tustin, plant.n_y, plant.n_u)) < 1
 
 
 #: Lowest frequency of E4's match, rad/s. The full z controller carries slow dynamics from its fitted D scales
@@ -170,3 +203,61 @@ def test_d_scale_fit_recovers_a_rational_scale():
     got = np.abs(np.array([complex(fit(1j * w)) for w in omega]))
     np.testing.assert_allclose(got, magnitude, rtol=1e-4)
     assert np.all(fit.poles().real < 0) and np.all(fit.zeros().real < 0)
+
+
+def test_balanced_residualisation_keeps_the_dc_gain_and_is_exact_at_full_order():
+    """Residualising the balanced coprime factors of a controller keeps their DC gain at every order."""
+    factors, _ = left_coprime_factors(_shipped("psi", "continuous_full"))
+    dc = frequency_response(factors, np.array([0.0]))[0]
+    for order in (2, 5):
+        reduced, _ = balanced_residualisation(factors, order)
+        assert reduced.nstates == order
+        np.testing.assert_allclose(frequency_response(reduced, np.array([0.0]))[0], dc, rtol=1e-8, atol=1e-10)
+    same, _ = balanced_residualisation(factors, factors.nstates)
+    omega = np.logspace(-3, 3, 50)
+    np.testing.assert_allclose(frequency_response(same, omega), frequency_response(factors, omega), rtol=1e-6)
+
+
+@pytest.mark.parametrize("channel", CHANNELS)
+def test_reference_floor_is_below_the_shipped_controllers_reference_column(channel):
+    """reference_floor bounds |N_e,r(jw)| of the shipped controllers from below at every frequency, and so
+    their mu."""
+    plant = channel_plant(channel)
+    loop = lower_lft(plant.system, _shipped(channel, "continuous"), plant.n_y, plant.n_u)
+    column = np.linalg.norm(frequency_response(loop, OMEGA)[:, plant.n_delta:plant.n_delta + plant.n_e,
+                                                         plant.n_delta], axis=1)
+    floor = reference_floor(plant)
+    assert np.all(column >= floor * (1 - 1e-9))
+    assert DATA["channels"][channel]["mu_reduced"] >= floor.max()
+
+
+#: Table 2.4's real parameters of each channel (registry name, relative uncertainty), as the plants use them.
+REAL_PARAMETERS = {"x": (("MDL_KR_XY", 0.25), ("MDL_IYY", 0.10), ("MDL_KT_XY", 0.25)),
+                   "z": (("MDL_KT_Z", 0.25),), "psi": (("MDL_KR_Z", 0.25), ("MDL_IZZ", 0.10))}
+
+
+def robust_reference_floor(channel: str) -> float:
+    """A lower bound of mu for every controller: mu < beta keeps the performance below beta for parameters
+    1 / beta of the way beyond Table 2.4's box, so beta >= the reference floor of the plant with every real
+    parameter raised by p / beta (the direction that needs most effort); the smallest such beta, by bisection."""
+    constants = model_constants()
+    lo, hi = 0.1, 2.0
+    while hi - lo > 1e-4:
+        beta = 0.5 * (lo + hi)
+        raised = {name: constants[name] * (1 + p / beta) for name, p in REAL_PARAMETERS[channel]}
+        if reference_floor(channel_plant(channel, raised)).max() <= beta:
+            hi = beta
+        else:
+            lo = beta
+    return hi
+
+
+def test_yaw_mu_of_the_thesis_is_out_of_reach_of_table_2_5_and_the_design_is_near_the_floor():
+    """Psi with Table 2.5's weights and Table 2.4's I_z, K_rz: following M_ref = 1/(0.8 s + 1)^3 takes about
+    0.07 N m per rad near 0.8 rad/s against W_u = 10, and the drag K_rz 25 % up takes more: no controller has
+    mu below 0.86, against the thesis's 0.297. The shipped controller is within 2 % of that floor; z's floor is
+    the thesis's z mu (0.896) within 4 %."""
+    psi = robust_reference_floor("psi")
+    assert 0.85 < psi < 0.88
+    assert psi <= DATA["channels"]["psi"]["mu_reduced"] < psi * 1.02
+    assert robust_reference_floor("z") == pytest.approx(0.896, rel=0.04)

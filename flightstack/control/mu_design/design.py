@@ -12,14 +12,20 @@ import numpy as np
 
 from flightstack.control.mu_design.dk import dk_iteration
 from flightstack.control.mu_design.lti import matrices
-from flightstack.control.mu_design.mu_analysis import OMEGA, analyse
+from flightstack.control.mu_design.mu_analysis import OMEGA, analyse, reference_floor
 from flightstack.control.mu_design.plants import GeneralisedPlant, channel_plant, model_constants
 from flightstack.control.mu_design.reduction import ncf_reduce
 from flightstack.control.mu_design.weights import ACTUATOR_TAU_S, P_DRAG, P_INERTIA
 
 SAMPLE_TIME_S = 0.01  # the flight stack's control period (seed line 3308)
-#: The thesis's reduced orders (seed lines 3002-3004, 3127-3137): the orders tried first.
-REDUCED_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}
+#: The thesis's reduced orders (seed lines 3002-3004, 3127-3137).
+THESIS_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}
+#: The orders tried first: the thesis's, but Psi's is the order the on-board runtime compiles its state layout for
+#: (flightstack/control/mu_onboard.py, ORDERS). Psi at order 5 keeps mu < 1 only by residualisation (0.877;
+#: truncation 2.25); it can ship once that layout changes.
+REDUCED_ORDER = {**THESIS_ORDER, "psi": 7}
+#: The NCF reduction's methods in the order tried at each order: the thesis's truncation (seed line 3002) first.
+REDUCTION_METHODS = ("truncate", "residualise")
 INPUTS = {
     "x": ("r_x", "x", "a_x", "theta", "theta_rate"),
     "y": ("r_y", "y", "a_y", "phi", "phi_rate"),
@@ -84,26 +90,28 @@ def mirror_to_y(controller) -> ct.StateSpace:
     return ct.ss(a, b * Y_INPUT_SIGNS, -c, -d * Y_INPUT_SIGNS, controller.dt)
 
 
-def reduce_robustly(plant: GeneralisedPlant, full, order: int, progress) -> tuple[ct.StateSpace, np.ndarray]:
-    """NCF balanced truncation to `order` states, or to the next order whose complex mu bound with the full P
-    is below 1 (the bound covers the mixed one)."""
+def reduce_robustly(plant: GeneralisedPlant, full, order: int, progress) -> tuple[ct.StateSpace, np.ndarray, str]:
+    """NCF balanced reduction to `order` states, or to the next order whose complex mu bound with the full P is
+    below 1 (the bound covers the mixed one); at each order truncation (the thesis's) first, then residualisation.
+    Returns the controller, the factors' Hankel singular values and the method."""
     while True:
-        reduced, hsv = ncf_reduce(full, order)
-        mu = analyse(plant, reduced, OMEGA, mixed_bound=False).mu_complex
-        if mu < 1.0 or order >= full.nstates:
-            return reduced, hsv
-        progress(f"{plant.channel}: at order {order} mu is {mu:.4f}; trying {order + 1}")
+        for method in REDUCTION_METHODS:
+            reduced, hsv = ncf_reduce(full, order, method)
+            mu = analyse(plant, reduced, OMEGA, mixed_bound=False).mu_complex
+            if mu < 1.0 or order >= full.nstates:
+                return reduced, hsv, method
+            progress(f"{plant.channel}: at order {order} by {method} mu is {mu:.4f}")
         order += 1
 
 
 def _finish(channel, plant, full, gamma, iterations, started, progress) -> ChannelDesign:
     full_mu = analyse(plant, full, OMEGA)
-    reduced, hsv = reduce_robustly(plant, full, REDUCED_ORDER[channel], progress)
+    reduced, hsv, method = reduce_robustly(plant, full, REDUCED_ORDER[channel], progress)
     reduced_mu = analyse(plant, reduced, OMEGA)
     tustin = ct.c2d(reduced, SAMPLE_TIME_S, "tustin")
     radius = discrete_loop_radius(plant, tustin)
-    progress(f"{channel}: reduced to {reduced.nstates} states, mu {reduced_mu.mu_mixed:.4f}, discrete loop "
-             f"spectral radius {radius:.6f}")
+    progress(f"{channel}: reduced to {reduced.nstates} states by {method}, mu {reduced_mu.mu_mixed:.4f}, discrete "
+             f"loop spectral radius {radius:.6f}")
     return ChannelDesign(channel, gamma, full_mu.mu_mixed, full_mu.mu_complex, reduced_mu.mu_mixed,
                          reduced_mu.mu_complex, full, reduced, tustin, hsv, radius, iterations,
                          time.perf_counter() - started)
@@ -114,6 +122,9 @@ def design_channel(channel: str, progress, constants: dict[str, float] | None = 
     started = time.perf_counter()
     plant = channel_plant(channel, constants)
     progress(f"{channel}: generalised plant of {plant.system.nstates} states, {plant.n_delta} uncertainty blocks")
+    floor = reference_floor(plant, OMEGA)
+    progress(f"{channel}: no controller has mu below {floor.max():.4f} (at {OMEGA[floor.argmax()]:.3g} rad/s: tracking "
+             f"the reference model against the control effort it takes)")
     best = dk_iteration(plant, progress)
     return _finish(channel, plant, best.controller, best.gamma, best.index, started, progress)
 

@@ -2,6 +2,7 @@
 
 Delta = diag(the channel's 1 x 1 uncertainty blocks, Delta_p), Delta_p a full complex block of size dim(w);
 e is padded with zero rows to dim(w) so that Delta_p is square. Robust performance: mu < 1 at every frequency.
+reference_floor is a lower bound of mu that no controller beats, from P alone.
 """
 
 from dataclasses import dataclass
@@ -58,3 +59,17 @@ def analyse(plant: GeneralisedPlant, controller, omega: np.ndarray = OMEGA, mixe
         scales[k] = d[:n_blocks] / d[-1]
     # a real bound above the complex one is ab13md's iteration not converging; the complex bound is valid for both
     return MuAnalysis(omega, np.minimum(mixed, cplx) if mixed_bound else None, cplx, scales)
+
+
+def reference_floor(plant: GeneralisedPlant, omega: np.ndarray = OMEGA) -> np.ndarray:
+    """A lower bound of mu per frequency that holds for every controller: with Delta and the other inputs at zero,
+    e = P_er r + P_eu u, and a 2-DOF controller can at best choose u / r at each frequency, so
+    mu >= sigma_max(N_ew) >= |N_er| >= min_q |P_er + P_eu q| (least squares over the complex q)."""
+    response = frequency_response(plant.system, omega)
+    rows = slice(plant.n_delta, plant.n_delta + plant.n_e)
+    floor = np.empty(len(omega))
+    for k, p in enumerate(response):
+        p_er, p_eu = p[rows, plant.n_delta], p[rows, -plant.n_u:]
+        q = np.linalg.lstsq(p_eu, p_er, rcond=None)[0]
+        floor[k] = np.linalg.norm(p_er - p_eu @ q)
+    return floor
