@@ -16,6 +16,8 @@ from frames.constants import GRAVITY
 from quadstack.flight_log import FlightLogger, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.recorder import FlightRecord, attitude_error
+from sim.gusts import Gusts
+from sim.world import World
 
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
 TIMEOUT_S = 900.0  # s of simulated time before the flight is declared failed
@@ -37,15 +39,15 @@ class PentagonFlight:
 
 
 def fly_pentagon(seed: int = 1, registry: ParamRegistry | None = None, pentagon: Pentagon = Pentagon(),
-                 record: bool = True, log: Path | None = None) -> PentagonFlight:
+                 record: bool = True, log: Path | None = None, gusts: Gusts | None = None) -> PentagonFlight:
     """Fly take-off, lead-in, pentagon and landing; every step recorded when `record`, and written to the
-    MCAP flight log `log` when given. The wall time excludes numba's compilation (see
+    MCAP flight log `log` when given; in the airflow `gusts` when given (still air otherwise). The wall time excludes numba's compilation (see
     lockstep.compile_kernels) and the start of the log's writer process (flight_log.start_writers), and, with a
     log, runs until the file is complete."""
     compile_kernels()
     if log is not None:
         start_writers()
-    vehicle = LockstepVehicle(seed, registry)
+    vehicle = LockstepVehicle(seed, registry, None if gusts is None else World(seed, gusts=gusts))
     stack = vehicle.stack
     rec = FlightRecord()
     rec.true_gyro_bias = vehicle.world.gyro_bias.copy()

@@ -14,7 +14,8 @@ Omega_r = O2 + O4 - O1 - O3, but the rotors whose drag gives tau_z of (2.8) spin
 momentum is h_r = I_r (O1 + O3 - O2 - O4) e_z = -I_r Omega_r e_z. Physics is -omega x h_r, the opposite
 sign; we follow physics. The reaction of accelerating rotors, -dh_r/dt, is included as well (it is
 what makes a real quadrotor yaw briefly when its rotors change speed); QuadrotorParams.rotor_reaction = 0
-removes it to reproduce (2.11) exactly.
+removes it to reproduce (2.11) exactly. The packed parameters end with an external disturbance, a force in K_E and
+a torque in K_h (QuadrotorParams.gust_*, written by the world from sim/gusts.py; zero unless it has gusts).
 """
 
 import math
@@ -67,7 +68,7 @@ def derivative_into(x, volts, p, resting, dx):
     lift = p.lift * (o1 + o2 + o3 + o4)
     lb = p.arm * p.lift
 
-    # translation, (2.11) first line solved for xi_ddot: m xi_dd = R_t (F - K_t R_t^T xi_d) - m G
+    # translation, (2.11) first line solved for xi_ddot: m xi_dd = R_t (F - K_t R_t^T xi_d) + d_F - m G
     bx = r00 * vx + r10 * vy + r20 * vz
     by = r01 * vx + r11 * vy + r21 * vz
     bz = r02 * vx + r12 * vy + r22 * vz
@@ -75,11 +76,11 @@ def derivative_into(x, volts, p, resting, dx):
     fy = -p.kt_y * by
     fz = lift - p.kt_z * bz
     dx[_POS0], dx[_POS0 + 1], dx[_POS0 + 2] = vx, vy, vz
-    dx[_VEL0] = (r00 * fx + r01 * fy + r02 * fz) / p.mass
-    dx[_VEL0 + 1] = (r10 * fx + r11 * fy + r12 * fz) / p.mass
-    dx[_VEL0 + 2] = (r20 * fx + r21 * fy + r22 * fz) / p.mass - GRAVITY
+    dx[_VEL0] = (r00 * fx + r01 * fy + r02 * fz + p.gust_force_x) / p.mass
+    dx[_VEL0 + 1] = (r10 * fx + r11 * fy + r12 * fz + p.gust_force_y) / p.mass
+    dx[_VEL0 + 2] = (r20 * fx + r21 * fy + r22 * fz + p.gust_force_z) / p.mass - GRAVITY
 
-    # rotation: I_h omega_dot = T - K_r omega - omega x (I_h omega + h_r e_z) - dh_r/dt e_z
+    # rotation: I_h omega_dot = T + d_tau - K_r omega - omega x (I_h omega + h_r e_z) - dh_r/dt e_z
     wx, wy, wz = x[_OMEGA0], x[_OMEGA0 + 1], x[_OMEGA0 + 2]
     h_rotor = p.rotor_inertia * (w1 - w2 + w3 - w4)
     h_rotor_dot = p.rotor_inertia * (dx[_ROTOR0] - dx[_ROTOR0 + 1] + dx[_ROTOR0 + 2] - dx[_ROTOR0 + 3])
@@ -87,9 +88,10 @@ def derivative_into(x, volts, p, resting, dx):
     tau_x = lb * (o4 - o2)
     tau_y = lb * (o3 - o1)
     tau_z = p.drag_torque * (o2 + o4 - o1 - o3)
-    dx[_OMEGA0] = (tau_x - p.kr_x * wx - (wy * hz - wz * hy)) / p.ixx
-    dx[_OMEGA0 + 1] = (tau_y - p.kr_y * wy - (wz * hx - wx * hz)) / p.iyy
-    dx[_OMEGA0 + 2] = (tau_z - p.kr_z * wz - (wx * hy - wy * hx) - p.rotor_reaction * h_rotor_dot) / p.izz
+    dx[_OMEGA0] = (tau_x + p.gust_torque_x - p.kr_x * wx - (wy * hz - wz * hy)) / p.ixx
+    dx[_OMEGA0 + 1] = (tau_y + p.gust_torque_y - p.kr_y * wy - (wz * hx - wx * hz)) / p.iyy
+    dx[_OMEGA0 + 2] = (tau_z + p.gust_torque_z - p.kr_z * wz - (wx * hy - wy * hx)
+                       - p.rotor_reaction * h_rotor_dot) / p.izz
 
     # attitude kinematics dq/dt = q (x) (0, omega) / 2
     dx[_QUAT0] = 0.5 * (-qx * wx - qy * wy - qz * wz)
@@ -189,6 +191,9 @@ def as_params(p: QuadrotorParams) -> QuadrotorParams:
 
 
 N_PARAMS = len(QuadrotorParams._fields)
+#: The packed parameters' last six: the disturbance d_F (N, K_E) and d_tau (N m, K_h), sim/gusts.py's GUST.
+GUST_PARAMS = slice(QuadrotorParams._fields.index("gust_force_x"), N_PARAMS)
+assert GUST_PARAMS.stop - GUST_PARAMS.start == 6
 
 
 def pack(p: QuadrotorParams) -> np.ndarray:

@@ -41,6 +41,13 @@ class QuadrotorParams(NamedTuple):
     battery_volts: float = 16.8  # motor voltage saturation: a fully charged 4S LiPo
     rest_height: float = 0.08  # m, height of the CoG above the floor when standing on the landing gear
     rotor_reaction: float = 1.0  # 1: include the yaw reaction -I_r * dOmega/dt of accelerating rotors
+    # External disturbance (indoor airflow), held by the world over each advance (sim/gusts.py); zero: none.
+    gust_force_x: float = 0.0  # N, in K_E
+    gust_force_y: float = 0.0
+    gust_force_z: float = 0.0
+    gust_torque_x: float = 0.0  # N m, in K_h
+    gust_torque_y: float = 0.0
+    gust_torque_z: float = 0.0
 
 
 def hover_rotor_speed(p: QuadrotorParams) -> float:

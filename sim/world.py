@@ -17,6 +17,7 @@ from packing.layout import Layout
 from sim import battery as batteries
 from sim import dynamics
 from sim.battery import BatterySpec
+from sim.gusts import Gusts
 from sim.sensors import (
     BIASES,
     STD,
@@ -81,6 +82,7 @@ CONSTS = Layout([("params", dynamics.N_PARAMS), ("mount_rot", (3, 3)), ("mount_p
 _PARAMS, _MOUNT_ROT, _MOUNT_POS, _BIASES, _STD = (CONSTS[name] for name in CONSTS)
 _MOUNT_ROT_SHAPE = CONSTS.shapes["mount_rot"]
 _VEL, _OMEGA = dynamics.VEL, dynamics.OMEGA
+_GUST = slice(_PARAMS.start + dynamics.GUST_PARAMS.start, _PARAMS.start + dynamics.GUST_PARAMS.stop)
 
 
 @njit(cache=True)
@@ -131,6 +133,7 @@ class World:
         battery: BatterySpec = BatterySpec(),
         initial_state: np.ndarray | None = None,
         physics_step_ns: int = PHYSICS_STEP_NS,
+        gusts: Gusts | None = None,
     ):
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.params = dynamics.as_params(params)
@@ -153,10 +156,13 @@ class World:
         self.time_ns = 0
         self.volts = np.zeros(4)
         self.physics_step_ns = physics_step_ns
+        self.gusts = gusts  # airflow held over each advance; None: still air
 
     def advance(self, volts: np.ndarray, dt_ns: int) -> SensorBatch:
         """Hold `volts` (V, motors 1..4) for dt_ns and return the samples taken meanwhile."""
         self.volts = np.asarray(volts, dtype=float)
+        if self.gusts is not None:
+            self._consts[_GUST] = self.gusts.at(self.time_ns)
         end = self.time_ns + dt_ns
         batch = SensorBatch()
         s, noise, out = self.sensors, self._noise, self._out
