@@ -21,6 +21,8 @@ COMMANDS = [
     Command("formation", "quadstack.commands.formation", "formation change planning (chapter 4.4-4.6)"),
     Command("positioning", "quadstack.commands.positioning", "the indoor positioning system (chapter 3)"),
     Command("design", "quadstack.commands.design", "offline controller design"),
+    Command("compare", "quadstack.commands.compare",
+            "fly backstepping and the mu controllers on the same seeds and print a JSON line of metrics each"),
     Command("fuzz", "quadstack.commands.fuzz", "feed hostile datagrams to the vehicle and the positioning "
                                                "service, check their invariants and print one JSON line (exit 1 "
                                                "on any violation)"),
