@@ -29,10 +29,12 @@ from flightstack.mavlink.endpoint import VehicleEndpoint
 from flightstack.mavlink.udp import UdpLink
 from flightstack.params import ParamError, ParamRegistry
 from quadstack.addresses import send_address
+from quadstack.commands.arguments import gust_seed
 from quadstack.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
+from sim.gusts import Gusts
 from sim.vehicle_model import QuadrotorParams
 from sim.world import World
 
@@ -73,7 +75,7 @@ class SitlVehicle:
     with a log_dir its flight logs (one plain MCAP file per flight in log_dir)."""
 
     def __init__(self, system_id: int, seed: int, spawn_xy, data_dir: Path, bind: tuple[str, int], targets,
-                 log_dir: Path | None = None):
+                 log_dir: Path | None = None, gust_seed: int | None = None):
         self.system_id = system_id
         self.seed = seed
         self.param_file = data_dir / "params" / f"vehicle-{system_id}.json"
@@ -86,7 +88,8 @@ class SitlVehicle:
         self.load_warnings = load_params(registry, self.param_file)
         p = dynamics.as_params(QuadrotorParams())
         world = World(np.random.SeedSequence([seed, system_id]),
-                      initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)))
+                      initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)),
+                      gusts=None if gust_seed is None else Gusts([gust_seed, system_id]))
         self.vehicle = LockstepVehicle(world=world, registry=registry)
         self.commander = Commander(self.vehicle.stack)
         self.endpoint = _Endpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
@@ -189,8 +192,9 @@ SERVICE_PARAMS = {"POS_SOURCE": 1, "EKF1_ATT_MSD": 0.025, "EKF2_POS_MSD": 0.003}
 class Sitl:
     def __init__(self, vehicles: int = 1, speed: float = 1.0, gcs: list[str] | None = None, seed: int = 1,
                  base_port: int = DEFAULT_BASE_PORT, data_dir: Path = Path("var"), host: str = "127.0.0.1",
-                 log_dir: Path | None = None, positioning: str | None = None):
-        """positioning: 'udp:HOST:PORT' of the positioning service: the sensor units are simulated and send it
+                 log_dir: Path | None = None, positioning: str | None = None, gust_seed: int | None = None):
+        """gust_seed: every vehicle flies in indoor airflow (sim/gusts.py), vehicle K's of [gust_seed, K].
+        positioning: 'udp:HOST:PORT' of the positioning service: the sensor units are simulated and send it
         their readings (quadstack/unit_emitter.py), and every vehicle starts with SERVICE_PARAMS (POS_SOURCE = 1,
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
         says."""
@@ -202,7 +206,7 @@ class Sitl:
         for k, xy in enumerate(spawn_positions(vehicles)):
             try:
                 self.vehicles.append(SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets,
-                                                 log_dir))
+                                                 log_dir, gust_seed))
             except SitlError:
                 for v in self.vehicles:
                     v.link.close()
@@ -268,7 +272,8 @@ def main(args) -> int:
     """`quadstack sitl`; a vehicle that cannot start is one line on stderr and exit status 2."""
     try:
         sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
-                    log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
+                    log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning,
+                    gust_seed=gust_seed(args))
     except SitlError as err:
         print(f"quadstack sitl: {err}", file=sys.stderr, flush=True)
         return 2

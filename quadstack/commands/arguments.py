@@ -26,3 +26,18 @@ def port(text: str) -> int:
     if not (text.isascii() and text.isdigit()) or not 0 <= int(text) <= 65535:
         raise argparse.ArgumentTypeError(f"{text!r} is not a port number 0..65535")
     return int(text)
+
+
+def add_gust_arguments(parser, what: str = "") -> None:
+    """--gusts and --gust-seed S (sim/gusts.py); `what`: the help's note on where they apply."""
+    parser.add_argument("--gusts", action="store_true",
+                        help=f"{what}fly in indoor airflow (sim/gusts.py: up to 0.4 N and 0.25 N m); default still air")
+    parser.add_argument("--gust-seed", type=int, default=None, metavar="S",
+                        help="seed of the gusts (implies --gusts; default: --seed)")
+
+
+def gust_seed(args) -> int | None:
+    """The gusts' seed of add_gust_arguments's options: --gust-seed, else --seed with --gusts; None: still air."""
+    if args.gust_seed is not None:
+        return args.gust_seed
+    return args.seed if args.gusts else None

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
 from quadstack.commands import fly_formation
-from quadstack.commands.arguments import checked
+from quadstack.commands.arguments import add_gust_arguments, checked, gust_seed
 
 
 def _set_param(registry: ParamRegistry, text: str) -> None:
@@ -37,10 +37,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         type=checked(lambda text: _set_param(ParamRegistry(), text)),
                         help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
-    parser.add_argument("--gusts", action="store_true",
-                        help="pentagon: fly in indoor airflow (sim/gusts.py: up to 0.4 N and 0.25 N m); default still air")
-    parser.add_argument("--gust-seed", type=int, default=None, metavar="S",
-                        help="seed of the gusts (implies --gusts; default: --seed); the same seed, the same gusts")
+    add_gust_arguments(parser, "pentagon: ")
     fly_formation.add_arguments(parser)
 
 
@@ -50,8 +47,8 @@ def run(args) -> int:
     from quadstack.pentagon import fly_pentagon, metrics
     from sim.gusts import Gusts
 
-    gusts = None if not args.gusts and args.gust_seed is None else Gusts(
-        args.seed if args.gust_seed is None else args.gust_seed)
+    seed = gust_seed(args)
+    gusts = None if seed is None else Gusts(seed)
     flight = fly_pentagon(args.seed, _registry(args.param), log=Path(args.log) if args.log else None, gusts=gusts)
     result = metrics(flight)
     line = json.dumps(result)

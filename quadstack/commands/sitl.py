@@ -1,7 +1,7 @@
 """`quadstack sitl`: simulated vehicles that speak MAVLink 2 over UDP (quadstack/sitl.py)."""
 
 from quadstack.addresses import send_address
-from quadstack.commands.arguments import checked, port
+from quadstack.commands.arguments import add_gust_arguments, checked, port
 
 
 def add_arguments(parser) -> None:
@@ -18,6 +18,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--positioning", default=None, metavar="udp:HOST:PORT", type=checked(send_address),
                         help="simulate the sensor units and send their readings to the positioning service there; "
                              "the vehicles fuse its poses (POS_SOURCE = 1)")
+    add_gust_arguments(parser, "every vehicle (K: gusts of [seed, K]): ")
 
 
 def run(args) -> int:
