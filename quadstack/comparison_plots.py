@@ -54,10 +54,10 @@ def _paths_from_above(flights: dict[str, PentagonFlight], path: Path) -> Path:
 
 
 def _torques(flights: dict[str, PentagonFlight], path: Path) -> Path:
-    """Commanded torques (N m) of every controller against time from take-off."""
+    """Commanded torques (N m) of every controller against time from arming, the first controller drawn on top."""
     fig = Figure(figsize=(8.0, 6.0), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
-    for name, flight in flights.items():
+    for name, flight in reversed(flights.items()):
         r = flight.record.arrays()
         t = r["time"] - r["time"][np.argmax(r["armed"])]
         for k, ax in enumerate(axes):

@@ -12,7 +12,8 @@ used: they turn turbulence frozen in space into time through the airspeed, and a
 none. k is the weight's DC gain per axis: 0.4 N in x and y (2.88), 0.25 N in z, 0.25 N m in roll and pitch
 (2.88), 0.01 N m in yaw (Table 2.5; 10 % of u'_max and tau_z,max). As sim/sensors.py reads Table 2.7's noise
 ranges, k is the 3 sigma band: sigma = k / 3, and the value is clipped to +-k (0.27 % of the time), so that k
-bounds it.
+bounds it. (The shipped x/y mu design weights a tenth of (2.88)'s torque, 0.025 N m: README, "Torque
+disturbance"; the gusts keep the thesis's airflow.)
 
 The process is sampled exactly on a grid of HOLD_NS (one control period; the world holds each value over its
 advance): d_{n+1} = a d_n + sigma sqrt(1 - a^2) e_n, a = exp(-h / T), e_n standard normal, d_0 drawn from the
