@@ -16,8 +16,8 @@ bounds it. (The shipped x/y mu design weights a tenth of (2.88)'s torque, 0.025 
 disturbance"; the gusts keep the thesis's airflow.)
 
 The process is sampled exactly on a grid of HOLD_NS (one control period; the world holds each value over its
-advance): d_{n+1} = a d_n + sigma sqrt(1 - a^2) e_n, a = exp(-h / T), e_n standard normal, d_0 drawn from the
-stationary law. Samples are made in blocks from one seeded Generator; `at` is a function of the time alone
+advance): d_{n+1} = a d_n + sigma sqrt(1 - a^2) e_n, a = exp(-h / T), e_n standard normal, the state before
+the first sample drawn from the stationary law. Samples are made in blocks from one seeded Generator; `at` is a function of the time alone
 (asked for an earlier block, the process is made again from the seed).
 """
 

@@ -1,5 +1,6 @@
-"""`quadstack sitl --gusts [--gust-seed S]`: each vehicle flies in gusts of its own, vehicle K's of [S, K] (S: the
---seed unless given); without the option, still air."""
+"""`--gusts [--gust-seed S]` of `quadstack sitl` and `quadstack fly pentagon`: S is the --seed unless given, and
+--gust-seed alone implies --gusts; each SITL vehicle flies in gusts of its own, vehicle K's of [S, K]; without the
+options, still air."""
 
 import numpy as np
 import pytest
@@ -13,9 +14,17 @@ from sim.gusts import HOLD_NS, Gusts
 TIMES_NS = [k * 37 * HOLD_NS for k in range(50)]
 
 
-@pytest.mark.parametrize("argv, seed", [([], None), (["--gusts"], 1), (["--gusts", "--seed", "4"], 4),
-                                        (["--gust-seed", "9"], 9), (["--gusts", "--seed", "4", "--gust-seed", "9"], 9)])
-def test_the_options_choose_the_gusts_seed(argv, seed, tmp_path):
+OPTIONS = [([], None), (["--gusts"], 1), (["--gusts", "--seed", "4"], 4), (["--gust-seed", "9"], 9),
+           (["--gusts", "--seed", "4", "--gust-seed", "9"], 9)]
+
+
+@pytest.mark.parametrize("argv, seed", OPTIONS)
+def test_fly_pentagon_options(argv, seed):
+    assert gust_seed(build_parser().parse_args(["fly", "pentagon", *argv])) == seed
+
+
+@pytest.mark.parametrize("argv, seed", OPTIONS)
+def test_sitl_vehicles_fly_in_their_own_gusts(argv, seed, tmp_path):
     sitl = Sitl(2, speed=0.0, gcs=[], base_port=free_base_port(2), data_dir=tmp_path, gust_seed=gust_seed(build_parser().parse_args(["sitl", *argv])))
     try:
         for v in sitl.vehicles:
