@@ -7,7 +7,7 @@ from pathlib import Path
 
 from flightstack.params import ParamError, ParamRegistry
 from quadstack.commands import fly_formation
-from quadstack.commands.arguments import checked
+from quadstack.commands.arguments import add_gust_arguments, checked, gust_seed
 
 
 def _set_param(registry: ParamRegistry, text: str) -> None:
@@ -37,6 +37,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         type=checked(lambda text: _set_param(ParamRegistry(), text)),
                         help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
+    add_gust_arguments(parser, "pentagon: ")
     fly_formation.add_arguments(parser)
 
 
@@ -44,8 +45,11 @@ def run(args) -> int:
     if args.mission == "formation":
         return fly_formation.run(args)
     from quadstack.pentagon import fly_pentagon, metrics
+    from sim.gusts import Gusts
 
-    flight = fly_pentagon(args.seed, _registry(args.param), log=Path(args.log) if args.log else None)
+    seed = gust_seed(args)
+    gusts = None if seed is None else Gusts(seed)
+    flight = fly_pentagon(args.seed, _registry(args.param), log=Path(args.log) if args.log else None, gusts=gusts)
     result = metrics(flight)
     line = json.dumps(result)
     print(line)
