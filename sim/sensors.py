@@ -68,23 +68,24 @@ class RotorSample(NamedTuple):
     speeds: np.ndarray  # rad/s
 
 
+#: Vectors a NoiseSource draws at once.
+NOISE_BLOCK = 4096
+
+
 class NoiseSource:
-    """Standard-normal vectors of a fixed size from one seeded Generator, drawn in blocks for speed."""
+    """Standard-normal vectors of a fixed size from one seeded Generator, drawn in blocks for speed: its user
+    (sim/fleet.py) keeps the block and takes the vectors in order, and asks for the next block when it is used up."""
 
-    def __init__(self, rng: np.random.Generator, size: int, block: int = 4096):
+    def __init__(self, rng: np.random.Generator, size: int, block: int = NOISE_BLOCK):
         self._rng = rng
-        self._size = size
-        self._block = block
-        self._buffer = np.empty((0, size))
-        self._next = 0
+        self.size = size
+        self.block = block
 
-    def draw(self) -> np.ndarray:
-        if self._next >= len(self._buffer):
-            self._buffer = self._rng.standard_normal((self._block, self._size))
-            self._next = 0
-        row = self._buffer[self._next]
-        self._next += 1
-        return row
+    def fill(self, out: np.ndarray) -> None:
+        """Draw the next block into out, (block, size) C-contiguous."""
+        if out.shape != (self.block, self.size):
+            raise ValueError(f"a block is {(self.block, self.size)}, not {out.shape}")
+        self._rng.standard_normal(out=out)
 
 
 #: The noise standard deviations passed to the compiled readings: gyro (rad/s), accelerometer per sensor axis

@@ -5,21 +5,22 @@ QuadrotorParams.battery_volts as the motors' voltage limit, and a power module r
 
 Time is integer nanoseconds of simulation time. `advance` holds the motor voltages for an interval
 (zero-order hold, as the ESCs would) and returns the sensor samples taken inside it.
+
+A World is a handle on one row of a sim.fleet.FleetWorld (a fleet of its own unless given one): the same
+compiled code advances a vehicle alone and in a fleet.
 """
 
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
-from packing.layout import Layout
 from sim import battery as batteries
 from sim import dynamics
+from sim import fleet as fleets
 from sim.battery import BatterySpec
+from sim.fleet import PHYSICS_STEP_NS, POWER_RATE_HZ, ROW, SAMPLES, SCHEDULE, FleetWorld
 from sim.sensors import (
-    BIASES,
-    STD,
     ImuSample,
     ImuSpec,
     NoiseSource,
@@ -28,19 +29,8 @@ from sim.sensors import (
     RotorSample,
     SensorSuite,
     TachometerSpec,
-    imu_reading,
-    pose_reading,
-    tachometer_reading,
 )
 from sim.vehicle_model import QuadrotorParams
-
-#: Physics step. RK4 at 2 ms: the vehicle's fastest eigenvalues are about 10 1/s (rotors, rotational
-#: drag), so h * lambda = 0.02. Halving the step moves the closed-loop take-off and pentagon path by
-#: 2.3e-5 m, all of it from the lift-off instant being resolved to one step; airborne, the RK4 error is
-#: below 1e-9 m (tests/sim/test_integrator.py).
-PHYSICS_STEP_NS = 2_000_000
-
-_NO_NOISE = np.zeros(6)
 
 
 @dataclass
@@ -61,65 +51,8 @@ class PowerSample(NamedTuple):
     current: float
 
 
-POWER_RATE_HZ = 10.0
-POWER_NOISE = (0.02, 0.05)  # V, A standard deviations
-
-
-#: The readings integrate_and_sense writes: gyro, accel (K_s), pose position (K_E), attitude, rotor speeds, and
-#: the motors' electrical power (W).
-OUT = Layout([("gyro", 3), ("accel", 3), ("position", 3), ("attitude", 3), ("rotor_speeds", 4), ("power", 1)],
-             size=17)
-OUT_GYRO, OUT_ACCEL, OUT_POS, OUT_ATT, OUT_ROTORS = (OUT[name] for name in ("gyro", "accel", "position", "attitude",
-                                                                           "rotor_speeds"))
-OUT_POWER = OUT.start("power")
-#: The noise vector: IMU (6), positioning (6), tachometer (4) standard normals.
-NOISE = Layout([("imu", 6), ("pose", 6), ("tachometer", 4)], size=16)
-NOISE_IMU, NOISE_POSE, NOISE_TACH = NOISE["imu"], NOISE["pose"], NOISE["tachometer"]
-#: integrate_and_sense's constants: the packed QuadrotorParams, A_s, p_s, the IMU's biases, the noise stds.
-CONSTS = Layout([("params", dynamics.N_PARAMS), ("mount_rot", (3, 3)), ("mount_pos", 3), ("biases", BIASES.size),
-                 ("std", STD.size)])
-_PARAMS, _MOUNT_ROT, _MOUNT_POS, _BIASES, _STD = (CONSTS[name] for name in CONSTS)
-_MOUNT_ROT_SHAPE = CONSTS.shapes["mount_rot"]
-_VEL, _OMEGA = dynamics.VEL, dynamics.OMEGA
-
-
-@njit(cache=True)
-def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
-    """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (17).
-
-    consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite.
-    The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
-    is drawn for them). One call with few arguments: numba's per-argument cost dominates at this size.
-    """
-    p = dynamics.unpack(consts[_PARAMS])
-    mount_rot = consts[_MOUNT_ROT].reshape(_MOUNT_ROT_SHAPE)
-    mount_pos = consts[_MOUNT_POS]
-    biases = consts[_BIASES]
-    std = consts[_STD]
-    u = np.empty(4)
-    for k in range(4):
-        u[k] = min(max(volts[k], 0.0), p.battery_volts)
-    x_new = dynamics.step(x, u, p, dt, substeps)
-    v_old = x[_VEL].copy()
-    w_old = x[_OMEGA].copy()
-    x[:] = x_new
-    dx = dynamics.derivative(x, u, p, dynamics.is_resting(x, p))
-    # The accelerometer and the lever arm see the mean accelerations over the interval (what an
-    # anti-aliased MEMS sensor delivers), so impulses such as a touchdown reach the estimator.
-    dx[_VEL] = (x[_VEL] - v_old) / dt
-    dx[_OMEGA] = (x[_OMEGA] - w_old) / dt
-    gyro, accel = imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise[NOISE_IMU])
-    pos, att = pose_reading(x, std, noise[NOISE_POSE])
-    out[OUT_GYRO] = gyro
-    out[OUT_ACCEL] = accel
-    out[OUT_POS] = pos
-    out[OUT_ATT] = att
-    out[OUT_ROTORS] = tachometer_reading(x, std, noise[NOISE_TACH])
-    out[OUT_POWER] = batteries.motor_power(u, x[dynamics.ROTORS], p.k_omega1, p.k_u, p.rotor_inertia)
-
-
 class World:
-    """The true state of one vehicle and its sensors."""
+    """The true state of one vehicle and its sensors: a row of a FleetWorld."""
 
     def __init__(
         self,
@@ -131,61 +64,89 @@ class World:
         battery: BatterySpec = BatterySpec(),
         initial_state: np.ndarray | None = None,
         physics_step_ns: int = PHYSICS_STEP_NS,
+        fleet: FleetWorld | None = None,
     ):
         seq = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
         self.params = dynamics.as_params(params)
-        self.sensors = SensorSuite(imu, positioning, tachometer, seq)
-        sn = self.sensors
-        self._consts = CONSTS.pack(params=dynamics.pack(self.params), mount_rot=sn.mount_rot, mount_pos=sn.mount_pos,
-                                   biases=sn.biases, std=sn.std)
-        self._noise = np.zeros(NOISE.size)
-        self._out = np.zeros(OUT.size)
+        self.sensors = sn = SensorSuite(imu, positioning, tachometer, seq)
         self.battery_spec = battery
-        self.battery = batteries.full(battery)
-        self._volts_index = QuadrotorParams._fields.index("battery_volts")
-        self._consts[self._volts_index] = self.battery.voltage
-        self._power_noise = NoiseSource(np.random.default_rng(seq.spawn(1)[0]), 2)
-        self._power_period = int(round(1e9 / POWER_RATE_HZ))
-        self._power_next = self._power_period
-        self._periods = [int(round(1e9 / s.rate_hz)) for s in (imu, positioning, tachometer)]
-        self._next = list(self._periods)
-        self.state = dynamics.initial_state(self.params) if initial_state is None else initial_state.copy()
-        self.time_ns = 0
-        self.volts = np.zeros(4)
-        self.physics_step_ns = physics_step_ns
+        charge = batteries.full(battery)
+        consts = fleets.CONSTS.pack(params=dynamics.pack(self.params), mount_rot=sn.mount_rot, mount_pos=sn.mount_pos,
+                                    biases=sn.biases, std=sn.std)
+        consts[fleets.CONSTS_BATTERY_VOLTS] = charge.voltage
+        power_noise = NoiseSource(np.random.default_rng(seq.spawn(1)[0]), 2)
+        periods = tuple(int(round(1e9 / rate)) for rate in (imu.rate_hz, positioning.rate_hz, tachometer.rate_hz,
+                                                             POWER_RATE_HZ))
+        state = dynamics.initial_state(self.params) if initial_state is None else initial_state
+        self.fleet = FleetWorld() if fleet is None else fleet
+        self.row = self.fleet.add(state, consts, charge, batteries.pack_spec(battery), periods, physics_step_ns,
+                                  (sn.imu_noise, sn.pose_noise, sn.tach_noise, power_noise))
+        self._rows = np.array([self.row])
+
+    @property
+    def state(self) -> np.ndarray:
+        """The true state (sim.dynamics.STATE), a writable view of the fleet's row."""
+        return self.fleet.floats[self.row, _STATE]
+
+    @property
+    def volts(self) -> np.ndarray:
+        """The motor voltages held (V, motors 1..4)."""
+        return self.fleet.floats[self.row, _VOLTS]
+
+    @property
+    def samples(self) -> np.ndarray:
+        """The last advance's SAMPLES row (sim.fleet.SAMPLES), a view the next advance overwrites."""
+        return self.fleet.floats[self.row, _SAMPLES]
+
+    @property
+    def time_ns(self) -> int:
+        return int(self.fleet.schedule[self.row, _TIME])
+
+    @property
+    def physics_step_ns(self) -> int:
+        return int(self.fleet.schedule[self.row, _PHYSICS])
+
+    @property
+    def battery(self) -> batteries.BatteryState:
+        return batteries.BatteryState(*map(float, self.fleet.floats[self.row, _BATTERY]))
+
+    @battery.setter
+    def battery(self, state: batteries.BatteryState) -> None:
+        """Replace the battery's state (the motors' limit follows at the next physics interval)."""
+        self.fleet.floats[self.row, _BATTERY] = state
+
+    def advance_period(self, volts: np.ndarray, dt_ns: int) -> np.ndarray:
+        """Hold `volts` (V, motors 1..4) for dt_ns as the fleet does; the period's SAMPLES row (a view)."""
+        f = self.fleet
+        f.floats[self.row, _VOLTS] = volts
+        f.advance_rows(self._rows, dt_ns)
+        return f.floats[self.row, _SAMPLES]
 
     def advance(self, volts: np.ndarray, dt_ns: int) -> SensorBatch:
-        """Hold `volts` (V, motors 1..4) for dt_ns and return the samples taken meanwhile."""
-        self.volts = np.asarray(volts, dtype=float)
-        end = self.time_ns + dt_ns
+        """Hold `volts` (V, motors 1..4) for dt_ns and return the samples taken meanwhile.
+
+        Piecewise, one sampling instant at a time, so that each sample is kept; the arithmetic is advance_period's.
+        """
+        f, r = self.fleet, self.row
+        f.floats[r, _VOLTS] = volts
+        schedule, row = f.schedule[r], f.floats[r]
+        end = int(schedule[_TIME]) + dt_ns
         batch = SensorBatch()
-        s, noise, out = self.sensors, self._noise, self._out
-        while self.time_ns < end:
-            target = min(min(self._next), end)
-            step_ns = target - self.time_ns
-            imu_due, pose_due, tach_due = (n == target for n in self._next)
-            noise[NOISE_IMU] = s.imu_noise.draw() if imu_due else 0.0
-            noise[NOISE_POSE] = s.pose_noise.draw() if pose_due else 0.0
-            noise[NOISE_TACH] = s.tach_noise.draw() if tach_due else 0.0
-            integrate_and_sense(self.state, self.volts, self._consts, noise, step_ns * 1e-9,
-                                -(-step_ns // self.physics_step_ns), out)
-            self.battery = batteries.discharge(self.battery_spec, self.battery, float(out[OUT_POWER]), step_ns * 1e-9)
-            self._consts[self._volts_index] = self.battery.voltage
-            self.time_ns = target
-            if imu_due:
-                batch.imu.append(ImuSample(target, out[OUT_GYRO].copy(), out[OUT_ACCEL].copy()))
-                self._next[0] += self._periods[0]
-            if pose_due:
-                batch.pose.append(PoseSample(target, out[OUT_POS].copy(), out[OUT_ATT].copy()))
-                self._next[1] += self._periods[1]
-            if tach_due:
-                batch.rotors.append(RotorSample(target, out[OUT_ROTORS].copy()))
-                self._next[2] += self._periods[2]
-        if self.time_ns >= self._power_next:
-            n = self._power_noise.draw()
-            b = self.battery
-            batch.power.append(PowerSample(self.time_ns, b.voltage + POWER_NOISE[0] * n[0], b.current + POWER_NOISE[1] * n[1]))
-            self._power_next += self._power_period
+        if dt_ns <= 0:  # no sampling instant inside: only the power module may sample
+            f.advance_rows(self._rows, dt_ns)
+        while (now := int(schedule[_TIME])) < end:
+            target = min(int(schedule[_NEXT_IMU:_NEXT_TACH + 1].min()), end)
+            due = schedule[_NEXT_IMU:_NEXT_TACH + 1] == target
+            f.advance_rows(self._rows, target - now, sense_power=target == end)
+            if due[0]:
+                batch.imu.append(ImuSample(target, row[_GYRO].copy(), row[_ACCEL].copy()))
+            if due[1]:
+                batch.pose.append(PoseSample(target, row[_POSE_POS].copy(), row[_POSE_ATT].copy()))
+            if due[2]:
+                batch.rotors.append(RotorSample(target, row[_ROTORS].copy()))
+        if row[_HAS_POWER]:
+            batch.power.append(PowerSample(int(row[_POWER_TIME]), float(row[_POWER_VOLTAGE]),
+                                           float(row[_POWER_CURRENT])))
         return batch
 
     @property
@@ -195,6 +156,17 @@ class World:
     @property
     def accel_bias(self) -> np.ndarray:
         return self.sensors.accel_bias
+
+
+_STATE, _VOLTS, _BATTERY, _SAMPLES = (ROW[name] for name in ("state", "volts", "battery", "samples"))
+_S0 = _SAMPLES.start
+_GYRO, _ACCEL, _ROTORS, _POSE_POS, _POSE_ATT = (slice(_S0 + SAMPLES[name].start, _S0 + SAMPLES[name].stop)
+                                                for name in ("gyro", "accel", "rotor_speeds", "pose_position",
+                                                             "pose_attitude"))
+_HAS_POWER, _POWER_TIME, _POWER_VOLTAGE, _POWER_CURRENT = (_S0 + SAMPLES.start(name) for name in (
+    "has_power", "power_time_ns", "power_voltage", "power_current"))
+_TIME, _PHYSICS = SCHEDULE.start("time_ns"), SCHEDULE.start("physics_step_ns")
+_NEXT_IMU, _NEXT_TACH = SCHEDULE.start("next_ns"), SCHEDULE.start("next_ns") + 2
 
 
 __all__ = ["World", "SensorBatch", "ImuSample", "PoseSample", "RotorSample"]
