@@ -7,6 +7,8 @@ Physics never runs ahead of the controller, so a run is a pure function of its s
 `LockstepVehicle` is one vehicle; `LockstepFleet` steps N, their worlds in one compiled call.
 """
 
+import time
+
 import numpy as np
 
 from flightstack.config import CONTROL_PERIOD
@@ -77,6 +79,7 @@ class LockstepFleet:
         self.worlds: list[World] = []
         self.stacks: list[FlightStack] = []
         self.volts = np.zeros((0, 4))  # V, per vehicle: what its stack commanded last
+        self.world_wall_s = 0.0  # wall seconds spent in FleetWorld.advance
 
     def __len__(self) -> int:
         return len(self.stacks)
@@ -100,7 +103,9 @@ class LockstepFleet:
     def step(self) -> None:
         """One control period of every vehicle: the flight stacks, then the worlds in one compiled call."""
         self._step_stacks()
+        start = time.perf_counter()
         self.fleet.advance(self.volts, CONTROL_PERIOD_NS)
+        self.world_wall_s += time.perf_counter() - start
 
     def _step_stacks(self) -> None:
         """volts <- each flight stack's answer to its row of SAMPLES (a copy: the stacks keep views of it)."""

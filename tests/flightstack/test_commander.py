@@ -347,7 +347,7 @@ def _small_battery(rig: Rig, spec: BatterySpec) -> None:
     lv = rig.vehicle.vehicle
     lv.world = World(np.random.SeedSequence([1, 1]), battery=spec,
                      initial_state=dynamics.initial_state(p, (0.0, 0.0, None)))
-    lv.batch = lv.world.advance(np.zeros(4), CONTROL_PERIOD_NS)
+    lv.world.advance_period(np.zeros(4), CONTROL_PERIOD_NS)
 
 
 def test_battery_critical_in_flight_lands_with_a_battery_statustext(rig):

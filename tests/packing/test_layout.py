@@ -67,7 +67,7 @@ def test_the_flight_loop_layouts_match_the_arrays_their_kernels_use():
     from flightstack.control.backstepping import MEMORY, ControlMemory
     from flightstack.estimation import estimator
     from flightstack.onboard import CONFIG, OUT, FlightStack
-    from sim import dynamics, world
+    from sim import dynamics, fleet, world
 
     stack = FlightStack()
     assert stack.out.size == OUT.size and stack._packed_control.size == CONFIG.size
@@ -76,5 +76,7 @@ def test_the_flight_loop_layouts_match_the_arrays_their_kernels_use():
     assert stack.estimator.inputs.size == estimator.INPUTS.size
     assert stack.estimator._packed.size == estimator.CONFIG.size
     w = world.World(1)
-    assert w.state.size == dynamics.STATE.size and w._consts.size == world.CONSTS.size
-    assert w._out.size == world.OUT.size and w._noise.size == world.NOISE.size
+    assert w.state.size == dynamics.STATE.size and w.fleet.floats.shape[1] == fleet.ROW.size
+    assert w.fleet.floats[w.row, fleet.ROW["consts"]].size == fleet.CONSTS.size
+    assert w.samples.size == fleet.SAMPLES.size and w.fleet.schedule.shape[1] == fleet.SCHEDULE.size
+    assert w.fleet.blocks.shape[1] == fleet.BLOCKS.size
