@@ -19,6 +19,7 @@ from numba import njit
 from frames.rotations import cross, euler_from_quat, rot_body_to_world, rot_from_quat
 from packing.layout import Layout
 from sim.dynamics import OMEGA, POS, QUAT, ROTORS, VEL
+from sim.fma import transposed_times
 from sim.vehicle_model import GRAVITY
 
 DEG = math.pi / 180.0
@@ -106,16 +107,16 @@ def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
     """
     r = rot_from_quat(x[QUAT])
     omega = x[OMEGA]
-    a_body = r.T @ accel_world
+    a_body = transposed_times(r, accel_world)
     gravity_body = r[2, :] * GRAVITY  # R_t^T (0, 0, g)
     lever = cross(omega_dot, mount_pos) + cross(omega, cross(omega, mount_pos))
-    return mount_rot.T @ (a_body + lever + gravity_body)
+    return transposed_times(mount_rot, a_body + lever + gravity_body)
 
 
 @njit(cache=True)
 def imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise):
     """(gyro, accel) in K_s. dx: state derivative now; biases: gyro (3) then accel (3); noise: 6 N(0,1)."""
-    gyro = mount_rot.T @ x[OMEGA] + biases[_GYRO_BIAS] + std[STD_GYRO] * noise[0:3]
+    gyro = transposed_times(mount_rot, x[OMEGA]) + biases[_GYRO_BIAS] + std[STD_GYRO] * noise[0:3]
     accel = specific_force_at(x, dx[VEL], dx[OMEGA], mount_rot, mount_pos) + biases[_ACCEL_BIAS]
     for i in range(3):
         accel[i] += std[STD_ACCEL + i] * noise[3 + i]
