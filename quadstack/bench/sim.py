@@ -27,15 +27,15 @@ def _rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def _fly(start_missions, step, sim_seconds: float) -> float:
-    """Wall seconds of `step()` for sim_seconds of simulated time; the missions start after SETTLE_S."""
+def _fly(start_missions, step, sim_seconds: float) -> tuple[float, float]:
+    """Wall and CPU seconds of `step()` for sim_seconds of simulated time; the missions start after SETTLE_S."""
     settle = int(SETTLE_S * 1e9 / CONTROL_PERIOD_NS)
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for k in range(int(sim_seconds * 1e9 / CONTROL_PERIOD_NS)):
         if k == settle:
             start_missions()
         step()
-    return time.perf_counter() - wall
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def _measure_here(vehicles: int, sim_seconds: float, seed: int) -> dict:
@@ -52,7 +52,7 @@ def _measure_here(vehicles: int, sim_seconds: float, seed: int) -> dict:
         for stack in fleet.stacks:
             stack.start_mission(items)
 
-    wall = _fly(start_fleet, fleet.step, sim_seconds)
+    wall, cpu = _fly(start_fleet, fleet.step, sim_seconds)
     memory = (_rss_bytes() - rss) / vehicles
     fleet_states = fleet.fleet.state.copy()
     world_wall = fleet.world_wall_s
@@ -67,20 +67,23 @@ def _measure_here(vehicles: int, sim_seconds: float, seed: int) -> dict:
         for v in alone:
             v.step()
 
-    alone_wall = _fly(start_alone, step_alone, sim_seconds)
+    alone_wall, alone_cpu = _fly(start_alone, step_alone, sim_seconds)
     alone_states = np.array([v.world.state for v in alone])
     return {
         "bench": "sim",
         "vehicles": vehicles,
         "sim_seconds": sim_seconds,
         "wall_seconds": round(wall, 3),
+        "cpu_seconds": round(cpu, 3),
         "realtime_factor": round(sim_seconds / wall, 1),
         "vehicle_steps_per_second": round(vehicles * steps / wall),
         "world_share": round(world_wall / wall, 3),
         "memory_per_vehicle_kb": round(memory / 1024),
         "per_vehicle_wall_seconds": round(alone_wall, 3),
+        "per_vehicle_cpu_seconds": round(alone_cpu, 3),
         "per_vehicle_steps_per_second": round(vehicles * steps / alone_wall),
         "per_vehicle_ratio": round(alone_wall / wall, 2),
+        "per_vehicle_cpu_ratio": round(alone_cpu / cpu, 2),
         "identical_to_per_vehicle": bool(np.array_equal(fleet_states, alone_states)),
         "airborne_at_end": int(np.count_nonzero(fleet_states[:, 2] > AIRBORNE_M)),
         "load_average": round(os.getloadavg()[0], 1),
@@ -91,8 +94,8 @@ def measure(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict
     """Fly N independent vehicles (seeds (seed, 0) .. (seed, N-1)) through take-off and the pentagon's first legs,
     as a LockstepFleet and then as N LockstepVehicles, in a fresh process. memory_per_vehicle_kb: the growth of
     that process's resident set from before the fleet is built to the end of its flight, per vehicle;
-    per_vehicle_ratio: the per-vehicle path's wall time over the fleet's; world_share: the fleet's wall time in
-    FleetWorld.advance."""
+    per_vehicle_ratio: the per-vehicle path's wall time over the fleet's (per_vehicle_cpu_ratio: CPU time, steadier
+    on a busy machine); world_share: the fleet's wall time in FleetWorld.advance."""
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         return pool.submit(_measure_here, vehicles, sim_seconds, seed).result()
 
