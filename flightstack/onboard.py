@@ -3,24 +3,30 @@
 The SITL runner (or, later, real hardware) calls `step` every CONTROL_PERIOD with the sensor samples of
 that period and applies the returned motor voltages until the next call. The controller sees only the
 estimates, never the true state.
+
+A `FlightStack` is the handle on one row of a `flightstack.fleet.FleetStack` (a fleet of one when constructed
+alone): its attributes are views into that row, its methods the per-vehicle events (arming, missions,
+parameters), and `step` runs the fleet's compiled step on its row alone.
 """
 
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
+from flightstack import fleet as fleet_rows
 from flightstack.config import CONTROL_PERIOD, control_config, estimator_config, estimator_initial_std, imu_mounting
 from flightstack.control import backstepping
 from flightstack.control.backstepping import ControlMemory
 from flightstack.control.mu_onboard import MuController, arming_refusal
-from flightstack.control.mu_onboard import control_step as mu_control_step
+from flightstack.control.step import CONFIG, OUT, OUT_ATT_REF, OUT_LIFT, OUT_TORQUE, OUT_VOLTS, VOLTS_MAX
 from flightstack.estimation.estimator import Estimate, StateEstimator
-from flightstack.guidance.prefilter import Prefilter, prefilter_step
+from flightstack.fleet import FLEET_INPUTS, SETTING_PARAMS, SETTINGS, STATUS, FleetStack
+from flightstack.guidance.prefilter import Prefilter
 from flightstack.mission import MissionItem
-from flightstack.navigator import Navigator, Phase
+from flightstack.navigator import Navigator, Phase, pack_items
 from flightstack.params import ParamRegistry
-from packing.layout import Layout
+
+__all__ = ["CONFIG", "OUT", "ControlOutput", "FlightStack"]
 
 
 @dataclass
@@ -35,105 +41,111 @@ class ControlOutput:
     reference: np.ndarray | None = None  # prefilter state (3, 4): value, rate, accel of x, y, z, yaw
 
 
-#: FlightStack.out, as _reference_and_control (or _reference_and_mu_control) writes it: motor voltages (V), lift f
-#: (N), torque (N m, K_h), attitude reference (rad; the mu controllers have none: 0, 0, Psi_d), the number of
-#: outputs the mu controllers clipped this step (backstepping: 0).
-OUT = Layout([("volts", 4), ("lift", 1), ("torque", 3), ("attitude_ref", 3), ("clips", 1)], size=12)
-OUT_VOLTS, OUT_TORQUE, OUT_ATT_REF = OUT["volts"], OUT["torque"], OUT["attitude_ref"]
-OUT_LIFT, OUT_CLIPS = OUT.start("lift"), OUT.start("clips")
-#: _reference_and_control's config: the packed ControlConfig, then the prefilter's a (4x3x3) and b (3x4).
-CONFIG = Layout([("control", backstepping.N_CONFIG), ("prefilter_a", (4, 3, 3)), ("prefilter_b", (3, 4))])
-_CONTROL, _PREFILTER_A, _PREFILTER_B = (CONFIG[name] for name in CONFIG)
-_MEMORY_SPEED_REF, _MEMORY_SPEED_REF_RATE = backstepping.MEMORY["speed_ref"], backstepping.MEMORY["speed_ref_rate"]
-_PREFILTER_A_SHAPE, _PREFILTER_B_SHAPE = CONFIG.shapes["prefilter_a"], CONFIG.shapes["prefilter_b"]
-#: The estimate rows (Estimate's order) the cascades read.
-_EST_ATTITUDE, _EST_ATTITUDE_RATE, _EST_POSITION, _EST_VELOCITY = (Estimate._fields.index(name) for name in (
-    "attitude", "attitude_rate", "position", "velocity"))
-
-
-@njit(cache=True)
-def _reference_and_control(est, rotor_speeds, pf_state, target, memory, config, out, dt):
-    """Prefilter one step toward the target, then run the cascades on the estimate rows `est`.
-
-    config: the CONFIG layout; memory: ControlMemory's buffer; out: the OUT layout.
-    """
-    prefilter_step(pf_state, config[_PREFILTER_A].reshape(_PREFILTER_A_SHAPE),
-                   config[_PREFILTER_B].reshape(_PREFILTER_B_SHAPE), target)
-    c = backstepping.unpack(config[_CONTROL])
-    volts, lift, torque, att_ref = backstepping.control_step(
-        est[_EST_POSITION], est[_EST_VELOCITY], est[_EST_ATTITUDE], est[_EST_ATTITUDE_RATE], rotor_speeds, pf_state,
-        memory[_MEMORY_SPEED_REF], memory[_MEMORY_SPEED_REF_RATE], dt, c)
-    out[OUT_VOLTS] = volts
-    out[OUT_LIFT] = lift
-    out[OUT_TORQUE] = torque
-    out[OUT_ATT_REF] = att_ref
-
-
-@njit(cache=True)
-def _reference_and_mu_control(est, rotor_speeds, pf_state, target, memory, mu_state, mu_config, config, out, dt):
-    """Prefilter one step toward the target, then the mu controllers (mu_onboard.control_step) in place of both
-    cascades, the allocation (2.48) and the motor loop (2.46). mu_state, mu_config: mu_onboard's STATE, CONFIG."""
-    prefilter_step(pf_state, config[_PREFILTER_A].reshape(_PREFILTER_A_SHAPE),
-                   config[_PREFILTER_B].reshape(_PREFILTER_B_SHAPE), target)
-    c = backstepping.unpack(config[_CONTROL])
-    torque = out[OUT_TORQUE]
-    torque[0], torque[1], torque[2], lift, clips = mu_control_step(est, pf_state, mu_state, mu_config, c)
-    out[OUT_VOLTS] = backstepping.drive_motors(torque, lift, rotor_speeds, memory[_MEMORY_SPEED_REF],
-                                               memory[_MEMORY_SPEED_REF_RATE], dt, c)
-    out[OUT_LIFT] = lift
-    att_ref = out[OUT_ATT_REF]
-    att_ref[0], att_ref[1], att_ref[2] = 0.0, 0.0, pf_state[0, 3]
-    out[OUT_CLIPS] = clips
+_ARMED, _NAVIGATING, _STEPPED = STATUS.start("armed"), STATUS.start("navigating"), STATUS.start("stepped")
+_BATTERY_VOLTAGE, _BATTERY_CURRENT = STATUS.start("battery_voltage"), STATUS.start("battery_current")
+_IN_HAS_POSE, _IN_HAS_POWER = FLEET_INPUTS.start("has_pose"), FLEET_INPUTS.start("has_power")
+_IN_POWER_VOLTAGE, _IN_POWER_CURRENT = FLEET_INPUTS.start("power_voltage"), FLEET_INPUTS.start("power_current")
 
 
 class FlightStack:
-    def __init__(self, registry: ParamRegistry | None = None):
+    def __init__(self, registry: ParamRegistry | None = None, fleet: FleetStack | None = None):
+        """registry: this vehicle's parameters (default: a fresh registry); fleet: the fleet to join (its next
+        row; default: a fleet of one)."""
         self.params = registry or ParamRegistry()
         self.dt = CONTROL_PERIOD
+        self.fleet = fleet or FleetStack(1)
+        self.row = self.fleet.attach(self)
+        self._indices = np.array([self.row], dtype=np.int64)
+        self._inputs = self.fleet.inputs[self.row]
+        v = self.fleet.row_views(self.row)
+        self._status, self._settings, self._nav_row = v["status"], v["settings"], v["nav"]
+        self._mu_arrays = (v["mu_config"], v["mu_state"], v["mu_started"])
         self.estimator = StateEstimator(estimator_config(self.params), *imu_mounting(self.params),
-                                        estimator_initial_std(self.params))
-        self.prefilter = Prefilter(self.params["REF_TF_POS"], self.params["REF_TF_YAW"], self.dt)
-        self.memory = ControlMemory()
+                                        estimator_initial_std(self.params), {
+                                            "buffer": v["est_buffer"], "books": v["est_books"],
+                                            "inputs": v["est_inputs"], "out": v["est_out"],
+                                            "packed": v["est_config"]})
+        self.prefilter = Prefilter(self.params["REF_TF_POS"], self.params["REF_TF_YAW"], self.dt, v["prefilter"])
+        self.memory = ControlMemory(v["memory"])
         self.mu: MuController | None = None  # the mu controllers when CTRL_TYPE = 1
-        self.navigator: Navigator | None = None
-        self.armed = False
-        self.out = np.zeros(OUT.size)  # the cascades' last output (OUT layout): V, N, N m (K_h), rad
-        self.target = np.zeros(4)  # the navigator's last target: x, y, z (m, K_E), yaw (rad)
-        self.last_gyro: np.ndarray | None = None  # last IMU sample, K_s
-        self.last_accel: np.ndarray | None = None
-        self.last_rotor_speeds = np.zeros(4)  # rad/s, last tachometer sample
-        self.battery_voltage: float | None = None  # V, last power-module reading
-        self.battery_current: float | None = None  # A
-        self._config_version = -1
-        self._rebuild()
+        self._navigator: Navigator | None = None
+        self.out = v["out"]  # the cascades' last output (OUT layout): V, N, N m (K_h), rad
+        self.target = v["target"]  # the navigator's last target: x, y, z (m, K_E), yaw (rad)
+        self._packed_control = v["control"]  # CONFIG
+        self.params.listeners.append(self._params_changed)
+        self.repack()
 
-    def _rebuild(self) -> None:
-        """Refresh the compiled configs after a parameter change."""
-        if self._config_version == self.params.version:
-            return
+    def _params_changed(self, name: str) -> None:
+        self.fleet.mark_dirty(self.row)
+
+    def repack(self) -> None:
+        """Refresh the row's configs from the parameters (after a change: the fleet calls it before its step)."""
+        self.fleet._dirty.discard(self.row)
         self.control = control_config(self.params)
         self.estimator.configure(estimator_config(self.params), *imu_mounting(self.params))
         self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
-        self._packed_control = CONFIG.pack(control=backstepping.pack(self.control), prefilter_a=self.prefilter.a,
-                                           prefilter_b=self.prefilter.b)
+        self._packed_control[:] = CONFIG.pack(control=backstepping.pack(self.control), prefilter_a=self.prefilter.a,
+                                              prefilter_b=self.prefilter.b)
+        self._settings[:] = SETTINGS.pack(**{k: self.params[name] for k, name in SETTING_PARAMS.items()})
         self._apply_voltage_limit()
         if self.params["CTRL_TYPE"] == 1:
             self.mu = MuController(self.params["MU_XY_FRAME"] == 1, self.params["MU_TILT_COMP"] == 1,
-                                   self.params["MU_REF_BALANCE"] == 1)
+                                   self.params["MU_REF_BALANCE"] == 1, self._mu_arrays)
         else:
             self.mu = None
-        self._config_version = self.params.version
+
+    def _refresh(self) -> None:
+        if self.row in self.fleet._dirty:
+            self.repack()
+
+    @property
+    def armed(self) -> bool:
+        return self._status[_ARMED] == 1.0
+
+    @property
+    def navigator(self) -> Navigator | None:
+        """The mission being flown; None when disarmed or idling (the fleet's step drops it on landing)."""
+        return self._navigator if self._status[_NAVIGATING] == 1.0 else None
+
+    @property
+    def last_gyro(self) -> np.ndarray | None:
+        """Last IMU sample (rad/s, K_s); None before the first step."""
+        return self._inputs[fleet_rows.IN_GYRO].copy() if self._status[_STEPPED] == 1.0 else None
+
+    @property
+    def last_accel(self) -> np.ndarray | None:
+        """Last specific force sample (m/s^2, K_s); None before the first step."""
+        return self._inputs[fleet_rows.IN_ACCEL].copy() if self._status[_STEPPED] == 1.0 else None
+
+    @property
+    def last_rotor_speeds(self) -> np.ndarray:
+        """rad/s, the last tachometer sample (a view)."""
+        return self._inputs[fleet_rows.IN_ROTOR_SPEEDS]
+
+    @property
+    def battery_voltage(self) -> float | None:
+        """V, the last power-module reading; None before the first."""
+        v = self._status[_BATTERY_VOLTAGE]
+        return None if v != v else float(v)
+
+    @property
+    def battery_current(self) -> float | None:
+        """A."""
+        a = self._status[_BATTERY_CURRENT]
+        return None if a != a else float(a)
 
     def power_sample(self, voltage: float, current: float) -> None:
         """A power-module reading: the battery voltage is the motors' limit (never above MOT_V_MAX)."""
-        self.battery_voltage, self.battery_current = voltage, current
+        u = self._inputs
+        u[_IN_POWER_VOLTAGE], u[_IN_POWER_CURRENT], u[_IN_HAS_POWER] = voltage, current, 1.0
+        self._status[_BATTERY_VOLTAGE], self._status[_BATTERY_CURRENT] = voltage, current
         self._apply_voltage_limit()
 
     def _apply_voltage_limit(self) -> None:
         limit = self.params["MOT_V_MAX"]
         if self.battery_voltage is not None:
             limit = min(limit, self.battery_voltage)
-        self._packed_control[_VOLTS_MAX] = limit
+        self._packed_control[VOLTS_MAX] = limit
 
     @property
     def estimate(self) -> Estimate | None:
@@ -166,7 +178,7 @@ class FlightStack:
 
     def arming_refusal(self) -> str | None:
         """Why the selected controller may not fly with the present parameters, or None."""
-        self._rebuild()
+        self._refresh()
         return arming_refusal(self.control) if self.mu is not None else None
 
     def arm(self) -> None:
@@ -174,15 +186,15 @@ class FlightStack:
         why = self.arming_refusal()
         if why:
             raise RuntimeError(why)
-        self.armed = True
+        self._status[_ARMED] = 1.0
         self.params.armed = True
-        self.navigator = None
+        self._status[_NAVIGATING] = 0.0
         self._reset_control()
 
     def disarm(self) -> None:
-        self.armed = False
+        self._status[_ARMED] = 0.0
         self.params.armed = False
-        self.navigator = None
+        self._status[_NAVIGATING] = 0.0
         self._reset_control()
 
     def _reset_control(self) -> None:
@@ -211,42 +223,26 @@ class FlightStack:
             self.prefilter.reset(est.position, yaw)
             if self.mu is not None:
                 self.mu.reset()
-        self.navigator = Navigator(items, home, yaw, start)
+        first = self.fleet.place_items(self.row, pack_items(items))
+        self._navigator = Navigator(items, home, yaw, start, self._nav_row, self.fleet.pool, first)
+        self._status[_NAVIGATING] = 1.0
 
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None,
              pose_variance=None) -> np.ndarray:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V). pose_variance: an
         external pose's (6,) variances (position m^2 per K_E axis, roll, pitch, yaw rad^2), used unless
         EKF_EV_NOISE_MD = 1."""
-        self._rebuild()
-        self.last_gyro, self.last_accel = gyro, accel
-        self.last_rotor_speeds = np.asarray(rotor_speeds, float)
-        if pose_variance is not None and self.params["EKF_EV_NOISE_MD"] == 1:
-            pose_variance = None
-        ready = self.estimator.step(gyro, accel, pose_position, pose_attitude, pose_variance)
-        if self.armed and self.navigator is not None and self.navigator.phase is Phase.LANDED:
-            self.disarm()
-        if not self.armed or not ready:
-            return _MOTORS_OFF
-        if self.navigator is None:
-            return np.full(4, self.params["MOT_V_IDLE"])
-        p, nav, est = self.params, self.navigator, self.estimator.out
-        nav.update(est[_EST_POSITION], float(est[_EST_ATTITUDE, 2]), est[_EST_VELOCITY], self.dt, p["WPT_RADIUS"], p["WPT_LAMBDA"], p["WPT_YAW_TOL"],
-                   p["LND_SPEED"], p["LND_DETECT_T"])
-        self.target[:3] = nav.target
-        self.target[3] = nav.target_yaw
-        if self.mu is None:
-            _reference_and_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
-                                   self.memory.buffer, self._packed_control, self.out, self.dt)
+        u = self._inputs
+        u[fleet_rows.IN_GYRO] = gyro
+        u[fleet_rows.IN_ACCEL] = accel
+        u[fleet_rows.IN_ROTOR_SPEEDS] = rotor_speeds
+        if pose_position is None:
+            u[_IN_HAS_POSE] = 0.0
         else:
-            if not self.mu.started:
-                self.mu.start(est, self.prefilter.state)
-            _reference_and_mu_control(est, np.asarray(rotor_speeds, float), self.prefilter.state, self.target,
-                                      self.memory.buffer, self.mu.state, self.mu.config, self._packed_control,
-                                      self.out, self.dt)
-        return self.out[OUT_VOLTS].copy()
-
-
-_VOLTS_MAX = _CONTROL.start + backstepping.ControlConfig._fields.index("volts_max")
-_MOTORS_OFF = np.zeros(4)
-_MOTORS_OFF.flags.writeable = False
+            u[fleet_rows.IN_POSE_POSITION] = pose_position
+            u[fleet_rows.IN_POSE_ATTITUDE] = pose_attitude
+            u[fleet_rows.IN_POSE_VARIANCE] = np.nan if pose_variance is None else pose_variance
+            u[_IN_HAS_POSE] = 1.0
+        self.fleet.step(self._indices)
+        u[_IN_HAS_POWER] = 0.0
+        return self.fleet.volts[self.row].copy()

@@ -8,7 +8,7 @@ controllers (through `flightstack.config`), and later the PARAM protocol, the gr
 
 import math
 from dataclasses import dataclass
-from typing import Iterable
+from typing import Callable, Iterable
 
 DEG = math.pi / 180.0
 
@@ -159,6 +159,7 @@ class ParamRegistry:
         self._values = {p.name: p.default for p in self._params.values()}
         self.version = 0  # bumps on every accepted change, so consumers can rebuild cheaply
         self.armed = False  # set by the flight stack: parameters not marked in_flight are then refused
+        self.listeners: list[Callable[[str], None]] = []  # called with the name after every accepted change
 
     def __len__(self) -> int:
         return len(self._params)
@@ -192,6 +193,8 @@ class ParamRegistry:
         if v != self._values[name]:
             self._values[name] = v
             self.version += 1
+            for listener in self.listeners:
+                listener(name)
         return v
 
     def values(self) -> dict[str, float]:

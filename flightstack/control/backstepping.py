@@ -218,8 +218,9 @@ class ControlMemory:
     """What the cascades remember between steps (updated in place by `control_step`): named views into
     one buffer (the MEMORY layout)."""
 
-    def __init__(self):
-        self.buffer = np.zeros(MEMORY.size)
+    def __init__(self, buffer: np.ndarray | None = None):
+        """buffer: a MEMORY-layout view to work in (a fleet's row); default its own."""
+        self.buffer = np.zeros(MEMORY.size) if buffer is None else buffer
         self.speed_ref = self.buffer[MEMORY["speed_ref"]]
         self.speed_ref_rate = self.buffer[MEMORY["speed_ref_rate"]]
         self.reset()

@@ -192,18 +192,27 @@ class MuController:
     """The four controllers of one vehicle: the packed config (CONFIG) and state (STATE), and whether the
     state has been started bumplessly since the last reset."""
 
-    def __init__(self, xy_frame: bool, tilt_comp: bool, balanced_reference: bool):
+    def __init__(self, xy_frame: bool, tilt_comp: bool, balanced_reference: bool,
+                 arrays: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
+        """arrays: (config, state, started) views to work in (a fleet's row; started: 1 element, 1.0 when
+        started); default its own."""
         self.controllers = load_checked()
         if balanced_reference:
             self.controllers = {ch: with_balanced_reference(k) for ch, k in self.controllers.items()}
-        self.config = pack_config(self.controllers, xy_frame, tilt_comp)
-        self.state = np.zeros(STATE.size)
-        self.started = False
+        self.config, self.state, self._started = arrays or (np.zeros(CONFIG.size), np.zeros(STATE.size), np.zeros(1))
+        self.config[:] = pack_config(self.controllers, xy_frame, tilt_comp)
+        self.state[:] = 0.0
+        self._started[0] = 0.0
+
+    @property
+    def started(self) -> bool:
+        """Whether the state has been started bumplessly since the last reset."""
+        return self._started[0] == 1.0
 
     def reset(self) -> None:
         """The next step starts bumplessly again (arming, disarming, a mission started on the ground)."""
-        self.started = False
+        self._started[0] = 0.0
 
     def start(self, est: np.ndarray, pf_state: np.ndarray) -> None:
         bumpless_start(self.controllers, est, pf_state, self.state)
-        self.started = True
+        self._started[0] = 1.0

@@ -110,18 +110,24 @@ def state_views(buffer: np.ndarray) -> EstimatorState:
     return EstimatorState(buffer, *_views(buffer))
 
 
-def initial_state(position, attitude, p0_att, p0_gyro_bias, p0_vel, p0_acc_bias, p0_pos) -> EstimatorState:
-    """Filters started at a first positioning sample, at rest, with zero biases."""
-    s = state_views(np.zeros(STATE_SIZE))
-    s.x1[_X1_ATTITUDE] = attitude
-    s.p1[:, :] = np.diag([p0_att**2] * 3 + [p0_gyro_bias**2] * 3)
-    s.x2[_X2_POSITION] = position
-    s.p2[:, :] = np.diag([p0_vel**2] * 3 + [p0_acc_bias**2] * 3 + [p0_pos**2] * 3)
-    s.red[:, :] = np.nan
-    s.gyro[:] = np.nan
-    s.innovation1[:] = np.nan
-    s.innovation2[:] = np.nan
-    return s
+@njit(cache=True)
+def _start(buffer, position, attitude, p0_variance):
+    """The filters started at a first positioning sample, at rest, with zero biases; p0_variance: the initial
+    variances of attitude, gyro bias, velocity, accel bias and position."""
+    buffer[:] = 0.0
+    x1, p1, x2, p2, red, gyro, _, _, innovation1, innovation2 = _views(buffer)
+    x1[_X1_ATTITUDE] = attitude
+    x2[_X2_POSITION] = position
+    for k in range(3):
+        p1[k, k] = p0_variance[0]
+        p1[3 + k, 3 + k] = p0_variance[1]
+        p2[k, k] = p0_variance[2]
+        p2[3 + k, 3 + k] = p0_variance[3]
+        p2[6 + k, 6 + k] = p0_variance[4]
+    red[:, :] = np.nan
+    gyro[:] = np.nan
+    innovation1[:] = np.nan
+    innovation2[:] = np.nan
 
 
 #: The sensor input vector: gyro (K_s), accelerometer (K_s), pose position, pose attitude, then the pose's
@@ -131,9 +137,10 @@ INPUTS = Layout([("gyro", 3), ("accel", 3), ("pose_position", 3), ("pose_attitud
 INPUT_SIZE = INPUTS.size
 _IN_GYRO, _IN_ACCEL, _IN_POSE_POS, _IN_POSE_ATT, _IN_POS_VAR, _IN_ATT_VAR = (INPUTS[name] for name in INPUTS)
 _IN_POSE_VARIANCE = INPUTS.span("position_variance", "attitude_variance")
-#: estimator_step's config: the packed EstimatorConfig, then the IMU mounting A_s and p_s (m).
-CONFIG = Layout([("config", _N_CONFIG), ("mount_rot", (3, 3)), ("mount_pos", 3)])
-_CONFIG, _MOUNT_ROT, _MOUNT_POS = (CONFIG[name] for name in CONFIG)
+#: estimator_step's config: the packed EstimatorConfig, then the IMU mounting A_s and p_s (m); then (for
+#: estimator_row_step) the initial variances of attitude (rad^2), gyro bias, velocity, accel bias, position (m^2).
+CONFIG = Layout([("config", _N_CONFIG), ("mount_rot", (3, 3)), ("mount_pos", 3), ("p0_variance", 5)])
+_CONFIG, _MOUNT_ROT, _MOUNT_POS, _P0_VARIANCE = (CONFIG[name] for name in CONFIG)
 _MOUNT_ROT_SHAPE = CONFIG.shapes["mount_rot"]
 #: The estimate rows estimator_step writes to its out (10, 3), in the order of `Estimate`.
 (_OUT_ATTITUDE, _OUT_ATTITUDE_RATE, _OUT_OMEGA, _OUT_BETA, _OUT_POSITION, _OUT_VELOCITY, _OUT_VELOCITY_BODY,
@@ -215,73 +222,128 @@ def estimator_step(buffer, inputs, has_pose, config, out):
     return rejected
 
 
+#: What estimator_row_step keeps besides the filters: whether they have started, the time (s) since the attitude
+#: and the position last fused a pose, and the count of poses of which a part was outside the innovation gate.
+BOOKS = Layout([("started", 1), ("unfused_s", 2), ("rejected_poses", 1)], size=4)
+_STARTED, _UNFUSED_S, _REJECTED_POSES = BOOKS.start("started"), BOOKS["unfused_s"], BOOKS.start("rejected_poses")
+_UNFUSED_ATTITUDE, _UNFUSED_POSITION = _UNFUSED_S.start, _UNFUSED_S.start + 1
+
+
+@njit(cache=True)
+def estimator_row_step(buffer, books, inputs, sample, has_pose, config, out):
+    """One step of one vehicle's estimator: started at the first positioning sample, then estimator_step on
+    `sample` (the INPUTS layout, pose variances resolved: NaN the parameters'), copied to `inputs`; a filter part
+    whose poses have all been rejected for GATE_RESET_S resets to the pose. books: the BOOKS layout. Returns
+    whether an estimate exists."""
+    if books[_STARTED] == 0.0:
+        if not has_pose:
+            return False
+        _start(buffer, sample[_IN_POSE_POS], sample[_IN_POSE_ATT], config[_P0_VARIANCE])
+        books[_STARTED] = 1.0
+    inputs[_IN_GYRO] = sample[_IN_GYRO]
+    inputs[_IN_ACCEL] = sample[_IN_ACCEL]
+    if has_pose:
+        inputs[_IN_POSE_POS] = sample[_IN_POSE_POS]
+        inputs[_IN_POSE_ATT] = sample[_IN_POSE_ATT]
+        inputs[_IN_POSE_VARIANCE] = sample[_IN_POSE_VARIANCE]
+    rejected = estimator_step(buffer, inputs, has_pose, config, out)
+    dt = _unpack(config[_CONFIG]).dt
+    books[_UNFUSED_ATTITUDE] += dt
+    books[_UNFUSED_POSITION] += dt
+    if has_pose:
+        if rejected != 0:
+            books[_REJECTED_POSES] += 1.0
+        if not rejected & REJECTED_ATTITUDE:
+            books[_UNFUSED_ATTITUDE] = 0.0
+        elif books[_UNFUSED_ATTITUDE] > GATE_RESET_S:
+            _reset_to_pose(buffer, 0, inputs[_IN_POSE_ATT], config[_P0_VARIANCE], out)
+            books[_UNFUSED_ATTITUDE] = 0.0
+        if not rejected & REJECTED_POSITION:
+            books[_UNFUSED_POSITION] = 0.0
+        elif books[_UNFUSED_POSITION] > GATE_RESET_S:
+            _reset_to_pose(buffer, 1, inputs[_IN_POSE_POS], config[_P0_VARIANCE], out)
+            books[_UNFUSED_POSITION] = 0.0
+    return True
+
+
+@njit(cache=True)
+def _reset_to_pose(buffer, part, pose, p0_variance, out):
+    """Attitude (part 0) or position (part 1) set to the pose's, uncorrelated, at its initial variance."""
+    x1, p1, x2, p2 = _views(buffer)[:4]
+    value = pose.copy()
+    if part == 0:
+        x, p, at, variance, row = x1, p1, _X1_ATTITUDE_AT, p0_variance[0], _OUT_ATTITUDE
+        value[2] = x[2] + (value[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi  # the estimate's yaw is continuous
+    else:
+        x, p, at, variance, row = x2, p2, _X2_POSITION_AT, p0_variance[4], _OUT_POSITION
+    x[at:at + 3] = value
+    p[at:at + 3, :] = 0.0
+    p[:, at:at + 3] = 0.0
+    for k in range(3):
+        p[at + k, at + k] = variance
+    out[row] = value
+
+
 class StateEstimator:
-    """Holds the filter state; starts at the first positioning sample."""
+    """One vehicle's estimator: handles on its arrays (its own, or a fleet's row); starts at the first
+    positioning sample."""
 
     def __init__(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray,
-                 p0: tuple[float, float, float, float, float]):
-        self.configure(config, mount_rot, mount_pos)
-        self._p0 = p0
-        self.state: EstimatorState | None = None
-        self.out = np.zeros((len(Estimate._fields), 3))
-        self.inputs = np.zeros(INPUT_SIZE)  # this step's samples (INPUT_SIZE layout); the pose part when one came
-        self.rejected_poses = 0  # poses of which a part was outside the innovation gate
-        self._unfused_s = np.zeros(2)  # s since the attitude, the position last fused a pose
+                 p0: tuple[float, float, float, float, float], arrays: dict[str, np.ndarray] | None = None):
+        """p0: initial stds (EKF1_P0_ATT, EKF1_P0_GB, EKF2_P0_VEL, EKF2_P0_AB, EKF2_P0_POS). arrays: views to
+        work in, by name: buffer (STATE), books (BOOKS), inputs (INPUTS), out (10, 3), packed (CONFIG); default
+        its own."""
+        if arrays is None:
+            arrays = {"buffer": np.zeros(STATE_SIZE), "books": np.zeros(BOOKS.size), "inputs": np.zeros(INPUT_SIZE),
+                      "out": np.zeros((len(Estimate._fields), 3)), "packed": np.zeros(CONFIG.size)}
+        self._buffer, self._books = arrays["buffer"], arrays["books"]
+        self.inputs = arrays["inputs"]  # this step's samples (INPUTS layout); the pose part when one came
+        self.out = arrays["out"]
+        self._packed = arrays["packed"]
+        self._sample = np.zeros(INPUT_SIZE)
+        self._state: EstimatorState | None = None
+        self.configure(config, mount_rot, mount_pos, p0)
 
-    def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray) -> None:
+    def configure(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray,
+                  p0: tuple[float, float, float, float, float] | None = None) -> None:
         self.config = config
         self.mount_rot = np.asarray(mount_rot, dtype=float)  # A_s
         self.mount_pos = np.asarray(mount_pos, dtype=float)  # p_s, m
-        self._packed = CONFIG.pack(config=np.array(config, dtype=float), mount_rot=mount_rot, mount_pos=mount_pos)
+        if p0 is not None:
+            self._p0 = p0
+        self._packed[:] = CONFIG.pack(config=np.array(config, dtype=float), mount_rot=mount_rot, mount_pos=mount_pos,
+                                      p0_variance=[std**2 for std in self._p0])
+
+    @property
+    def state(self) -> EstimatorState | None:
+        """Named views of the filters' buffer; None before the first positioning sample."""
+        if self._state is None and self._books[_STARTED] == 1.0:
+            self._state = state_views(self._buffer)
+        return self._state
+
+    @property
+    def rejected_poses(self) -> int:
+        """Poses of which a part was outside the innovation gate."""
+        return int(self._books[_REJECTED_POSES])
 
     @property
     def ready(self) -> bool:
-        return self.state is not None
+        return self._books[_STARTED] == 1.0
 
     @property
     def estimate(self) -> Estimate | None:
         """A snapshot of the latest estimate (copies: safe to keep)."""
-        return Estimate(*self.out.copy()) if self.state is not None else None
+        return Estimate(*self.out.copy()) if self.ready else None
 
     def step(self, gyro, accel, pose_position=None, pose_attitude=None, pose_variance=None) -> bool:
         """Run one step; returns whether an estimate exists (after the first positioning sample). pose_variance:
         the pose's (6,) variances (INPUT_SIZE layout), NaN where unknown; None: EKF1_ATT_MSD and EKF2_POS_MSD."""
         has_pose = pose_position is not None
-        if self.state is None:
-            if not has_pose:
-                return False
-            self.state = initial_state(pose_position, pose_attitude, *self._p0)
-        u = self.inputs
+        u = self._sample
         u[_IN_GYRO] = gyro
         u[_IN_ACCEL] = accel
         if has_pose:
             u[_IN_POSE_POS] = pose_position
             u[_IN_POSE_ATT] = pose_attitude
             u[_IN_POSE_VARIANCE] = np.nan if pose_variance is None else pose_variance
-        rejected = estimator_step(self.state.buffer, u, has_pose, self._packed, self.out)
-        self._unfused_s += self.config.dt
-        if has_pose:
-            self.rejected_poses += rejected != 0
-            for k, bit in enumerate((REJECTED_ATTITUDE, REJECTED_POSITION)):
-                if not rejected & bit:
-                    self._unfused_s[k] = 0.0
-                elif self._unfused_s[k] > GATE_RESET_S:
-                    self._reset_to_pose(k, pose_attitude if k == 0 else pose_position)
-                    self._unfused_s[k] = 0.0
-        return True
-
-    def _reset_to_pose(self, part: int, value) -> None:
-        """Attitude (part 0) or position (part 1) set to the pose's, uncorrelated, at its initial std."""
-        s = self.state
-        x, p, block, std, row = ((s.x1, s.p1, _X1_ATTITUDE, self._p0[0], _OUT_ATTITUDE) if part == 0
-                                 else (s.x2, s.p2, _X2_POSITION, self._p0[4], _OUT_POSITION))
-        value = np.array(value, dtype=float)
-        if part == 0:  # the estimate's yaw is continuous: keep its turns
-            value[2] = x[2] + (value[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi
-        x[block] = value
-        p[block, :] = 0.0
-        p[:, block] = 0.0
-        p[block, block] = np.eye(3) * std**2
-        self.out[row] = value
-
-
+        return estimator_row_step(self._buffer, self._books, self.inputs, u, has_pose, self._packed, self.out)

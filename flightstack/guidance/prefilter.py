@@ -43,9 +43,10 @@ def prefilter_step(state, a, b, target):
 class Prefilter:
     """Channels x, y, z (time constant tf_pos) and yaw (tf_yaw)."""
 
-    def __init__(self, tf_pos: float, tf_yaw: float, dt: float):
+    def __init__(self, tf_pos: float, tf_yaw: float, dt: float, state: np.ndarray | None = None):
+        """state: a (3, 4) view to work in (a fleet's row); default its own."""
         self.dt = dt
-        self.state = np.zeros((3, 4))  # rows: value, rate, acceleration; columns: x, y, z, yaw
+        self.state = np.zeros((3, 4)) if state is None else state  # rows: value, rate, acceleration; x, y, z, yaw
         self.set_time_constants(tf_pos, tf_yaw)
 
     def set_time_constants(self, tf_pos: float, tf_yaw: float) -> None:
