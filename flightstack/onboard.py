@@ -18,7 +18,7 @@ from flightstack.config import CONTROL_PERIOD, control_config, estimator_config,
 from flightstack.control import backstepping
 from flightstack.control.backstepping import ControlMemory
 from flightstack.control.mu_onboard import MuController, arming_refusal
-from flightstack.control.step import CONFIG, OUT, OUT_ATT_REF, OUT_LIFT, OUT_TORQUE, OUT_VOLTS, VOLTS_MAX
+from flightstack.control.step import CONFIG, OUT, OUT_ATT_REF, OUT_CLIPS, OUT_LIFT, OUT_TORQUE, OUT_VOLTS, VOLTS_MAX
 from flightstack.estimation.estimator import Estimate, StateEstimator
 from flightstack.fleet import FLEET_INPUTS, SETTING_PARAMS, SETTINGS, STATUS, FleetStack
 from flightstack.guidance.prefilter import Prefilter
@@ -26,7 +26,8 @@ from flightstack.mission import MissionItem
 from flightstack.navigator import Navigator, Phase, pack_items
 from flightstack.params import ParamRegistry
 
-__all__ = ["CONFIG", "OUT", "ControlOutput", "FlightStack"]
+#: The control layouts live with their kernels (flightstack.control.step); the stack's users find them here too.
+__all__ = ["CONFIG", "OUT", "OUT_ATT_REF", "OUT_CLIPS", "OUT_LIFT", "OUT_TORQUE", "OUT_VOLTS", "ControlOutput", "FlightStack"]
 
 
 @dataclass

@@ -5,6 +5,8 @@ from quadstack.commands.parser import Command, add_commands
 
 BENCHMARKS = [
     Command("sim", "quadstack.bench.sim", "real-time factor of N vehicles flying headless in one process"),
+    Command("stack", "quadstack.bench.stack", "the flight stack's cost per vehicle-step: N vehicles in one "
+                                              "FleetStack against N lone stacks, on recorded inputs"),
     Command("mavlink", "quadstack.bench.mavlink", "parameter download, 100 Hz ATTITUDE and a fleet's telemetry, "
                                                   "from a MAVLink client in another process"),
     Command("gcs", "quadstack.bench.gcs", "the ground station in headless Chromium: pose rate, parameter "
