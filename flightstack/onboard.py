@@ -101,7 +101,7 @@ class FlightStack:
 
     @property
     def armed(self) -> bool:
-        return self._status[_ARMED] == 1.0
+        return bool(self._status[_ARMED] == 1.0)
 
     @property
     def navigator(self) -> Navigator | None:

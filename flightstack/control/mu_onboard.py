@@ -207,7 +207,7 @@ class MuController:
     @property
     def started(self) -> bool:
         """Whether the state has been started bumplessly since the last reset."""
-        return self._started[0] == 1.0
+        return bool(self._started[0] == 1.0)
 
     def reset(self) -> None:
         """The next step starts bumplessly again (arming, disarming, a mission started on the ground)."""

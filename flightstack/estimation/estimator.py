@@ -328,7 +328,7 @@ class StateEstimator:
 
     @property
     def ready(self) -> bool:
-        return self._books[_STARTED] == 1.0
+        return bool(self._books[_STARTED] == 1.0)
 
     @property
     def estimate(self) -> Estimate | None:

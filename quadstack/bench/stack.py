@@ -47,27 +47,29 @@ def record(steps: int, seed: int = 1) -> np.ndarray:
     return rows
 
 
-def fleet_cost(vehicles: int, recorded: np.ndarray) -> float:
-    """Seconds per vehicle-step of FleetStack.step() for `vehicles` rows on the recorded inputs."""
+def fleet_cost(vehicles: int, recorded: np.ndarray) -> tuple[float, float]:
+    """Seconds per vehicle-step of FleetStack.step() for `vehicles` rows on the recorded inputs: wall, and the
+    process's CPU time (what a shared machine's load does not inflate as much)."""
     fleet = FleetStack(vehicles)
     stacks = [FlightStack(None, fleet) for _ in range(vehicles)]
     items = Pentagon().items((0.0, 0.0), 1.0)
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for k, row in enumerate(recorded):
         if k == SETTLE_STEPS:
             for s in stacks:
                 s.start_mission(items)
         fleet.inputs[:] = row
         fleet.step()
-    return (time.perf_counter() - wall) / (vehicles * len(recorded))
+    steps = vehicles * len(recorded)
+    return (time.perf_counter() - wall) / steps, (time.process_time() - cpu) / steps
 
 
-def lone_cost(vehicles: int, recorded: np.ndarray) -> float:
-    """Seconds per vehicle-step of `vehicles` lone FlightStacks, each stepped through its own API."""
+def lone_cost(vehicles: int, recorded: np.ndarray) -> tuple[float, float]:
+    """Seconds per vehicle-step (wall, CPU) of `vehicles` lone FlightStacks, each stepped through its own API."""
     stacks = [FlightStack() for _ in range(vehicles)]
     items = Pentagon().items((0.0, 0.0), 1.0)
     pose = FLEET_INPUTS.span("pose_position", "pose_attitude")
-    wall = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for k, row in enumerate(recorded):
         if k == SETTLE_STEPS:
             for s in stacks:
@@ -79,7 +81,8 @@ def lone_cost(vehicles: int, recorded: np.ndarray) -> float:
                 s.power_sample(row[FLEET_INPUTS.start("power_voltage")], row[FLEET_INPUTS.start("power_current")])
             s.step(row[FLEET_INPUTS["gyro"]], row[FLEET_INPUTS["accel"]], row[FLEET_INPUTS["rotor_speeds"]], position,
                    attitude)
-    return (time.perf_counter() - wall) / (vehicles * len(recorded))
+    steps = vehicles * len(recorded)
+    return (time.perf_counter() - wall) / steps, (time.process_time() - cpu) / steps
 
 
 def measure(sizes: list[int], seed: int = 1) -> list[dict]:
@@ -91,10 +94,13 @@ def measure(sizes: list[int], seed: int = 1) -> list[dict]:
     results = []
     for n in sizes:
         steps = recorded[:max(MIN_STEPS, VEHICLE_STEPS // n)]
-        fleet, lone = fleet_cost(n, steps), lone_cost(n, steps)
+        (fleet, fleet_cpu), (lone, lone_cpu) = fleet_cost(n, steps), lone_cost(n, steps)
         results.append({"bench": "stack", "vehicles": n, "steps": len(steps),
-                        "fleet_us_per_vehicle_step": round(fleet * 1e6, 3),
-                        "lone_us_per_vehicle_step": round(lone * 1e6, 3), "lone_over_fleet": round(lone / fleet, 1),
+                        "fleet_us_per_vehicle_step": round(fleet * 1e6, 2),
+                        "fleet_cpu_us_per_vehicle_step": round(fleet_cpu * 1e6, 2),
+                        "lone_us_per_vehicle_step": round(lone * 1e6, 2),
+                        "lone_cpu_us_per_vehicle_step": round(lone_cpu * 1e6, 2),
+                        "lone_over_fleet_cpu": round(lone_cpu / fleet_cpu, 2),
                         "fleet_vehicle_steps_per_second": round(1.0 / fleet),
                         "load_average": [round(x, 2) for x in os.getloadavg()]})
     return results
