@@ -218,6 +218,8 @@ class FleetStack:
                 grown = np.zeros((max(2 * len(self.pool), self._pool_used), ITEM.size))
                 grown[:len(self.pool)] = self.pool
                 self.pool = grown
+                for stack in self.stacks:
+                    stack.pool_moved(grown)
             self._blocks[row] = (first, reserved)
         self.pool[first:first + len(items)] = items
         return first

@@ -139,7 +139,7 @@ class Navigator:
         written); default: this navigator's own."""
         self.items = items
         self.row = np.zeros(NAV.size) if row is None else row
-        self._pool = pack_items(items) if pool is None else pool
+        self.pool = pack_items(items) if pool is None else pool  # the ITEM rows its NAV row points into
         self._drained = 0  # completed items whose tags `passed` no longer lists
         nav = self.row
         nav[:] = 0.0
@@ -147,7 +147,7 @@ class Navigator:
         nav[_TARGET] = nav[_HOME] if start is None else start
         nav[_TARGET_YAW] = home_yaw
         nav[_FIRST], nav[_COUNT] = first, len(items)
-        enter(nav, self._pool, 0, float(home_yaw))
+        enter(nav, self.pool, 0, float(home_yaw))
         self.waypoint_total = sum(1 for i in items if i.kind is ItemKind.WAYPOINT)
 
     @property
@@ -198,8 +198,8 @@ class Navigator:
 
     def update(self, position, yaw: float, velocity, dt: float, radius: float, lam: float, yaw_tol: float,
                land_speed: float, landed_time: float) -> None:
-        """One step of the walk (a fleet's step runs navigator_update itself)."""
-        navigator_update(self.row, self._pool, np.asarray(position, float), float(yaw), np.asarray(velocity, float),
+        """One step of the walk (a fleet's step runs navigator_update on its rows itself)."""
+        navigator_update(self.row, self.pool, np.asarray(position, float), float(yaw), np.asarray(velocity, float),
                          dt, radius, lam, yaw_tol, land_speed, landed_time)
 
 

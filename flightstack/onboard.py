@@ -228,6 +228,11 @@ class FlightStack:
         self._navigator = Navigator(items, home, yaw, start, self._nav_row, self.fleet.pool, first)
         self._status[_NAVIGATING] = 1.0
 
+    def pool_moved(self, pool: np.ndarray) -> None:
+        """The fleet's item pool was reallocated: the navigator walks its items there."""
+        if self._navigator is not None:
+            self._navigator.pool = pool
+
     def step(self, gyro, accel, rotor_speeds, pose_position=None, pose_attitude=None,
              pose_variance=None) -> np.ndarray:
         """One control period: sensor samples in (K_s for the IMU), motor voltages out (V). pose_variance: an

@@ -153,3 +153,26 @@ def test_a_parameter_change_marks_only_the_rows_of_its_registry():
     fleet.step()
     np.testing.assert_array_equal(fleet.volts[1:], 2.0)  # armed, no mission: the new idle voltage
     assert np.all(fleet.volts[0] == 0.0)
+
+
+def test_handles_of_one_fleet_stepped_one_by_one_run_as_alone(alone):
+    """LockstepVehicles whose stacks are rows of one fleet (each FlightStack.step runs its row alone) fly as
+    their vehicles alone; one mission is long enough to move the fleet's item pool."""
+    fleet = FleetStack(len(VEHICLES) + 1)
+    long = FlightStack(None, fleet)
+    vehicles = {}
+    for name, (seed, params, _) in VEHICLES.items():
+        v = LockstepVehicle(np.random.SeedSequence(seed))
+        v.stack = FlightStack(_registry(params), fleet)
+        vehicles[name] = (v, [])
+    for k in range(STEPS):
+        if k == 120:
+            long.step(np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros(4), np.zeros(3), np.zeros(3))  # a pose
+            long.start_mission([MissionItem.waypoint(0.0, 0.0, 1.0 + j / 1000, 0.0) for j in range(200)])
+        for name, (v, log) in vehicles.items():
+            VEHICLES[name][2](k, v.stack)
+            v.step()
+            _record(v.stack, v.world, v.volts, log)
+    assert len(fleet.pool) > 64
+    for name, (_, log) in vehicles.items():
+        np.testing.assert_array_equal(np.array(log), alone[name], err_msg=name)
