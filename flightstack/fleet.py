@@ -182,7 +182,7 @@ class FleetStack:
         self._pool_used = 0
         self._blocks: list[tuple[int, int]] = []  # per row: (first pool row, rows reserved) of its block
         self._indices = np.zeros(0, dtype=np.int64)
-        self._dirty: set[int] = set()  # rows whose parameters changed since they were packed
+        self.dirty: set[int] = set()  # rows whose parameters changed since they were packed (mark_dirty)
 
     @property
     def size(self) -> int:
@@ -205,7 +205,7 @@ class FleetStack:
 
     def mark_dirty(self, row: int) -> None:
         """The row's parameters changed: it is repacked before the next step."""
-        self._dirty.add(row)
+        self.dirty.add(row)
 
     def place_items(self, row: int, items: np.ndarray) -> int:
         """Write a row's mission items (ITEM rows) to the pool: the pool row they start at."""
@@ -226,8 +226,8 @@ class FleetStack:
 
     def step(self, indices: np.ndarray | None = None) -> None:
         """One control period for every vehicle (or the rows `indices`): inputs in, volts out."""
-        if self._dirty:
-            for row in sorted(self._dirty):
+        if self.dirty:
+            for row in sorted(self.dirty):
                 self.stacks[row].repack()
         indices = self._indices if indices is None else indices
         if _fleet_step(indices, self.inputs, self.volts, self.rows, self.pool, self.events, self.dt):

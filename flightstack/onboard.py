@@ -81,7 +81,7 @@ class FlightStack:
 
     def repack(self) -> None:
         """Refresh the row's configs from the parameters (after a change: the fleet calls it before its step)."""
-        self.fleet._dirty.discard(self.row)
+        self.fleet.dirty.discard(self.row)
         self.control = control_config(self.params)
         self.estimator.configure(estimator_config(self.params), *imu_mounting(self.params))
         self.prefilter.set_time_constants(self.params["REF_TF_POS"], self.params["REF_TF_YAW"])
@@ -96,7 +96,7 @@ class FlightStack:
             self.mu = None
 
     def _refresh(self) -> None:
-        if self.row in self.fleet._dirty:
+        if self.row in self.fleet.dirty:
             self.repack()
 
     @property

@@ -141,11 +141,11 @@ def test_a_parameter_change_marks_only_the_rows_of_its_registry():
     shared = ParamRegistry()
     stacks = [FlightStack(ParamRegistry(), fleet), FlightStack(shared, fleet), FlightStack(shared, fleet)]
     stacks[0].params.set("WPT_RADIUS", 0.2)
-    assert fleet._dirty == {0}
+    assert fleet.dirty == {0}
     fleet.step()
-    assert fleet._dirty == set()
+    assert fleet.dirty == set()
     shared.set("MOT_V_IDLE", 2.0)
-    assert fleet._dirty == {1, 2}
+    assert fleet.dirty == {1, 2}
     fleet.step()
     for s in stacks[1:]:
         s.arm()
