@@ -24,12 +24,12 @@ from formation.planner import plan_formation, warm_up
 from formation.setpoints import FLIGHT_TF_POS, HOLD_AT_TARGETS_S, FlightProgram, there_and_back
 from frames.constants import NS
 from quadstack.flight_log import FlightLogger, log_level, start_writers
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepFleet, LockstepVehicle, compile_kernels
 from quadstack.sitl import spawn_positions
 from sim import dynamics
+from sim.gusts import Gusts
 from sim.proximity import NearCollision, ProximityMonitor
 from sim.vehicle_model import QuadrotorParams
-from sim.world import World
 
 GROUND_SETTLE_S = 10.0  # s on the floor, disarmed, for the filters to converge before take-off
 START_TOLERANCE_M = 0.05  # every vehicle this close to its start, and
@@ -88,14 +88,18 @@ class FleetFlight:
 class Fleet:
     """N vehicles with their commanders on the SITL's spawn grid, stepped together; optional flight logs."""
 
-    def __init__(self, vehicles: int, seed: int, clearance: float, log_dir: Path | None = None):
+    def __init__(self, vehicles: int, seed: int, clearance: float, log_dir: Path | None = None,
+                 gust_seed: int | None = None):
+        """Vehicle k (system id k + 1) is seeded [seed, k + 1] and, with a gust_seed, flies in the gusts of
+        [gust_seed, k + 1] (as in the SITL)."""
         p = dynamics.as_params(QuadrotorParams())
+        self.lockstep = LockstepFleet(vehicles)
         self.vehicles: list[LockstepVehicle] = []
         self.commanders: list[Commander] = []
         for k, xy in enumerate(spawn_positions(vehicles)):
-            world = World(np.random.SeedSequence([seed, k + 1]),
-                          initial_state=dynamics.initial_state(p, (xy[0], xy[1], None)))
-            vehicle = LockstepVehicle(world=world)
+            vehicle = self.lockstep.add(np.random.SeedSequence([seed, k + 1]),
+                                        initial_state=dynamics.initial_state(p, (xy[0], xy[1], None)),
+                                        gusts=None if gust_seed is None else Gusts([gust_seed, k + 1]))
             self.vehicles.append(vehicle)
             self.commanders.append(Commander(vehicle.stack))
         self.monitor = ProximityMonitor(clearance)
@@ -119,9 +123,10 @@ class Fleet:
         return np.linalg.norm(np.array([v.world.state[dynamics.VEL] for v in self.vehicles]), axis=1)
 
     def step(self) -> None:
-        """One control period of every vehicle, then the near-collision check on the new states."""
+        """One control period of every vehicle (one LockstepFleet step), their commanders and logs, then the
+        near-collision check on the new states."""
+        self.lockstep.step()
         for k, (v, c) in enumerate(zip(self.vehicles, self.commanders)):
-            v.step()
             if v.last_pose_ns is not None:
                 c.pose_received(v.last_pose_ns)
             c.update(v.time_ns)
@@ -147,13 +152,13 @@ class Fleet:
 
 
 def fly_formation(instance: Instance, seed: int, clearance: float = DEFAULT_CLEARANCE_M,
-                  log_dir: Path | None = None, tf_pos: float = FLIGHT_TF_POS) -> FleetFlight:
+                  log_dir: Path | None = None, tf_pos: float = FLIGHT_TF_POS, gust_seed: int | None = None) -> FleetFlight:
     """Plan the instance (vehicle k starts above spawn point k), fly it there and back with REF_TF_POS = tf_pos
-    (s), land; see the module."""
+    (s), land; see the module. gust_seed: fly in the gusts of [gust_seed, k + 1] (sim/gusts.py); None: still air."""
     compile_kernels()
     warm_up()
     plan = plan_formation(instance)
-    fleet = Fleet(len(instance.starts), seed, clearance, log_dir)
+    fleet = Fleet(len(instance.starts), seed, clearance, log_dir, gust_seed)
     for v in fleet.vehicles:
         v.stack.params.set("REF_TF_POS", tf_pos)
     program = FlightProgram(there_and_back(plan.paths(), HOLD_AT_TARGETS_S), tf_pos)

@@ -49,12 +49,12 @@ def _measure_here(vehicles: int, sim_seconds: float, seed: int) -> dict:
         fleet.add(np.random.SeedSequence([seed, k]))  # a SeedSequence is spent by the World it seeds
 
     def start_fleet():
-        for stack in fleet.stacks:
-            stack.start_mission(items)
+        for v in fleet.vehicles:
+            v.stack.start_mission(items)
 
     wall, cpu = _fly(start_fleet, fleet.step, sim_seconds)
     memory = (_rss_bytes() - rss) / vehicles
-    fleet_states = fleet.fleet.state.copy()
+    fleet_states = fleet.worlds.state.copy()
     world_wall = fleet.world_wall_s
 
     alone = [LockstepVehicle(np.random.SeedSequence([seed, k])) for k in range(vehicles)]
@@ -95,7 +95,8 @@ def measure(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict
     as a LockstepFleet and then as N LockstepVehicles, in a fresh process. memory_per_vehicle_kb: the growth of
     that process's resident set from before the fleet is built to the end of its flight, per vehicle;
     per_vehicle_ratio: the per-vehicle path's wall time over the fleet's (per_vehicle_cpu_ratio: CPU time, steadier
-    on a busy machine); world_share: the fleet's wall time in FleetWorld.advance."""
+    on a busy machine); world_share: the fleet's wall time in FleetWorld.advance (the rest: the flight stacks' FleetStack.step
+    and the copy of the samples into their inputs)."""
     with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
         return pool.submit(_measure_here, vehicles, sim_seconds, seed).result()
 

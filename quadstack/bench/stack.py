@@ -19,31 +19,15 @@ VEHICLE_STEPS = 200_000
 MIN_STEPS = 300
 
 
-def period_inputs(row: np.ndarray, batch) -> None:
-    """One period's samples (a sim.world.SensorBatch) into a FLEET_INPUTS row, formed as LockstepVehicle.step
-    forms them: the mean of the IMU samples, the last tachometer, pose and power-module samples."""
-    u = FLEET_INPUTS.views(row)
-    u["gyro"][:] = np.mean([s.gyro for s in batch.imu], axis=0) if len(batch.imu) > 1 else batch.imu[-1].gyro
-    u["accel"][:] = np.mean([s.accel for s in batch.imu], axis=0) if len(batch.imu) > 1 else batch.imu[-1].accel
-    u["rotor_speeds"][:] = batch.rotors[-1].speeds
-    u["has_pose"][:] = bool(batch.pose)
-    if batch.pose:
-        u["pose_position"][:], u["pose_attitude"][:] = batch.pose[-1].position, batch.pose[-1].attitude
-    u["has_power"][:] = bool(batch.power)
-    if batch.power:
-        u["power_voltage"][:], u["power_current"][:] = batch.power[-1].voltage, batch.power[-1].current
-
-
 def record(steps: int, seed: int = 1) -> np.ndarray:
     """The FLEET_INPUTS rows (steps, FLEET_INPUTS.size) of a lone vehicle flying the pentagon from SETTLE_STEPS."""
     v = LockstepVehicle(np.random.SeedSequence([seed, 0]))
     rows = np.zeros((steps, FLEET_INPUTS.size))
-    rows[:, FLEET_INPUTS["pose_variance"]] = np.nan
     for k in range(steps):
         if k == SETTLE_STEPS:
             v.stack.start_mission(Pentagon().items((0.0, 0.0), 1.0))
-        period_inputs(rows[k], v.batch)
         v.step()
+        rows[k] = v.fleet.stacks.inputs[v.row]  # what the step fed the flight stack
     return rows
 
 

@@ -37,7 +37,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         type=checked(lambda text: _set_param(ParamRegistry(), text)),
                         help="override a flight-stack parameter (repeatable), e.g. --param BS_POS_A1=1.0")
-    add_gust_arguments(parser, "pentagon: ")
+    add_gust_arguments(parser, "vehicle K of a formation: gusts of [seed, K]; ")
     fly_formation.add_arguments(parser)
 
 

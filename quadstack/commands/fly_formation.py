@@ -20,6 +20,7 @@ def run(args) -> int:
     """One JSON line. Exit status 0: every vehicle took off, arrived within 10 cm and landed, and no rotor discs
     came within the clearance; 1 otherwise; 2: no instance or no plan."""
     from formation.plan import PlanRefused
+    from quadstack.commands.arguments import gust_seed
     from quadstack.fleet_flight import DEFAULT_CLEARANCE_M, fly_formation
     from quadstack.formation_instance import DEMO_DS, FLIGHT_V_MAX, room_instance
 
@@ -33,7 +34,8 @@ def run(args) -> int:
     try:
         instance = room_instance(args.vehicles, args.seed, DEMO_DS if args.ds is None else args.ds,
                                  FLIGHT_V_MAX if args.v_max is None else args.v_max)
-        flight = fly_formation(instance, args.seed, clearance, Path(args.log) if args.log else None)
+        flight = fly_formation(instance, args.seed, clearance, Path(args.log) if args.log else None,
+                               gust_seed=gust_seed(args))
     except (ValueError, PlanRefused) as err:
         print(json.dumps({"vehicles": args.vehicles, "refused": str(err)}))
         return 2

@@ -8,8 +8,7 @@ from flightstack.fleet import FLEET_INPUTS, FleetStack
 from flightstack.mission import ItemKind, MissionItem, Pentagon
 from flightstack.onboard import FlightStack
 from flightstack.params import ParamRegistry
-from quadstack.bench.stack import period_inputs
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepFleet, LockstepVehicle, samples_to_inputs
 from sim.world import World
 
 STEPS = 1000  # 10 s
@@ -89,16 +88,16 @@ def _fly_fleet(names: list[str], fillers: dict[int, int]) -> dict[str, np.ndarra
             name = next(order)
             seed, params, script = VEHICLES[name]
             rows.append((name, FlightStack(_registry(params), fleet), World(np.random.SeedSequence(seed)), script))
-    batches = [world.advance(np.zeros(4), CONTROL_PERIOD_NS) for _, _, world, _ in rows]
+    samples = [world.advance_period(np.zeros(4), CONTROL_PERIOD_NS).copy() for _, _, world, _ in rows]
     logs = {name: [] for name in names}
     for k in range(STEPS):
-        for (_, stack, _, script), batch in zip(rows, batches):
+        for (_, stack, _, script), period in zip(rows, samples):
             script(k, stack)
-            period_inputs(fleet.inputs[stack.row], batch)
+            samples_to_inputs(period, fleet.inputs[stack.row])
         fleet.step()
         for i, (name, stack, world, _) in enumerate(rows):
             volts = fleet.volts[stack.row].copy()
-            batches[i] = world.advance(volts, CONTROL_PERIOD_NS)
+            samples[i] = world.advance_period(volts, CONTROL_PERIOD_NS).copy()
             if name is not None:
                 _record(stack, world, volts, logs[name])
     return {name: np.array(log) for name, log in logs.items()}
@@ -156,23 +155,20 @@ def test_a_parameter_change_marks_only_the_rows_of_its_registry():
 
 
 def test_handles_of_one_fleet_stepped_one_by_one_run_as_alone(alone):
-    """LockstepVehicles whose stacks are rows of one fleet (each FlightStack.step runs its row alone) fly as
-    their vehicles alone; one mission is long enough to move the fleet's item pool."""
-    fleet = FleetStack(len(VEHICLES) + 1)
-    long = FlightStack(None, fleet)
-    vehicles = {}
-    for name, (seed, params, _) in VEHICLES.items():
-        v = LockstepVehicle(np.random.SeedSequence(seed))
-        v.stack = FlightStack(_registry(params), fleet)
-        vehicles[name] = (v, [])
+    """The vehicles of one LockstepFleet, each stepped on its own (LockstepVehicle.step runs its rows alone), fly
+    as their vehicles alone; one mission is long enough to move the fleet's item pool."""
+    fleet = LockstepFleet(len(VEHICLES) + 1)
+    long = fleet.add(np.random.SeedSequence(99))
+    vehicles = {name: (fleet.add(np.random.SeedSequence(seed), _registry(params)), [])
+                for name, (seed, params, _) in VEHICLES.items()}
     for k in range(STEPS):
         if k == 120:
-            long.step(np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros(4), np.zeros(3), np.zeros(3))  # a pose
-            long.start_mission([MissionItem.waypoint(0.0, 0.0, 1.0 + j / 1000, 0.0) for j in range(200)])
+            long.stack.start_mission([MissionItem.waypoint(0.0, 0.0, 1.0 + j / 1000, 0.0) for j in range(200)])
+        long.step()
         for name, (v, log) in vehicles.items():
             VEHICLES[name][2](k, v.stack)
             v.step()
             _record(v.stack, v.world, v.volts, log)
-    assert len(fleet.pool) > 64
+    assert len(fleet.stacks.pool) > 64
     for name, (_, log) in vehicles.items():
         np.testing.assert_array_equal(np.array(log), alone[name], err_msg=name)

@@ -41,18 +41,18 @@ def _trace(state, volts, estimate) -> np.ndarray:
 
 
 def _fly_fleet(order: list[int]) -> dict[int, np.ndarray]:
-    fleet = LockstepFleet()
-    for k in order:
-        fleet.add(_seed(k), _registry(k), **_world_args(k))
+    fleet = LockstepFleet(len(order))
+    vehicles = [fleet.add(_seed(k), _registry(k), **_world_args(k)) for k in order]
     traces = {k: [] for k in order}
     for step in range(STEPS):
         if step == TAKEOFF_STEP:
             for row, k in enumerate(order):
-                xy = tuple(fleet.worlds[row].state[0:2])
-                fleet.stacks[row].start_mission(Pentagon().items(xy, 1.0))
+                xy = tuple(vehicles[row].world.state[0:2])
+                vehicles[row].stack.start_mission(Pentagon().items(xy, 1.0))
         fleet.step()
         for row, k in enumerate(order):
-            traces[k].append(_trace(fleet.worlds[row].state, fleet.volts[row], fleet.stacks[row].estimator.out))
+            v = vehicles[row]
+            traces[k].append(_trace(v.world.state, v.volts, v.stack.estimator.out))
     return {k: np.array(t) for k, t in traces.items()}
 
 

@@ -12,7 +12,7 @@ from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle
 from sim import dynamics
 from sim.gusts import GUST, HOLD_NS, Gusts, GustSpec
 from sim.vehicle_model import QuadrotorParams
-from sim.world import _GUST, World
+from sim.world import World
 
 SPEC = GustSpec()
 HOURS_NS = 3600 * 10**9
@@ -111,7 +111,7 @@ def _fly(ctrl_type: int, world: World, steps: int) -> tuple[np.ndarray, np.ndarr
             vehicle.stack.start_mission([MissionItem(ItemKind.TAKEOFF, (0.0, 0.0, 1.5), 0.0),
                                          MissionItem.waypoint(0.5, 0.0, 1.5, 1.0)])
         vehicle.step()
-        applied.append(vehicle.world._consts[_GUST].copy())
+        applied.append(vehicle.world.disturbance.copy())
         position.append(vehicle.world.state[dynamics.POS].copy())
     return np.array(applied), np.array(position)
 
