@@ -114,7 +114,8 @@ BLOCKS = Layout([("imu", (NOISE_BLOCK, NOISE.count("imu"))), ("pose", (NOISE_BLO
 SENSORS = ("imu", "pose", "tachometer", "power")  # the order of SCHEDULE's per-sensor fields and BLOCKS
 
 _STATE, _CONSTS, _BATTERY, _BATTERY_SPEC, _VOLTS, _SAMPLES = (ROW[name] for name in ROW)
-_GUST = slice(_CONSTS.start + _PARAMS.start + dynamics.GUST_PARAMS.start,
+#: The columns of a ROW holding the gusts (sim.gusts.GUST) its dynamics add, in its constants.
+GUST_COLUMNS = slice(_CONSTS.start + _PARAMS.start + dynamics.GUST_PARAMS.start,
               _CONSTS.start + _PARAMS.start + dynamics.GUST_PARAMS.stop)
 _S0 = _SAMPLES.start
 _GYRO, _ACCEL, _ROTORS, _POSE_POS, _POSE_ATT = (slice(_S0 + SAMPLES[name].start, _S0 + SAMPLES[name].stop)
@@ -303,7 +304,7 @@ class FleetWorld:
         if not self.gusts:
             return
         for r in (self.gusts if len(rows) == self.size else [int(r) for r in rows if int(r) in self.gusts]):
-            self.floats[r, _GUST] = self.gusts[r].at(int(self.schedule[r, _TIME]))
+            self.floats[r, GUST_COLUMNS] = self.gusts[r].at(int(self.schedule[r, _TIME]))
 
     def advance_rows(self, rows: np.ndarray, dt_ns: int, sense_power: bool = True) -> None:
         """Advance the rows `rows` (int64 indices) by dt_ns with the volts they hold. sense_power: let the power

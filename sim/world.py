@@ -19,7 +19,7 @@ from sim import battery as batteries
 from sim import dynamics
 from sim import fleet as fleets
 from sim.battery import BatterySpec
-from sim.fleet import PHYSICS_STEP_NS, POWER_RATE_HZ, ROW, SAMPLES, SCHEDULE, FleetWorld
+from sim.fleet import GUST_COLUMNS, PHYSICS_STEP_NS, POWER_RATE_HZ, ROW, SAMPLES, SCHEDULE, FleetWorld
 from sim.gusts import Gusts
 from sim.sensors import (
     ImuSample,
@@ -93,6 +93,11 @@ class World:
         return self.fleet.gusts.get(self.row)
 
     @property
+    def disturbance(self) -> np.ndarray:
+        """The gusts held over the last advance (sim.gusts.GUST: force N in K_E, torque N m in K_h), a view."""
+        return self.fleet.floats[self.row, GUST_COLUMNS]
+
+    @property
     def state(self) -> np.ndarray:
         """The true state (sim.dynamics.STATE), a writable view of the fleet's row."""
         return self.fleet.floats[self.row, _STATE]
@@ -123,6 +128,14 @@ class World:
     def battery(self, state: batteries.BatteryState) -> None:
         """Replace the battery's state (the motors' limit follows at the next physics interval)."""
         self.fleet.floats[self.row, _BATTERY] = state
+
+    def fit_battery(self, spec: BatterySpec) -> None:
+        """Replace the pack by a new one of `spec` at its initial charge (the motors' limit follows at once)."""
+        charge = batteries.full(spec)
+        self.battery_spec = spec
+        self.fleet.floats[self.row, _BATTERY_SPEC] = batteries.pack_spec(spec)
+        self.battery = charge
+        self.fleet.floats[self.row, _CONSTS.start + fleets.CONSTS_BATTERY_VOLTS] = charge.voltage
 
     def advance_period(self, volts: np.ndarray, dt_ns: int) -> np.ndarray:
         """Hold `volts` (V, motors 1..4) for dt_ns as the fleet does; the period's SAMPLES row (a view)."""
@@ -169,7 +182,8 @@ class World:
         return self.sensors.accel_bias
 
 
-_STATE, _VOLTS, _BATTERY, _SAMPLES = (ROW[name] for name in ("state", "volts", "battery", "samples"))
+_STATE, _VOLTS, _BATTERY, _BATTERY_SPEC, _SAMPLES, _CONSTS = (ROW[name] for name in (
+    "state", "volts", "battery", "battery_spec", "samples", "consts"))
 _S0 = _SAMPLES.start
 _GYRO, _ACCEL, _ROTORS, _POSE_POS, _POSE_ATT = (slice(_S0 + SAMPLES[name].start, _S0 + SAMPLES[name].stop)
                                                 for name in ("gyro", "accel", "rotor_speeds", "pose_position",

@@ -12,11 +12,7 @@ from pymavlink.dialects.v20 import common as M
 from vehicle_rig import POSITION_ONLY, STEPS_PER_S, Rig, upload_mission
 
 from frames.ned import GeoOrigin, enu_to_ned, euler_enu_to_ned
-from quadstack.lockstep import CONTROL_PERIOD_NS
-from sim import dynamics
 from sim.battery import BatterySpec
-from sim.vehicle_model import QuadrotorParams
-from sim.world import World
 
 NAN = math.nan
 MAIN_AUTO, MAIN_POSCTL, MAIN_OFFBOARD = 4, 3, 6
@@ -341,13 +337,8 @@ def test_external_positioning_loss_lands_on_dead_reckoning_without_tipping_over(
 # ----- battery -----
 
 def _small_battery(rig: Rig, spec: BatterySpec) -> None:
-    """Replace the vehicle's world (before the first step) by one with the same seed and spawn point and
-    the battery `spec`, as SitlVehicle builds it."""
-    p = dynamics.as_params(QuadrotorParams())
-    lv = rig.vehicle.vehicle
-    lv.world = World(np.random.SeedSequence([1, 1]), battery=spec,
-                     initial_state=dynamics.initial_state(p, (0.0, 0.0, None)))
-    lv.world.advance_period(np.zeros(4), CONTROL_PERIOD_NS)
+    """Fit the vehicle (before its first step) with a pack of `spec`."""
+    rig.vehicle.vehicle.world.fit_battery(spec)
 
 
 def test_battery_critical_in_flight_lands_with_a_battery_statustext(rig):
