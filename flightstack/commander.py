@@ -108,6 +108,7 @@ class Commander:
         self._hold_since_link_loss_ns: int | None = None
         self._fence_breached = False
         self._refusal_noticed_ns: dict[str, int] = {}
+        self._fence: tuple[int, np.ndarray | None, Geofence | None] = (-1, None, None)  # (params version, home, fence)
         self.now_ns = 0
 
     # ----- state the MAVLink layer reports -----
@@ -133,8 +134,15 @@ class Commander:
             self._notify(M.MAV_SEVERITY_WARNING, text)
 
     def fence(self, home=None) -> Geofence:
-        """The geofence now; its distance limits count from `home` (default: the home of this flight)."""
-        return Geofence.from_params(self.stack.params, self.home if home is None else home)
+        """The geofence now; its distance limits count from `home` (default: the home of this flight, whose fence
+        is built again only when a parameter or home changes: every step checks it)."""
+        if home is not None:
+            return Geofence.from_params(self.stack.params, home)
+        version, cached_home, fence = self._fence
+        if version != self.stack.params.version or cached_home is not self.home:
+            fence = Geofence.from_params(self.stack.params, self.home)
+            self._fence = (self.stack.params.version, self.home, fence)
+        return fence
 
     def _set_mode(self, mode: Mode) -> None:
         if mode is not self.mode:

@@ -26,7 +26,7 @@ import numpy as np
 
 from flightstack.commander import Commander
 from flightstack.mavlink.endpoint import VehicleEndpoint
-from flightstack.mavlink.udp import UdpLink
+from flightstack.mavlink.udp import UdpLink, UdpPoller
 from flightstack.params import ParamError, ParamRegistry
 from quadstack.addresses import send_address
 from quadstack.flight_log import FlightLogger, log_level, start_writers
@@ -207,6 +207,7 @@ class Sitl:
                 for v in self.vehicles:
                     v.link.close()
                 raise
+        self.poller = UdpPoller([v.link for v in self.vehicles])
         self.units = None if positioning is None else sitl_units(send_address(positioning),
                                                                  [v.system_id for v in self.vehicles], seed)
         for v in self.vehicles:
@@ -225,14 +226,14 @@ class Sitl:
         return self.steps * CONTROL_PERIOD_NS * 1e-9
 
     def step(self) -> None:
-        for v in self.vehicles:
-            v.link.poll()
+        self.poller.poll()  # the sockets with datagrams waiting, into their endpoints
         for v in self.vehicles:
             v.step()
         if self.units is not None:
             self.units.step(self.vehicles[0].vehicle.time_ns, {v.system_id: v.vehicle.world.state for v in self.vehicles})
         for v in self.vehicles:
-            v.link.flush()
+            if v.endpoint.outbox:
+                v.link.flush()
         self.steps += 1
 
     def run(self, duration_s: float | None = None) -> None:
@@ -258,6 +259,7 @@ class Sitl:
         self.running = False
 
     def close(self) -> None:
+        self.poller.close()
         for v in self.vehicles:
             v.close()
         if self.units is not None:

@@ -167,6 +167,9 @@ class VehicleEndpoint:
                 self.send(mission_current(self))
         c.reached.clear()
         self.missions.tick(now_ns)
+        busy = [link for link in self.links.by_address.values() if not link.idle(now_ns)]
+        if not busy:  # most periods at the default rates: nothing due, nothing queued
+            return
         built: dict = {}  # one message per stream and period, shared by the links it is due on
 
         def telemetry(mid: int):
@@ -174,7 +177,7 @@ class VehicleEndpoint:
                 built[mid] = BY_ID[mid].build(self)
             return built[mid]
 
-        for link in self.links:
+        for link in busy:
             self.outbox += [(link.address, datagram) for datagram in link.tick(now_ns, telemetry)]
 
     # ----- incoming -----

@@ -67,6 +67,7 @@ class Link:
         self.default_intervals_ns = default_intervals_ns
         self.intervals_ns = dict(default_intervals_ns)  # message id -> ns; 0: off
         self.next_ns = {mid: -1 for mid in self.intervals_ns}  # -1: (re)started, sends at the next tick
+        self._next_due_ns = -1  # no stream is due before this (ns); -1: look at the next tick
         self.budget_bps = budget_bps
         self._tokens = budget_bps * BURST_S  # bytes it may send now
         self._last_tick_ns: int | None = None
@@ -86,17 +87,31 @@ class Link:
         if interval != self.intervals_ns.get(message_id):
             self.intervals_ns[message_id] = interval
             self.next_ns[message_id] = -1
+            self._next_due_ns = -1
 
     def due(self, now_ns: int) -> list[int]:
         """Message ids whose slot has come, their next slot advanced (a restarted stream counts from now)."""
+        if now_ns < self._next_due_ns:
+            return []
         out = []
+        next_due = None
         for mid, interval in self.intervals_ns.items():
-            if interval > 0 and now_ns >= self.next_ns[mid]:
+            if interval <= 0:
+                continue
+            if now_ns >= self.next_ns[mid]:
                 if self.next_ns[mid] < 0:
                     self.next_ns[mid] = now_ns
                 self.next_ns[mid] = max(self.next_ns[mid] + interval, now_ns)
                 out.append(mid)
+            if next_due is None or self.next_ns[mid] < next_due:
+                next_due = self.next_ns[mid]
+        self._next_due_ns = next_due if next_due is not None else 2 ** 63 - 1  # every stream off: until a change
         return out
+
+    def idle(self, now_ns: int) -> bool:
+        """Whether a tick at now_ns would send nothing: no stream due, nothing queued. The endpoint skips idle
+        links; the budget refills at the next tick for the whole time since the last (the same tokens)."""
+        return now_ns < self._next_due_ns and not (self._priority or self._replies or self._bulk)
 
     # ----- queueing -----
     def queue(self, msg) -> None:

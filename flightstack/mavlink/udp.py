@@ -1,8 +1,10 @@
 """The UDP socket of one vehicle endpoint: bound on its own port; every configured ground-station address
 (`--gcs`) is a link from the start, and every address it hears from becomes one (as PX4's SITL links do).
-Each datagram goes to its own link's address."""
+Each datagram goes to its own link's address. `UdpPoller` waits on many vehicles' sockets at once: a fleet
+reads only the sockets that have datagrams, one system call per control period for all of them."""
 
 import errno
+import selectors
 import socket
 
 from flightstack.mavlink.endpoint import VehicleEndpoint
@@ -52,3 +54,20 @@ class UdpLink:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class UdpPoller:
+    """One selector (epoll on Linux) over many UdpLinks' sockets: `poll` reads the ready ones only."""
+
+    def __init__(self, links: list[UdpLink]):
+        self.selector = selectors.DefaultSelector()
+        for link in links:
+            self.selector.register(link.sock, selectors.EVENT_READ, link)
+
+    def poll(self) -> int:
+        """Read every socket with datagrams waiting (UdpLink.poll, its per-poll bound each); returns how many
+        datagrams."""
+        return sum(key.data.poll() for key, _ in self.selector.select(0))
+
+    def close(self) -> None:
+        self.selector.close()

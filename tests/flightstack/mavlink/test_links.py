@@ -359,3 +359,50 @@ def test_poll_reads_a_bounded_amount_per_step(tmp_path):
         udp.close()
         rig.close()
 
+
+
+def test_a_link_skipped_while_idle_sends_what_it_would_have_sent():
+    """A link ticked every period and its twin ticked only when not `idle` send the same bytes in the same
+    periods, through a rate change and a queued reply; idle says False as soon as a stream is due or a
+    message waits."""
+    intervals = {M.MAVLINK_MSG_ID_HEARTBEAT: NS, M.MAVLINK_MSG_ID_ATTITUDE: 50_000_000,
+                 M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 100_000_000}
+    every, skipped = (Link(("127.0.0.1", 1), 1, 1, intervals) for _ in range(2))
+    mav = M.MAVLink(None, 1, 1)
+
+    def telemetry(now_ns):
+        def build(mid):
+            ms = now_ns // 1_000_000
+            if mid == M.MAVLINK_MSG_ID_HEARTBEAT:
+                return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0)
+            if mid == M.MAVLINK_MSG_ID_ATTITUDE:
+                return mav.attitude_encode(ms, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0)
+            return mav.local_position_ned_encode(ms, 1.0, 2.0, 3.0, 0.0, 0.0, 0.0)
+        return build
+
+    sent_every, sent_skipped, idle_periods = [], [], 0
+    for step in range(1, 301):
+        now = step * PERIOD_NS
+        if step == 120:
+            for link in (every, skipped):
+                link.set_interval(M.MAVLINK_MSG_ID_ATTITUDE, 30_000_000)
+                assert not link.idle(now)
+        if step == 200:
+            for link in (every, skipped):
+                link.queue(mav.statustext_encode(6, b"reply", 0, 0))
+                assert not link.idle(now)
+        sent_every.append(every.tick(now, telemetry(now)))
+        if skipped.idle(now):
+            idle_periods += 1
+            sent_skipped.append([])
+        else:
+            sent_skipped.append(skipped.tick(now, telemetry(now)))
+    assert sent_skipped == sent_every
+    assert sum(1 for d in sent_every if d) + idle_periods == 300 and idle_periods > 150
+
+
+def test_a_link_with_every_stream_off_is_idle_until_one_is_on():
+    link = Link(("127.0.0.1", 1), 1, 1, {M.MAVLINK_MSG_ID_ATTITUDE: 0})
+    assert link.tick(PERIOD_NS, lambda mid: None) == [] and link.idle(10 ** 15)
+    link.set_interval(M.MAVLINK_MSG_ID_ATTITUDE, PERIOD_NS)
+    assert not link.idle(2 * PERIOD_NS)

@@ -4,13 +4,14 @@ poll reads at most RECEIVE_BYTES_PER_POLL, leaving the rest for the next."""
 
 import select
 import socket
+import time
 
 import pytest
 from pymavlink.dialects.v20 import common as M
 
 from flightstack.commander import Commander
 from flightstack.mavlink.endpoint import VehicleEndpoint
-from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink
+from flightstack.mavlink.udp import RECEIVE_BYTES_PER_POLL, UdpLink, UdpPoller
 from flightstack.onboard import FlightStack
 
 WAIT_S = 30.0  # generous: the machine is shared
@@ -95,3 +96,26 @@ def test_one_poll_reads_at_most_64_kb_and_the_next_reads_the_rest(sockets):
         assert link.endpoint.received == 100 * 40
     finally:
         link.close()
+
+
+def test_one_poller_reads_only_the_sockets_with_datagrams(sockets):
+    """Three vehicles' sockets under one UdpPoller: a datagram to the second is read into its endpoint alone,
+    and a poll with nothing waiting reads nothing."""
+    links = [vehicle_link([]) for _ in range(3)]
+    poller = UdpPoller(links)
+    try:
+        assert poller.poll() == 0
+        client = sockets()
+        mav = M.MAVLink(None, srcSystem=255, srcComponent=190)
+        client.sendto(mav.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(mav),
+                      links[1].address)
+        end = time.monotonic() + WAIT_S
+        read = 0
+        while read == 0 and time.monotonic() < end:  # loopback delivers at once, a loaded kernel soon
+            read = poller.poll()
+        assert read == 1 and [link.endpoint.received for link in links] == [0, 1, 0]
+        assert poller.poll() == 0
+    finally:
+        poller.close()
+        for link in links:
+            link.close()
