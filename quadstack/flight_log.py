@@ -17,7 +17,7 @@ def software_version() -> str:
 
 
 def start_writers(count: int = 1) -> None:
-    """Have count writer processes of vehicles' logs waiting (logs.flight_log.start_writers)."""
+    """Have count slots for vehicles' logs waiting, in a bounded pool of writer processes (logs.flight_log.start_writers)."""
     flight_log.start_writers(STEP_RECORD, count)
 
 

@@ -195,7 +195,7 @@ class Sitl:
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
         says."""
         self.speed = speed
-        if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
+        if log_dir is not None:  # a log slot per vehicle, now: forking a writer when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
         targets = [send_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
         self.vehicles = []

@@ -18,7 +18,7 @@ import pytest
 from mcap.reader import make_reader
 
 from flightstack.mission import ItemKind, MissionItem
-from logs import topics
+from logs import flight_log, topics
 from logs.flight_log import RING_ROWS
 from logs.mcap_writer import MAGIC
 from quadstack.flight_log import FlightLogger
@@ -346,3 +346,36 @@ def test_quadstack_processes_run_blas_single_threaded():
               "print(os.environ['OPENBLAS_NUM_THREADS'], len(os.listdir('/proc/self/task')))")
     run = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert run.stdout.split() == ["1", "1"]
+
+
+def _flight(tmp_path, name: str, seed: int) -> tuple[LockstepVehicle, FlightLogger]:
+    vehicle = LockstepVehicle(np.random.SeedSequence(seed))
+    return vehicle, FlightLogger(tmp_path / name, seed, seed, None, vehicle.stack.params, vehicle.time_ns)
+
+
+def test_a_pool_writes_many_vehicles_logs_at_once_each_as_it_would_alone(tmp_path):
+    """Five vehicles (4 s on the floor) logged at once by a pool (start_writers(5)): at most MAX_WRITER_PROCESSES processes, each
+    flight its own file, and the file of seed 12 holds, topic by topic, the messages it holds logged alone."""
+    idle_before = {writer.process.pid for writer, _ in flight_log._idle_slots.get(STEP_RECORD, [])}  # earlier tests'
+    flight_log.start_writers(STEP_RECORD, 5)
+    flights = [_flight(tmp_path, f"pool-{seed}.mcap", seed) for seed in range(10, 15)]
+    writers = {log._log._writer.process.pid for _, log in flights}
+    assert len(writers - idle_before) <= min(5, flight_log.MAX_WRITER_PROCESSES)
+    for _ in range(400):
+        for vehicle, log in flights:
+            vehicle.step()
+            log.step(vehicle)
+    flights[0][1].log_line(2, "only in pool-10")
+    for _, log in flights:
+        log.close()
+    logs = {seed: read(tmp_path / f"pool-{seed}.mcap") for seed in range(10, 15)}
+    for (seed, (metadata, messages)), (_, log) in zip(logs.items(), flights):
+        assert metadata[topics.METADATA_NAME]["vehicle_id"] == str(seed)
+        assert len(messages[topics.TRUTH]) == log.rows > 300
+        assert any(m["message"] == "only in pool-10" for _, m in messages.get(topics.LOG, [])) == (seed == 10)
+    vehicle, alone = _flight(tmp_path, "alone.mcap", 12)  # in a slot of the pool's, free again
+    assert alone._log._writer.process.pid in writers
+    _fly(vehicle, alone, 400)
+    alone.close()
+    _, single = read(tmp_path / "alone.mcap")
+    assert logs[12][1] == single
