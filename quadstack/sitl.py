@@ -81,6 +81,7 @@ class SitlVehicle:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         self.flight_log: FlightLogger | None = None  # open from arming to disarming
+        self.stepping_ns = 0  # wall time in the flight stack's and the world's step (LockstepVehicle.step)
         self._logged_mission: list | None = None
         registry = ParamRegistry()
         self.load_warnings = load_params(registry, self.param_file)
@@ -103,7 +104,9 @@ class SitlVehicle:
         v, ep, c = self.vehicle, self.endpoint, self.commander
         if self.log_dir is not None and self.flight_log is None and c.armed:
             self._open_flight_log()
+        start = time.perf_counter_ns()
         v.step(use_external=v.stack.params["POS_SOURCE"] == 1, external_pose=ep.external_pose)
+        self.stepping_ns += time.perf_counter_ns() - start
         now = v.time_ns
         if v.last_pose_ns is not None:
             c.pose_received(v.last_pose_ns)
@@ -220,12 +223,16 @@ class Sitl:
         self.running = False
         self.steps = 0
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
+        self.busy_ns = 0  # wall time in `step`: the rest of the loop's time is its sleep
+        self.busy_cpu_ns = 0  # CPU time in `step`: less than busy_ns when other processes had the core
+        self.steps_counted = 0  # steps before the loop's statistics began (reset_loop_stats)
 
     @property
     def sim_time_s(self) -> float:
         return self.steps * CONTROL_PERIOD_NS * 1e-9
 
     def step(self) -> None:
+        start, cpu = time.perf_counter_ns(), time.thread_time_ns()
         self.poller.poll()  # the sockets with datagrams waiting, into their endpoints
         for v in self.vehicles:
             v.step()
@@ -235,6 +242,31 @@ class Sitl:
             if v.endpoint.outbox:
                 v.link.flush()
         self.steps += 1
+        self.busy_ns += time.perf_counter_ns() - start
+        self.busy_cpu_ns += time.thread_time_ns() - cpu
+
+    def reset_loop_stats(self) -> None:
+        """Count the loop's steps, late steps and times from now (not the first step's compilation)."""
+        self.steps_counted, self.late_steps, self.busy_ns, self.busy_cpu_ns = self.steps, 0, 0, 0
+        for v in self.vehicles:
+            v.stepping_ns = 0
+
+    def loop_stats(self, wall_s: float) -> dict:
+        """What the loop did since reset_loop_stats, in `wall_s` wall seconds: its real-time factor, the share of
+        steps late, and the time per vehicle-step (us) in the vehicles' stepping (LockstepVehicle.step) and in
+        the rest of `step` (MAVLink, commander, flight logs, sensor units): wall time, and CPU time (`step`'s
+        CPU time shared out as its wall time is: on a busy machine the wall time holds other processes' turns)."""
+        steps = max(self.steps - self.steps_counted, 1)
+        vehicle_steps = steps * len(self.vehicles)
+        stepping_ns = sum(v.stepping_ns for v in self.vehicles)
+        share = stepping_ns / self.busy_ns if self.busy_ns else 0.0  # of `step`'s time, in the stepping
+        return {"steps": steps, "late_steps": self.late_steps,
+                "late_step_fraction": round(self.late_steps / steps, 4),
+                "realtime_factor": round(steps * CONTROL_PERIOD_NS * 1e-9 / wall_s, 3) if wall_s > 0 else None,
+                "stepping_us_per_vehicle_step": round(stepping_ns / vehicle_steps / 1e3, 2),
+                "rest_us_per_vehicle_step": round((self.busy_ns - stepping_ns) / vehicle_steps / 1e3, 2),
+                "stepping_cpu_us_per_vehicle_step": round(self.busy_cpu_ns * share / vehicle_steps / 1e3, 2),
+                "rest_cpu_us_per_vehicle_step": round(self.busy_cpu_ns * (1 - share) / vehicle_steps / 1e3, 2)}
 
     def run(self, duration_s: float | None = None) -> None:
         """Step until stopped (signal or `stop`) or `duration_s` of simulated time."""
@@ -285,9 +317,15 @@ def main(args) -> int:
     print(f"quadstack sitl: {len(sitl.vehicles)} vehicle(s) ({ports}); sending to "
           f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}"
           f"{f'; sensor units to {args.positioning}' if args.positioning else ''}", flush=True)
+    sitl.reset_loop_stats()
+    start, cpu = time.monotonic(), time.process_time()
     try:
         sitl.run(args.duration)
     finally:
+        wall = time.monotonic() - start
+        stats = sitl.loop_stats(wall)
+        stats["cpu_fraction"] = round((time.process_time() - cpu) / wall, 3)  # CPU s per wall s: not the sleep
         sitl.close()
     print(f"quadstack sitl: stopped after {sitl.sim_time_s:.1f} s simulated; parameters saved", flush=True)
+    print(f"quadstack sitl: loop {json.dumps(stats)}", flush=True)
     return 0

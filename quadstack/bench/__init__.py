@@ -18,6 +18,8 @@ BENCHMARKS = [
             "the positioning service's rate and latency under N vehicles"),
     Command("formation", "quadstack.bench.formation", "the formation planner and CAPT on seeded instances"),
     Command("signing", "quadstack.bench.signing", "what MAVLink 2 signing costs per frame"),
+    Command("sitl", "quadstack.bench.sitl", "a fleet's SITL at speed 1 from a ground station: late steps, "
+                                            "telemetry rates, memory per vehicle"),
 ]
 
 
