@@ -2,8 +2,9 @@
 X times real time, or as fast as possible. Physics and flight stacks run in lockstep; time inside each
 vehicle (failsafes, retransmissions) is simulation time.
 
-Ports: vehicle k (system id k, 1-based) binds 127.0.0.1:(base_port + k) and sends to every --gcs address
-and to whoever talks to it. Parameters are saved to DATA_DIR/params/vehicle-K.json on every change and at
+Ports: vehicle k (1-based; MAVLink system id k up to 254, then again from 1: mavlink_system_id) binds
+127.0.0.1:(base_port + k) and sends to every --gcs address and to whoever talks to it; one epoll waits on all
+the vehicles' sockets. Parameters are saved to DATA_DIR/params/vehicle-K.json on every change and at
 exit, and loaded at start. With a log directory, each flight (arm to disarm) of vehicle k is an MCAP flight
 log (logs/flight_log.py) LOG_DIR/vehicle-K/{UTC start}-flight{N}.mcap. With --positioning udp:HOST:PORT the
 room's sensor units read every vehicle every 20 ms of simulated time and send their frames to the positioning
@@ -20,6 +21,7 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from time import perf_counter_ns, thread_time_ns  # the loop's statistics: not the pacing's clock
 from typing import Callable
 
 import numpy as np
@@ -44,6 +46,16 @@ SPAWN_SPACING = 1.0  # m between vehicles on the floor
 #: slows simulated time down instead: a burst through the lost time would pass tens of simulated seconds between
 #: two of a ground station's wall-clock heartbeats and trip the link-loss failsafe.
 MAX_LAG_S = 0.25
+
+
+#: MAVLink's system ids of vehicles: 1-254 (0 is broadcast, 255 a ground station's).
+MAX_SYSTEM_ID = 254
+
+
+def mavlink_system_id(vehicle: int) -> int:
+    """Vehicle K's MAVLink system id: K up to MAX_SYSTEM_ID, then again from 1 (a MAVLink network has no more
+    ids): vehicles 1 and 255 share id 1 and are told apart by their ports."""
+    return (vehicle - 1) % MAX_SYSTEM_ID + 1
 
 
 def spawn_positions(n: int) -> list[tuple[float, float]]:
@@ -90,7 +102,8 @@ class SitlVehicle:
                       initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)))
         self.vehicle = LockstepVehicle(world=world, registry=registry)
         self.commander = Commander(self.vehicle.stack)
-        self.endpoint = _Endpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
+        self.endpoint = _Endpoint(mavlink_system_id(system_id), self.commander,
+                                  on_param_change=lambda name, value: self.save_params())
         self.endpoint.on_statustext = self._statustext
         self.endpoint.log_dir = self.log_dir  # what LOG_REQUEST_LIST serves
         self.endpoint.signing.use_key_file(data_dir / "params" / f"vehicle-{system_id}.key")
@@ -104,9 +117,9 @@ class SitlVehicle:
         v, ep, c = self.vehicle, self.endpoint, self.commander
         if self.log_dir is not None and self.flight_log is None and c.armed:
             self._open_flight_log()
-        start = time.perf_counter_ns()
+        start = perf_counter_ns()
         v.step(use_external=v.stack.params["POS_SOURCE"] == 1, external_pose=ep.external_pose)
-        self.stepping_ns += time.perf_counter_ns() - start
+        self.stepping_ns += perf_counter_ns() - start
         now = v.time_ns
         if v.last_pose_ns is not None:
             c.pose_received(v.last_pose_ns)
@@ -232,7 +245,7 @@ class Sitl:
         return self.steps * CONTROL_PERIOD_NS * 1e-9
 
     def step(self) -> None:
-        start, cpu = time.perf_counter_ns(), time.thread_time_ns()
+        start, cpu = perf_counter_ns(), thread_time_ns()
         self.poller.poll()  # the sockets with datagrams waiting, into their endpoints
         for v in self.vehicles:
             v.step()
@@ -242,8 +255,8 @@ class Sitl:
             if v.endpoint.outbox:
                 v.link.flush()
         self.steps += 1
-        self.busy_ns += time.perf_counter_ns() - start
-        self.busy_cpu_ns += time.thread_time_ns() - cpu
+        self.busy_ns += perf_counter_ns() - start
+        self.busy_cpu_ns += thread_time_ns() - cpu
 
     def reset_loop_stats(self) -> None:
         """Count the loop's steps, late steps and times from now (not the first step's compilation)."""
@@ -314,6 +327,9 @@ def main(args) -> int:
     signal.signal(signal.SIGTERM, sitl.stop)
     sitl.step()  # compiles (or loads) the numba kernels before we say we are ready: tens of seconds when cold
     ports = ", ".join(f"{v.system_id}: udp {v.link.address[0]}:{v.link.address[1]}" for v in sitl.vehicles)
+    if len(sitl.vehicles) > MAX_SYSTEM_ID:
+        ports += f"; MAVLink system ids repeat after {MAX_SYSTEM_ID}: vehicle K is system (K - 1) % 254 + 1"
+
     print(f"quadstack sitl: {len(sitl.vehicles)} vehicle(s) ({ports}); sending to "
           f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}"
           f"{f'; sensor units to {args.positioning}' if args.positioning else ''}", flush=True)
