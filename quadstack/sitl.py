@@ -2,8 +2,9 @@
 X times real time, or as fast as possible. Physics and flight stacks run in lockstep; time inside each
 vehicle (failsafes, retransmissions) is simulation time.
 
-Ports: vehicle k (system id k, 1-based) binds 127.0.0.1:(base_port + k) and sends to every --gcs address
-and to whoever talks to it. Parameters are saved to DATA_DIR/params/vehicle-K.json on every change and at
+Ports: vehicle k (1-based; MAVLink system id k up to 254, then again from 1: mavlink_system_id) binds
+127.0.0.1:(base_port + k) and sends to every --gcs address and to whoever talks to it; one epoll waits on all
+the vehicles' sockets. Parameters are saved to DATA_DIR/params/vehicle-K.json on every change and at
 exit, and loaded at start. With a log directory, each flight (arm to disarm) of vehicle k is an MCAP flight
 log (logs/flight_log.py) LOG_DIR/vehicle-K/{UTC start}-flight{N}.mcap. With --positioning udp:HOST:PORT the
 room's sensor units read every vehicle every 20 ms of simulated time and send their frames to the positioning
@@ -20,13 +21,14 @@ import sys
 import time
 from datetime import datetime, timezone
 from pathlib import Path
+from time import perf_counter_ns, thread_time_ns  # the loop's statistics: not the pacing's clock
 from typing import Callable
 
 import numpy as np
 
 from flightstack.commander import Commander
 from flightstack.mavlink.endpoint import VehicleEndpoint
-from flightstack.mavlink.udp import UdpLink
+from flightstack.mavlink.udp import UdpLink, UdpPoller
 from flightstack.params import ParamError, ParamRegistry
 from quadstack.addresses import send_address
 from quadstack.commands.arguments import gust_seed
@@ -46,6 +48,16 @@ SPAWN_SPACING = 1.0  # m between vehicles on the floor
 #: slows simulated time down instead: a burst through the lost time would pass tens of simulated seconds between
 #: two of a ground station's wall-clock heartbeats and trip the link-loss failsafe.
 MAX_LAG_S = 0.25
+
+
+#: MAVLink's system ids of vehicles: 1-254 (0 is broadcast, 255 a ground station's).
+MAX_SYSTEM_ID = 254
+
+
+def mavlink_system_id(vehicle: int) -> int:
+    """Vehicle K's MAVLink system id: K up to MAX_SYSTEM_ID, then again from 1 (a MAVLink network has no more
+    ids): vehicles 1 and 255 share id 1 and are told apart by their ports."""
+    return (vehicle - 1) % MAX_SYSTEM_ID + 1
 
 
 def spawn_positions(n: int) -> list[tuple[float, float]]:
@@ -83,6 +95,7 @@ class SitlVehicle:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         self.flight_log: FlightLogger | None = None  # open from arming to disarming
+        self.stepping_ns = 0  # wall time in the flight stack's and the world's step (LockstepVehicle.step)
         self._logged_mission: list | None = None
         registry = ParamRegistry()
         self.load_warnings = load_params(registry, self.param_file)
@@ -92,7 +105,8 @@ class SitlVehicle:
                       gusts=None if gust_seed is None else Gusts([gust_seed, system_id]))
         self.vehicle = LockstepVehicle(world=world, registry=registry)
         self.commander = Commander(self.vehicle.stack)
-        self.endpoint = _Endpoint(system_id, self.commander, on_param_change=lambda name, value: self.save_params())
+        self.endpoint = _Endpoint(mavlink_system_id(system_id), self.commander,
+                                  on_param_change=lambda name, value: self.save_params())
         self.endpoint.on_statustext = self._statustext
         self.endpoint.log_dir = self.log_dir  # what LOG_REQUEST_LIST serves
         self.endpoint.signing.use_key_file(data_dir / "params" / f"vehicle-{system_id}.key")
@@ -106,7 +120,9 @@ class SitlVehicle:
         v, ep, c = self.vehicle, self.endpoint, self.commander
         if self.log_dir is not None and self.flight_log is None and c.armed:
             self._open_flight_log()
+        start = perf_counter_ns()
         v.step(use_external=v.stack.params["POS_SOURCE"] == 1, external_pose=ep.external_pose)
+        self.stepping_ns += perf_counter_ns() - start
         now = v.time_ns
         if v.last_pose_ns is not None:
             c.pose_received(v.last_pose_ns)
@@ -199,7 +215,7 @@ class Sitl:
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
         says."""
         self.speed = speed
-        if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
+        if log_dir is not None:  # a log slot per vehicle, now: forking a writer when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
         targets = [send_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
         self.vehicles = []
@@ -211,6 +227,7 @@ class Sitl:
                 for v in self.vehicles:
                     v.link.close()
                 raise
+        self.poller = UdpPoller([v.link for v in self.vehicles])
         self.units = None if positioning is None else sitl_units(send_address(positioning),
                                                                  [v.system_id for v in self.vehicles], seed)
         for v in self.vehicles:
@@ -223,21 +240,50 @@ class Sitl:
         self.running = False
         self.steps = 0
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
+        self.busy_ns = 0  # wall time in `step`: the rest of the loop's time is its sleep
+        self.busy_cpu_ns = 0  # CPU time in `step`: less than busy_ns when other processes had the core
+        self.steps_counted = 0  # steps before the loop's statistics began (reset_loop_stats)
 
     @property
     def sim_time_s(self) -> float:
         return self.steps * CONTROL_PERIOD_NS * 1e-9
 
     def step(self) -> None:
-        for v in self.vehicles:
-            v.link.poll()
+        start, cpu = perf_counter_ns(), thread_time_ns()
+        self.poller.poll()  # the sockets with datagrams waiting, into their endpoints
         for v in self.vehicles:
             v.step()
         if self.units is not None:
             self.units.step(self.vehicles[0].vehicle.time_ns, {v.system_id: v.vehicle.world.state for v in self.vehicles})
         for v in self.vehicles:
-            v.link.flush()
+            if v.endpoint.outbox:
+                v.link.flush()
         self.steps += 1
+        self.busy_ns += perf_counter_ns() - start
+        self.busy_cpu_ns += thread_time_ns() - cpu
+
+    def reset_loop_stats(self) -> None:
+        """Count the loop's steps, late steps and times from now (not the first step's compilation)."""
+        self.steps_counted, self.late_steps, self.busy_ns, self.busy_cpu_ns = self.steps, 0, 0, 0
+        for v in self.vehicles:
+            v.stepping_ns = 0
+
+    def loop_stats(self, wall_s: float) -> dict:
+        """What the loop did since reset_loop_stats, in `wall_s` wall seconds: its real-time factor, the share of
+        steps late, and the time per vehicle-step (us) in the vehicles' stepping (LockstepVehicle.step) and in
+        the rest of `step` (MAVLink, commander, flight logs, sensor units): wall time, and CPU time (`step`'s
+        CPU time shared out as its wall time is: on a busy machine the wall time holds other processes' turns)."""
+        steps = max(self.steps - self.steps_counted, 1)
+        vehicle_steps = steps * len(self.vehicles)
+        stepping_ns = sum(v.stepping_ns for v in self.vehicles)
+        share = stepping_ns / self.busy_ns if self.busy_ns else 0.0  # of `step`'s time, in the stepping
+        return {"steps": steps, "late_steps": self.late_steps,
+                "late_step_fraction": round(self.late_steps / steps, 4),
+                "realtime_factor": round(steps * CONTROL_PERIOD_NS * 1e-9 / wall_s, 3) if wall_s > 0 else None,
+                "stepping_us_per_vehicle_step": round(stepping_ns / vehicle_steps / 1e3, 2),
+                "rest_us_per_vehicle_step": round((self.busy_ns - stepping_ns) / vehicle_steps / 1e3, 2),
+                "stepping_cpu_us_per_vehicle_step": round(self.busy_cpu_ns * share / vehicle_steps / 1e3, 2),
+                "rest_cpu_us_per_vehicle_step": round(self.busy_cpu_ns * (1 - share) / vehicle_steps / 1e3, 2)}
 
     def run(self, duration_s: float | None = None) -> None:
         """Step until stopped (signal or `stop`) or `duration_s` of simulated time."""
@@ -262,6 +308,7 @@ class Sitl:
         self.running = False
 
     def close(self) -> None:
+        self.poller.close()
         for v in self.vehicles:
             v.close()
         if self.units is not None:
@@ -285,12 +332,21 @@ def main(args) -> int:
     signal.signal(signal.SIGTERM, sitl.stop)
     sitl.step()  # compiles (or loads) the numba kernels before we say we are ready: tens of seconds when cold
     ports = ", ".join(f"{v.system_id}: udp {v.link.address[0]}:{v.link.address[1]}" for v in sitl.vehicles)
+    if len(sitl.vehicles) > MAX_SYSTEM_ID:
+        ports += f"; MAVLink system ids repeat after {MAX_SYSTEM_ID}: vehicle K is system (K - 1) % 254 + 1"
+
     print(f"quadstack sitl: {len(sitl.vehicles)} vehicle(s) ({ports}); sending to "
           f"{', '.join(args.gcs or [DEFAULT_GCS])}; speed {'max' if args.speed <= 0 else args.speed}"
           f"{f'; sensor units to {args.positioning}' if args.positioning else ''}", flush=True)
+    sitl.reset_loop_stats()
+    start, cpu = time.monotonic(), time.process_time()
     try:
         sitl.run(args.duration)
     finally:
+        wall = time.monotonic() - start
+        stats = sitl.loop_stats(wall)
+        stats["cpu_fraction"] = round((time.process_time() - cpu) / wall, 3)  # CPU s per wall s: not the sleep
         sitl.close()
     print(f"quadstack sitl: stopped after {sitl.sim_time_s:.1f} s simulated; parameters saved", flush=True)
+    print(f"quadstack sitl: loop {json.dumps(stats)}", flush=True)
     return 0
