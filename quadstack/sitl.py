@@ -33,12 +33,11 @@ from flightstack.params import ParamError, ParamRegistry
 from quadstack.addresses import send_address
 from quadstack.commands.arguments import gust_seed
 from quadstack.flight_log import FlightLogger, log_level, start_writers
-from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
+from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepFleet, compile_kernels
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.gusts import Gusts
 from sim.vehicle_model import QuadrotorParams
-from sim.world import World
 
 _log = logging.getLogger(__name__)
 DEFAULT_BASE_PORT = 14600
@@ -87,7 +86,9 @@ class SitlVehicle:
     with a log_dir its flight logs (one plain MCAP file per flight in log_dir)."""
 
     def __init__(self, system_id: int, seed: int, spawn_xy, data_dir: Path, bind: tuple[str, int], targets,
-                 log_dir: Path | None = None, gust_seed: int | None = None):
+                 log_dir: Path | None = None, gust_seed: int | None = None, fleet: LockstepFleet | None = None):
+        """The vehicle's world and flight stack are the next row of `fleet`, which steps them (Sitl.step); without
+        one, a fleet of its own (and `step` steps it)."""
         self.system_id = system_id
         self.seed = seed
         self.param_file = data_dir / "params" / f"vehicle-{system_id}.json"
@@ -95,15 +96,14 @@ class SitlVehicle:
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
         self.flight_log: FlightLogger | None = None  # open from arming to disarming
-        self.stepping_ns = 0  # wall time in the flight stack's and the world's step (LockstepVehicle.step)
         self._logged_mission: list | None = None
         registry = ParamRegistry()
         self.load_warnings = load_params(registry, self.param_file)
         p = dynamics.as_params(QuadrotorParams())
-        world = World(np.random.SeedSequence([seed, system_id]),
-                      initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)),
-                      gusts=None if gust_seed is None else Gusts([gust_seed, system_id]))
-        self.vehicle = LockstepVehicle(world=world, registry=registry)
+        fleet = LockstepFleet(1) if fleet is None else fleet
+        self.vehicle = fleet.add(np.random.SeedSequence([seed, system_id]), registry,
+                                 initial_state=dynamics.initial_state(p, (spawn_xy[0], spawn_xy[1], None)),
+                                 gusts=None if gust_seed is None else Gusts([gust_seed, system_id]))
         self.commander = Commander(self.vehicle.stack)
         self.endpoint = _Endpoint(mavlink_system_id(system_id), self.commander,
                                   on_param_change=lambda name, value: self.save_params())
@@ -117,12 +117,22 @@ class SitlVehicle:
                 from err
 
     def step(self) -> None:
-        v, ep, c = self.vehicle, self.endpoint, self.commander
+        """One control period of this vehicle alone (the rest of its fleet stands still): tests and tools."""
+        self.before_step()
+        v = self.vehicle
+        v.step(v.pose_external, v.external_pose)
+        self.after_step()
+
+    def before_step(self) -> None:
+        """Before the fleet's step: the flight log opened on arming, the pose source chosen (POS_SOURCE)."""
+        v, c = self.vehicle, self.commander
         if self.log_dir is not None and self.flight_log is None and c.armed:
             self._open_flight_log()
-        start = perf_counter_ns()
-        v.step(use_external=v.stack.params["POS_SOURCE"] == 1, external_pose=ep.external_pose)
-        self.stepping_ns += perf_counter_ns() - start
+        v.use_external(v.stack.params["POS_SOURCE"] == 1, self.endpoint.external_pose)
+
+    def after_step(self) -> None:
+        """After the fleet's step: the commander, the flight log, the endpoint's tick."""
+        v, ep, c = self.vehicle, self.endpoint, self.commander
         now = v.time_ns
         if v.last_pose_ns is not None:
             c.pose_received(v.last_pose_ns)
@@ -218,11 +228,12 @@ class Sitl:
         if log_dir is not None:  # a log slot per vehicle, now: forking a writer when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
         targets = [send_address(a) for a in (gcs if gcs is not None else [DEFAULT_GCS])]
+        self.fleet = LockstepFleet(vehicles)
         self.vehicles = []
         for k, xy in enumerate(spawn_positions(vehicles)):
             try:
                 self.vehicles.append(SitlVehicle(k + 1, seed, xy, Path(data_dir), (host, base_port + k + 1), targets,
-                                                 log_dir, gust_seed))
+                                                 log_dir, gust_seed, self.fleet))
             except SitlError:
                 for v in self.vehicles:
                     v.link.close()
@@ -242,6 +253,7 @@ class Sitl:
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
         self.busy_ns = 0  # wall time in `step`: the rest of the loop's time is its sleep
         self.busy_cpu_ns = 0  # CPU time in `step`: less than busy_ns when other processes had the core
+        self.stepping_ns = 0  # wall time in the fleet's step (flight stacks and worlds, LockstepFleet.step)
         self.steps_counted = 0  # steps before the loop's statistics began (reset_loop_stats)
 
     @property
@@ -252,7 +264,12 @@ class Sitl:
         start, cpu = perf_counter_ns(), thread_time_ns()
         self.poller.poll()  # the sockets with datagrams waiting, into their endpoints
         for v in self.vehicles:
-            v.step()
+            v.before_step()
+        stepping = perf_counter_ns()
+        self.fleet.step()
+        self.stepping_ns += perf_counter_ns() - stepping
+        for v in self.vehicles:
+            v.after_step()
         if self.units is not None:
             self.units.step(self.vehicles[0].vehicle.time_ns, {v.system_id: v.vehicle.world.state for v in self.vehicles})
         for v in self.vehicles:
@@ -264,18 +281,16 @@ class Sitl:
 
     def reset_loop_stats(self) -> None:
         """Count the loop's steps, late steps and times from now (not the first step's compilation)."""
-        self.steps_counted, self.late_steps, self.busy_ns, self.busy_cpu_ns = self.steps, 0, 0, 0
-        for v in self.vehicles:
-            v.stepping_ns = 0
+        self.steps_counted, self.late_steps, self.busy_ns, self.busy_cpu_ns, self.stepping_ns = self.steps, 0, 0, 0, 0
 
     def loop_stats(self, wall_s: float) -> dict:
         """What the loop did since reset_loop_stats, in `wall_s` wall seconds: its real-time factor, the share of
-        steps late, and the time per vehicle-step (us) in the vehicles' stepping (LockstepVehicle.step) and in
+        steps late, and the time per vehicle-step (us) in the fleet's stepping (LockstepFleet.step) and in
         the rest of `step` (MAVLink, commander, flight logs, sensor units): wall time, and CPU time (`step`'s
         CPU time shared out as its wall time is: on a busy machine the wall time holds other processes' turns)."""
         steps = max(self.steps - self.steps_counted, 1)
         vehicle_steps = steps * len(self.vehicles)
-        stepping_ns = sum(v.stepping_ns for v in self.vehicles)
+        stepping_ns = self.stepping_ns
         share = stepping_ns / self.busy_ns if self.busy_ns else 0.0  # of `step`'s time, in the stepping
         return {"steps": steps, "late_steps": self.late_steps,
                 "late_step_fraction": round(self.late_steps / steps, 4),
