@@ -1,5 +1,5 @@
-"""A vehicle's readings against a pose: the weighted reprojection residuals, the normal matrix of the pose and
-each reading's outlier test.
+"""A vehicle's readings against a pose: the weighted reprojection residuals, the normal matrix of the pose,
+each reading's outlier test, and the pose's covariance from its normal matrix.
 
 A reading is unit s's window centre uv (px) of marker m with its area (px^2); its weight is 1 / area (the
 premise of (3.15): a window centre's variance grows with the window's area). At the pose (CoG position, m,
@@ -21,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
+from frames.rotations import body_to_rates
 from positioning.marker import Rig
 from positioning.pose import Layout
 
@@ -115,3 +116,18 @@ def _reprojection(P, uv, area, position, rotation, body):
             if not test <= worst:  # NaN wins: it fails every test
                 worst_m, worst_s, worst = m, s, test
     return normal, residual, k, tests, worst_m, worst_s
+
+
+@njit(cache=True)
+def euler_jacobian(attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(6, 6) d(x, y, z, roll, pitch, yaw) / d(x, y, z, w) for a K_E rotation vector w: R_r^-1 R^T (2.4)."""
+    G = np.eye(6)
+    G[3:, 3:] = body_to_rates(attitude[0], attitude[1]) @ rotation.T.copy()
+    return G
+
+
+@njit(cache=True)
+def euler_covariance(normal: np.ndarray, s2: float, attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """(6, 6) covariance of (x, y, z, roll, pitch, yaw): G (s2 normal^-1) G^T, G the euler_jacobian."""
+    G = euler_jacobian(attitude, rotation)
+    return G @ (s2 * np.linalg.inv(normal)) @ G.T

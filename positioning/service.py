@@ -53,14 +53,14 @@ from collections import deque
 from typing import Callable, NamedTuple, Sequence
 
 import numpy as np
-from numba import njit
 
-from frames.rotations import body_to_rates, euler_from_quat
+from frames.rotations import euler_from_quat
 from positioning.camera import Camera
+from positioning.fleet_fit import INCONSISTENT, MAX_MARKERS, POSE, UNRESOLVED, FleetFit
 from positioning.marker import Rig, back_project
 from positioning.pose import Layout, estimate_pose, rotation_matrix
 from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
-from positioning.reprojection import reprojection
+from positioning.reprojection import euler_covariance, reprojection
 
 RECENT_SOLVED = 64  # instants remembered as solved, beside the quorum's watermark
 DEADLINE_NS = 10_000_000  # an instant missing a unit's frame is solved 10 ms after its first frame
@@ -92,21 +92,6 @@ class PoseEstimate(NamedTuple):
     ready_ns: int  # caller's clock: arrival of the instant's last frame (the latency's start)
 
 
-@njit(cache=True)
-def euler_jacobian(attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """(6, 6) d(x, y, z, roll, pitch, yaw) / d(x, y, z, w) for a K_E rotation vector w: R_r^-1 R^T (2.4)."""
-    G = np.eye(6)
-    G[3:, 3:] = body_to_rates(attitude[0], attitude[1]) @ rotation.T.copy()
-    return G
-
-
-@njit(cache=True)
-def euler_covariance(normal: np.ndarray, s2: float, attitude: np.ndarray, rotation: np.ndarray) -> np.ndarray:
-    """(6, 6) covariance of (x, y, z, roll, pitch, yaw): G (s2 normal^-1) G^T, G the euler_jacobian."""
-    G = euler_jacobian(attitude, rotation)
-    return G @ (s2 * np.linalg.inv(normal)) @ G.T
-
-
 class _Instant:
     __slots__ = ("frames", "first_ns", "last_ns")
 
@@ -117,9 +102,11 @@ class _Instant:
 
 class PositioningService:
     def __init__(self, cameras: Sequence[Camera], vehicles: dict[int, Sequence[int]], layout: Layout | None = None,
-                 method: str = "penalty", deadline_ns: int = DEADLINE_NS):
+                 method: str = "penalty", deadline_ns: int = DEADLINE_NS, compiled: bool = True):
         """cameras: the calibrated units, index = unit id; vehicles: system id -> marker frequencies (Hz) in
-        the layout's order (default layout: section 3.6's)."""
+        the layout's order (default layout: section 3.6's). compiled: an instant's vehicles in one compiled call
+        (positioning.fleet_fit; the "penalty" method, layouts up to MAX_MARKERS markers), else one vehicle at
+        a time (every method; the reference the compiled call equals)."""
         self.cameras = list(cameras)
         self.rig = Rig.from_cameras(cameras)
         self.units = len(cameras)
@@ -141,8 +128,13 @@ class PositioningService:
         self._solved_recent: deque[int] = deque(maxlen=RECENT_SOLVED)  # the last instants solved, any quorum
         self._newest: tuple[int, int] | None = None  # (time_ns, receive_ns of its last frame) of the quorum's newest
         self._taken_ns: int | None = None  # caller's clock: the last frame taken
-        self.variance: dict[int, float] = {}  # per vehicle: s^2, the variance factor
-        self._outliers: dict[int, int] = {}  # per vehicle: inconsistent poses in a row
+        self.variance = np.full(len(self.system_ids), np.nan)  # per vehicle: s^2, the variance factor (NaN: none)
+        self._outliers = np.zeros(len(self.system_ids), np.int64)  # per vehicle: inconsistent poses in a row
+        self._marker_ids = np.array([self._frequencies[sid] for sid in self.system_ids], np.int64).reshape(
+            len(self.system_ids), len(self.layout.body))
+        self._fleet = FleetFit(self.rig, self.layout, (CHI2_READING, MAX_VARIANCE_FACTOR, OUTLIER_RATIO, MAX_REJECTED,
+                                                       REJECTED_RATIO, VARIANCE_SMOOTHING, OUTLIER_RESET)) \
+            if compiled and method == "penalty" and len(self.layout.body) <= MAX_MARKERS else None
         self.seen: dict[int, int] = {sid: 0 for sid in self.system_ids}  # the last instant's bitmask per vehicle
         self.windows: list[WindowsFrame] = []  # predicted windows to send; the caller empties it
         self.stats = dict.fromkeys(("frames", "late_frames", "unknown_units", "unknown_markers", "bad_times",
@@ -165,7 +157,8 @@ class PositioningService:
         service on the same layout solves a level pose 1.5 m above the room's centre with every marker, then
         without each one in turn."""
         n = len(self.layout.body)
-        probe = PositioningService(self.cameras, {0: range(n)}, self.layout, self.method)
+        probe = PositioningService(self.cameras, {0: range(n)}, self.layout, self.method,
+                                   compiled=self._fleet is not None)
         uv = back_project(self.rig, self.layout.body + [0.0, 0.0, 1.5])
         for k, dropped in enumerate([None, *range(n)]):
             for s in range(self.units):
@@ -260,6 +253,17 @@ class PositioningService:
         return out
 
     def _solve(self, time_ns: int, instant: _Instant, on_pose) -> list[PoseEstimate]:
+        uv, area = self._observations(instant)
+        if self._fleet is None:
+            out, windows = self._solve_each(time_ns, uv, area, instant.last_ns, on_pose)
+        else:
+            out, windows = self._solve_fleet(time_ns, uv, area, instant.last_ns, on_pose)
+        for s, frame in sorted(instant.frames.items()):
+            self.windows.append(WindowsFrame(s, frame.frame, time_ns, tuple(windows.get(s, ()))))
+        return out
+
+    def _observations(self, instant: _Instant) -> tuple[np.ndarray, np.ndarray]:
+        """uv (V, N, S, 2) px and area (V, N, S) px^2 of an instant's frames, NaN where missing."""
         n_markers = len(self.layout.body)
         uv = np.full((len(self.system_ids), n_markers, self.units, 2), np.nan)
         area = np.full((len(self.system_ids), n_markers, self.units), np.nan)
@@ -271,6 +275,34 @@ class PositioningService:
                     continue
                 uv[place[0], place[1], s] = r.u, r.v
                 area[place[0], place[1], s] = r.area
+        return uv, area
+
+    def _solve_fleet(self, time_ns: int, uv, area, ready_ns: int, on_pose) -> tuple[list, dict]:
+        """Every vehicle in one fleet_fit call: the poses, and the predicted windows per unit."""
+        status, rejected, seen, position, quaternion, attitude, covariance, predicted = self._fleet(
+            uv, area, self.variance, self._outliers)
+        self.seen = dict(zip(self.system_ids, seen.tolist()))
+        self.stats["poses"] += int(np.count_nonzero(status == POSE))
+        self.stats["unresolved"] += int(np.count_nonzero(status >= UNRESOLVED))
+        self.stats["inconsistent"] += int(np.count_nonzero(status == INCONSISTENT))
+        self.stats["rejected_readings"] += int(rejected.sum())
+        out = []
+        for k in np.flatnonzero(status == POSE).tolist():
+            sid = self.system_ids[k]
+            out.append(PoseEstimate(sid, time_ns, position[k], quaternion[k], attitude[k], covariance[k],
+                                    self.seen[sid], ready_ns))
+            if on_pose is not None:
+                on_pose(out[-1])
+        windows: dict[int, list[Window]] = {}
+        units, k, m = np.nonzero(~np.isnan(predicted[..., 0]).transpose(2, 0, 1))  # per unit, by vehicle, marker
+        for s, marker_id, u, v in zip(units.tolist(), self._marker_ids[k, m].tolist(),
+                                      *predicted[k, m, units].T.tolist()):
+            windows.setdefault(s, []).append(Window(marker_id, u, v))
+        return out, windows
+
+    def _solve_each(self, time_ns: int, uv, area, ready_ns: int, on_pose) -> tuple[list, dict]:
+        """One vehicle at a time: the poses, and the predicted windows per unit."""
+        n_markers = len(self.layout.body)
         windows: dict[int, list[Window]] = {}
         out = []
         seen_bits = 1 << (np.arange(n_markers)[:, None] + n_markers * np.arange(self.units)[None, :])
@@ -280,7 +312,7 @@ class PositioningService:
             if not seen.any():
                 continue
             try:
-                solved = self._estimate(sid, time_ns, uv[k], area[k], instant.last_ns)
+                solved = self._estimate(k, time_ns, uv[k], area[k], ready_ns)
             except (np.linalg.LinAlgError, ZeroDivisionError):  # readings no rigid pose explains
                 solved = None
             if solved is None:
@@ -297,18 +329,17 @@ class PositioningService:
             predicted = back_project(self.rig, markers)
             for m, s in zip(*np.nonzero(~kept & ~np.isnan(predicted[..., 0]))):
                 windows.setdefault(int(s), []).append(Window(self._frequencies[sid][m], *map(float, predicted[m, s])))
-        for s, frame in sorted(instant.frames.items()):
-            self.windows.append(WindowsFrame(s, frame.frame, time_ns, tuple(windows.get(s, ()))))
-        return out
+        return out, windows
 
-    def _estimate(self, sid: int, time_ns: int, uv, area, ready_ns: int) -> tuple[PoseEstimate, np.ndarray] | None:
+    def _estimate(self, k: int, time_ns: int, uv, area, ready_ns: int) -> tuple[PoseEstimate, np.ndarray] | None:
         """The pose of the readings uv (N, S, 2) px, area (N, S) px^2 (NaN where missing) with its covariance, and
         the readings it kept (bool (N, S)); None (the variance factor untouched) without a pose, if it stays
         inconsistent, or if any of it is not finite. With the vehicle's average factor known, while the pose is
         inconsistent or its worst reading's w-test exceeds CHI2_READING times the average, that reading is
         dropped and the pose solved again: at most MAX_REJECTED of them, never below three markers seen by two
         units."""
-        average = self.variance.get(sid)
+        sid = self.system_ids[k]
+        average = None if np.isnan(self.variance[k]) else float(self.variance[k])
         limit = min(MAX_VARIANCE_FACTOR, math.inf if average is None else OUTLIER_RATIO * average)
         chosen = first = None  # first: the fit of every reading when consistent, kept if dropping finds no better
         for rejected in range(MAX_REJECTED + 1):
@@ -338,9 +369,9 @@ class PositioningService:
             chosen = first
         if chosen is None:
             self.stats["inconsistent"] += 1
-            self._outliers[sid] = self._outliers.get(sid, 0) + 1
-            if self._outliers[sid] >= OUTLIER_RESET:
-                self.variance.pop(sid, None)
+            self._outliers[k] += 1
+            if self._outliers[k] >= OUTLIER_RESET:
+                self.variance[k] = np.nan
             return None
         (pose, rotation, normal, s2, _), rejected, uv = chosen
         self.stats["rejected_readings"] += rejected
@@ -350,8 +381,8 @@ class PositioningService:
         covariance = euler_covariance(normal, s2, attitude, rotation)
         if not np.all(np.isfinite(covariance)):
             return None
-        self.variance[sid] = s2
-        self._outliers[sid] = 0
+        self.variance[k] = s2
+        self._outliers[k] = 0
         return PoseEstimate(sid, time_ns, pose.position, pose.quaternion, attitude, covariance, self.seen[sid],
                             ready_ns), ~np.isnan(uv[..., 0])
 

@@ -1,0 +1,305 @@
+"""The vehicles of one instant solved in one compiled call: positioning.service's per-vehicle path (the pose by
+the penalty method, its reprojection and w-tests, the rejection of outlying readings, the covariance and the
+predicted windows) over arrays with one row per vehicle.
+
+It calls the kernels the per-vehicle path calls, in the same order, with arrays of the same values and
+layouts, so a vehicle's pose, covariance, variance factor and decisions are equal to that path's bit for bit.
+The predicted windows are the one exception: the markers placed at the pose and their back-projection are
+summed here term by term in index order, where positioning.marker.back_project sums in numpy (BLAS, einsum),
+whose order and fused multiply-adds differ; the window centres differ in their last bits (below 1e-9 px; they
+leave as float32, 1e-5 px at 320 px).
+
+Arrays: uv (V, N, S, 2) px, area (V, N, S) px^2 for V vehicles, the layout's N markers and S units, NaN where
+unit s did not report marker m; per vehicle, variance (V,) its average variance factor (px^2 per px^2 of area,
+NaN before the first pose) and outliers (V,) its inconsistent poses in a row, both updated in place.
+Frames: K_E z up, m; bodies FLU; quaternions (w, x, y, z) body -> K_E; angles rad.
+"""
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from frames.rotations import euler_from_quat
+from positioning.marker import Rig, _rays, _solve_rays
+from positioning.pose import (
+    PENALTY_C,
+    PENALTY_C_MID,
+    Layout,
+    _extract_pose,
+    _penalty_markers,
+    _structure_inputs,
+    rotation_matrix,
+)
+from positioning.camera import IMAGE_SIZE_PX
+from positioning.reprojection import _reprojection, euler_covariance
+
+IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX = IMAGE_SIZE_PX
+MAX_MARKERS = 8  # layouts up to this many markers: 2^N subsets tabled
+#: A vehicle's outcome at an instant (`status`)
+NO_READINGS, POSE, UNRESOLVED, INCONSISTENT = 0, 1, 2, 3
+
+
+class SubsetTables(NamedTuple):
+    """positioning.pose.Subset of every subset of a layout's N markers, row i the subset of the markers whose
+    bit is set in i, padded to the largest (T triples, K pairs); an invalid row (no three markers spanning a
+    plane) is zeros."""
+
+    valid: np.ndarray  # (2^N,) bool
+    n_triples: np.ndarray  # (2^N,) int64
+    triples: np.ndarray  # (2^N, T, 3) int64
+    abg: np.ndarray  # (2^N, T, 3)
+    base: np.ndarray  # (2^N,) int64
+    pinv: np.ndarray  # (2^N, 3, N + 1): the subset's (3, n + 1) in its first n + 1 columns
+    affine_normal: np.ndarray  # (2^N, 3N, 3N): the subset's (3n, 3n) in its top left
+    n_pairs: np.ndarray  # (2^N,) int64
+    all_incidence: np.ndarray  # (2^N, K, N)
+    all_r0sq: np.ndarray  # (2^N, K)
+
+
+def subset_tables(layout: Layout) -> SubsetTables:
+    """The tables of a layout of at most MAX_MARKERS markers (from its own Layout.subset)."""
+    n = len(layout.body)
+    if n > MAX_MARKERS:
+        raise ValueError(f"{n} markers: at most {MAX_MARKERS} are tabled")
+    rows = 1 << n
+    subsets = [layout.subset(np.array([(i >> m) & 1 for m in range(n)], bool)) for i in range(rows)]
+    t_max = max((len(s.triples) for s in subsets if s is not None), default=0)
+    k_max = n * (n - 1) // 2
+    t = SubsetTables(np.zeros(rows, np.bool_), np.zeros(rows, np.int64), np.zeros((rows, t_max, 3), np.int64),
+                     np.zeros((rows, t_max, 3)), np.zeros(rows, np.int64), np.zeros((rows, 3, n + 1)),
+                     np.zeros((rows, 3 * n, 3 * n)), np.zeros(rows, np.int64), np.zeros((rows, k_max, n)),
+                     np.zeros((rows, k_max)))
+    for i, s in enumerate(subsets):
+        if s is None:
+            continue
+        size, triples, pairs = s.pinv.shape[1] - 1, len(s.triples), len(s.all_r0sq)
+        t.valid[i], t.n_triples[i], t.base[i], t.n_pairs[i] = True, triples, s.base, pairs
+        t.triples[i, :triples], t.abg[i, :triples] = s.triples, s.abg
+        t.pinv[i, :, :size + 1] = s.pinv
+        t.affine_normal[i, :3 * size, :3 * size] = s.affine_normal
+        t.all_incidence[i, :pairs, :size], t.all_r0sq[i, :pairs] = s.all_incidence, s.all_r0sq
+    return t
+
+
+@njit(cache=True)
+def _mask(flags) -> int:
+    """The tables' row of the markers flagged (bool (N,))."""
+    out = 0
+    for m in range(len(flags)):
+        if flags[m]:
+            out |= 1 << m
+    return out
+
+
+@njit(cache=True)
+def _extract(points, tables, row, virtual_length):
+    """positioning.pose.extract_pose with the subset of tables' row."""
+    n, t = len(points), tables.n_triples[row]
+    return _extract_pose(points, tables.triples[row, :t].copy(), tables.abg[row, :t].copy(), tables.base[row],
+                         tables.pinv[row, :, :n + 1].copy(), virtual_length)
+
+
+@njit(cache=True)
+def _pose(back, centres, uv, area, body, virtual_length, tables):
+    """positioning.pose.estimate_pose, method "penalty", weighting "distance": (found, position (3,),
+    quaternion (4,))."""
+    n_markers = len(body)
+    dirs, seen, along, terms = _rays(back, centres, uv)
+    points, weights = _solve_rays(dirs, seen, along, terms, area, 2, 1)
+    located = seen.sum(axis=1) >= 2
+    row = _mask(located)
+    if located.sum() < 3 or not tables.valid[row]:
+        return False, np.zeros(3), np.zeros(4)
+    used = seen.sum(axis=1) >= 1
+    t = tables.n_triples[row]
+    H, g, start = _structure_inputs(points, located, used, tables.triples[row, :t].copy(),
+                                    tables.abg[row, :t].copy(), tables.base[row],
+                                    tables.pinv[row, :, :located.sum() + 1].copy(), virtual_length, body, dirs,
+                                    seen, along, terms, weights, area, True)
+    row = _mask(used)
+    n, k = used.sum(), tables.n_pairs[row]
+    solved = _penalty_markers(H, g.reshape(-1), start, tables.affine_normal[row, :3 * n, :3 * n].copy(),
+                              tables.all_incidence[row, :k, :n].copy(), tables.all_r0sq[row, :k].copy(), PENALTY_C,
+                              PENALTY_C_MID, 10, 1e-6)
+    markers = np.full((n_markers, 3), np.nan)
+    j = 0
+    for m in range(n_markers):
+        if used[m]:
+            markers[m] = solved[j]
+            j += 1
+    found = ~np.isnan(markers[:, 0])
+    row = _mask(found)
+    if not tables.valid[row]:  # the structure step gave NaN
+        return False, np.zeros(3), np.zeros(4)
+    kept = np.empty((found.sum(), 3))
+    j = 0
+    for m in range(n_markers):
+        if found[m]:
+            kept[j] = markers[m]
+            j += 1
+    position, quaternion = _extract(kept, tables, row, virtual_length)
+    return True, position, quaternion
+
+
+@njit(cache=True)
+def _fit(P, back, centres, uv, area, body, virtual_length, tables):
+    """positioning.service's _fit: (found, position, quaternion, rotation, normal, variance factor, tests (N, S),
+    worst marker, worst unit)."""
+    found, position, quaternion = _pose(back, centres, uv, area, body, virtual_length, tables)
+    tests = np.full(area.shape, np.nan)
+    if not found or not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
+        return False, position, quaternion, np.eye(3), np.eye(6), 0.0, tests, 0, 0
+    rotation = rotation_matrix(quaternion)
+    normal, residual, k, tests, worst_m, worst_s = _reprojection(P, uv, area, position, rotation, body)
+    if not np.all(np.isfinite(normal)) or np.isnan(tests).all():
+        return False, position, quaternion, rotation, normal, 0.0, tests, 0, 0
+    return True, position, quaternion, rotation, normal, residual / (2 * k - 6), tests, worst_m, worst_s
+
+
+@njit(cache=True)
+def _solvable_without(uv, worst_m, worst_s) -> bool:
+    """positioning.service's _solvable_without."""
+    seen = ~np.isnan(uv[..., 0])
+    seen[worst_m, worst_s] = False
+    return (seen.sum(axis=1) >= 2).sum() >= 3 and 2 * seen.sum() > 6
+
+
+@njit(cache=True)
+def _estimate(P, back, centres, uv, area, body, virtual_length, tables, average, limits):
+    """positioning.service's _estimate up to the covariance (average: NaN for none): (status, rejected, the
+    chosen fit's position, quaternion, rotation, normal, factor, and its readings uv)."""
+    chi2_reading, max_variance_factor, outlier_ratio, max_rejected, rejected_ratio = limits
+    known = not np.isnan(average)
+    limit = min(max_variance_factor, outlier_ratio * average if known else math.inf)
+    has_chosen = has_first = False
+    chosen = first = (np.zeros(3), np.zeros(4), np.eye(3), np.eye(6), 0.0)
+    chosen_rejected, chosen_uv, first_uv = 0, uv, uv
+    for rejected in range(int(max_rejected) + 1):
+        ok, position, quaternion, rotation, normal, s2, tests, worst_m, worst_s = _fit(
+            P, back, centres, uv, area, body, virtual_length, tables)
+        if not ok:
+            if rejected == 0:
+                return UNRESOLVED, 0, chosen, uv
+            break
+        fit = (position, quaternion, rotation, normal, s2)
+        outlying = known and not tests[worst_m, worst_s] <= chi2_reading * average
+        consistent = s2 <= (limit if rejected == 0 else rejected_ratio * average)
+        if consistent and not outlying:
+            has_chosen, chosen, chosen_rejected, chosen_uv = True, fit, rejected, uv
+            break
+        droppable = known and rejected < max_rejected and _solvable_without(uv, worst_m, worst_s)
+        if consistent and rejected == 0 and not droppable:
+            has_chosen, chosen, chosen_rejected, chosen_uv = True, fit, rejected, uv
+            break
+        if rejected == 0 and consistent:
+            has_first, first, first_uv = True, fit, uv
+        if not droppable:
+            break
+        if rejected == 0:
+            uv, area = uv.copy(), area.copy()
+        uv[worst_m, worst_s] = np.nan
+        area[worst_m, worst_s] = np.nan
+    if not has_chosen and has_first:
+        has_chosen, chosen, chosen_rejected, chosen_uv = True, first, 0, first_uv
+    if not has_chosen:
+        return INCONSISTENT, 0, chosen, chosen_uv
+    return POSE, chosen_rejected, chosen, chosen_uv
+
+
+@njit(cache=True)
+def _windows(P, body, position, rotation, kept, out):
+    """The predicted windows (N, S, 2) px into out: each marker placed at the pose and back-projected (3.5.1)
+    into every unit where its reading was not kept and it falls on the panel; NaN elsewhere."""
+    width, height = IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX
+    for m in range(len(body)):
+        X = np.empty(3)
+        for c in range(3):
+            X[c] = position[c] + (body[m, 0] * rotation[c, 0] + body[m, 1] * rotation[c, 1]
+                                  + body[m, 2] * rotation[c, 2])
+        for s in range(len(P)):
+            if kept[m, s]:
+                continue
+            h0 = P[s, 0, 0] * X[0] + P[s, 0, 1] * X[1] + P[s, 0, 2] * X[2] + P[s, 0, 3]
+            h1 = P[s, 1, 0] * X[0] + P[s, 1, 1] * X[1] + P[s, 1, 2] * X[2] + P[s, 1, 3]
+            h2 = P[s, 2, 0] * X[0] + P[s, 2, 1] * X[1] + P[s, 2, 2] * X[2] + P[s, 2, 3]
+            if not h2 > 0:
+                continue
+            u, v = h0 / h2, h1 / h2
+            if 0 <= u < width and 0 <= v < height:
+                out[m, s, 0], out[m, s, 1] = u, v
+
+
+@njit(cache=True)
+def fit_instant(P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers):
+    """Every vehicle of an instant (positioning.service's _estimate and predicted windows per vehicle). limits:
+    (CHI2_READING, MAX_VARIANCE_FACTOR, OUTLIER_RATIO, MAX_REJECTED, REJECTED_RATIO, VARIANCE_SMOOTHING,
+    OUTLIER_RESET). Returns per vehicle its status (NO_READINGS, POSE, UNRESOLVED, INCONSISTENT), the readings
+    rejected (counted also for an UNRESOLVED pose whose covariance failed), SEEN's bitmask (bit N s + m),
+    position (V, 3) m, quaternion (V, 4), attitude (V, 3) rad, covariance (V, 6, 6) and the predicted windows
+    (V, N, S, 2) px (NaN: none); variance and outliers updated."""
+    vehicles, n_markers, n_units = area.shape
+    smoothing, outlier_ratio, outlier_reset = limits[5], limits[2], limits[6]
+    status, rejected = np.zeros(vehicles, np.int64), np.zeros(vehicles, np.int64)
+    seen_mask = np.zeros(vehicles, np.int64)
+    position, quaternion = np.full((vehicles, 3), np.nan), np.full((vehicles, 4), np.nan)
+    attitude, covariance = np.full((vehicles, 3), np.nan), np.full((vehicles, 6, 6), np.nan)
+    windows = np.full((vehicles, n_markers, n_units, 2), np.nan)
+    for k in range(vehicles):
+        readings = 0
+        for m in range(n_markers):
+            for s in range(n_units):
+                if not np.isnan(uv[k, m, s, 0]):
+                    seen_mask[k] += 1 << (m + n_markers * s)
+                    readings += 1
+        if readings == 0:
+            continue
+        average = variance[k]
+        try:
+            outcome, dropped, chosen, kept_uv = _estimate(P, back, centres, uv[k], area[k], body, virtual_length,
+                                                          tables, average, limits[:5])
+        except Exception:  # numba catches only all: the per-vehicle path's LinAlgError, ZeroDivisionError
+            status[k] = UNRESOLVED
+            continue
+        status[k] = outcome
+        if outcome == UNRESOLVED:
+            continue
+        if outcome == INCONSISTENT:
+            outliers[k] += 1
+            if outliers[k] >= outlier_reset:
+                variance[k] = np.nan
+            continue
+        rejected[k] = dropped
+        p, q, rotation, normal, s2 = chosen
+        if not np.isnan(average) and s2 * outlier_ratio >= average:
+            s2 = average + smoothing * (s2 - average)
+        angles = euler_from_quat(q)
+        try:
+            cov = euler_covariance(normal, s2, angles, rotation)
+        except Exception:  # as the per-vehicle path: no pose
+            status[k] = UNRESOLVED
+            continue
+        if not np.all(np.isfinite(cov)):
+            status[k] = UNRESOLVED
+            continue
+        variance[k], outliers[k] = s2, 0
+        position[k], quaternion[k], attitude[k], covariance[k] = p, q, angles, cov
+        kept = ~np.isnan(kept_uv[..., 0])
+        if not kept.all():
+            _windows(P, body, p, rotation, kept, windows[k])
+    return status, rejected, seen_mask, position, quaternion, attitude, covariance, windows
+
+
+class FleetFit:
+    """fit_instant's fixed inputs for one rig and layout."""
+
+    def __init__(self, rig: Rig, layout: Layout, limits: tuple):
+        self.rig, self.layout = rig, layout
+        self.tables = subset_tables(layout)
+        self.limits = tuple(float(x) for x in limits)
+
+    def __call__(self, uv: np.ndarray, area: np.ndarray, variance: np.ndarray, outliers: np.ndarray):
+        """fit_instant of uv (V, N, S, 2), area (V, N, S); variance (V,), outliers (V,) updated."""
+        return fit_instant(self.rig.P, self.rig.back, self.rig.centres, self.layout.body, self.layout.virtual_length,
+                           self.tables, self.limits, uv, area, variance, outliers)
