@@ -6,8 +6,8 @@ It calls the kernels the per-vehicle path calls, in the same order, with arrays 
 layouts, so a vehicle's pose, covariance, variance factor and decisions are equal to that path's bit for bit.
 The predicted windows are the one exception: the markers placed at the pose and their back-projection are
 summed here term by term in index order, where positioning.marker.back_project sums in numpy (BLAS, einsum),
-whose order and fused multiply-adds differ; the window centres differ in their last bits (below 1e-9 px; they
-leave as float32, 1e-5 px at 320 px).
+whose order and fused multiply-adds differ: the window centres differ in their last bits (measured: 1e-13 px
+at most; they leave as float32, whose step at 320 px is 3e-5 px).
 
 Arrays: uv (V, N, S, 2) px, area (V, N, S) px^2 for V vehicles, the layout's N markers and S units, NaN where
 unit s did not report marker m; per vehicle, variance (V,) its average variance factor (px^2 per px^2 of area,
@@ -22,6 +22,7 @@ import numpy as np
 from numba import njit
 
 from frames.rotations import euler_from_quat
+from positioning.camera import IMAGE_SIZE_PX
 from positioning.marker import Rig, _rays, _solve_rays
 from positioning.pose import (
     PENALTY_C,
@@ -32,7 +33,6 @@ from positioning.pose import (
     _structure_inputs,
     rotation_matrix,
 )
-from positioning.camera import IMAGE_SIZE_PX
 from positioning.reprojection import _reprojection, euler_covariance
 
 IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX = IMAGE_SIZE_PX

@@ -1,0 +1,152 @@
+"""The vehicles of one instant in one compiled call (positioning/fleet_fit.py) against the per-vehicle path
+(PositioningService(compiled=False)): the same poses, covariances, SEEN masks, variance factors and counts to
+the last bit, and the same predicted windows within 1e-9 px (summed in another order), on seeded instants of
+1, 10 and 100 vehicles, on the corrupted and absurd readings of tests/positioning/test_service.py, and on the
+fuzzer's hostile frames."""
+
+import numpy as np
+import pytest
+
+from frames.rotations import quat_from_euler
+from positioning.readings_wire import MarkerReading, ReadingsFrame, WireError, decode
+from positioning.service import PositioningService
+from quadstack.fuzz.readings_inputs import ReadingsInputs
+from quadstack.positioning_calibrate import ROOM_SEED, room_units
+from quadstack.unit_emitter import UnitEmitter, marker_frequencies, room_sensor_units
+from sim import dynamics
+from tests.positioning.test_service import UNITS, VEHICLES, frame, service
+
+WINDOW_TOLERANCE_PX = 1e-9
+
+
+def _pair(cameras, vehicles) -> tuple[PositioningService, PositioningService]:
+    return (PositioningService(cameras, vehicles), PositioningService(cameras, vehicles, compiled=False))
+
+
+def _tick_both(compiled, reference, now_ns: int) -> tuple[list, list, float]:
+    """Both services ticked and compared: the compiled one's poses and predicted-windows frames, and the
+    largest difference of a window centre (px)."""
+    got, want = compiled.tick(now_ns), reference.tick(now_ns)
+    assert [(e.system_id, e.time_ns, e.seen, e.ready_ns) for e in got] == \
+        [(e.system_id, e.time_ns, e.seen, e.ready_ns) for e in want]
+    for a, b in zip(got, want):
+        for name in ("position", "quaternion", "attitude", "covariance"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (a.system_id, name)
+    assert compiled.stats == reference.stats and compiled.seen == reference.seen
+    assert np.array_equal(compiled.variance, reference.variance, equal_nan=True)
+    assert np.array_equal(compiled._outliers, reference._outliers)
+    assert [w[:3] for w in compiled.windows] == [w[:3] for w in reference.windows]
+    worst = 0.0
+    for a, b in zip(compiled.windows, reference.windows):
+        assert [w.marker_id for w in a.windows] == [w.marker_id for w in b.windows]
+        worst = max([worst] + [max(abs(p.u - q.u), abs(p.v - q.v)) for p, q in zip(a.windows, b.windows)])
+    assert worst <= WINDOW_TOLERANCE_PX
+    windows = list(compiled.windows)
+    compiled.windows.clear()
+    reference.windows.clear()
+    return got, windows, worst
+
+
+def _fleet_states(vehicles: int, time_s: float) -> dict[int, np.ndarray]:
+    """Vehicles on a grid 0.35 m apart, 1.2 to 1.8 m high, each its own seeded yaw, turning at 0.2 rad/s and
+    drifting 5 cm to and fro."""
+    side = int(np.ceil(np.sqrt(vehicles)))
+    layout = np.random.default_rng(vehicles).random((vehicles, 2))
+    states = {}
+    for k in range(1, vehicles + 1):
+        row, col = divmod(k - 1, side)
+        x = np.zeros(dynamics.STATE_SIZE)
+        x[dynamics.POS] = (0.35 * (col - (side - 1) / 2) + 0.05 * np.sin(time_s + k), 0.35 * (row - (side - 1) / 2),
+                           1.2 + 0.6 * layout[k - 1, 0])
+        x[dynamics.QUAT] = quat_from_euler(0.0, 0.0, 2 * np.pi * layout[k - 1, 1] + 0.2 * time_s)
+        states[k] = x
+    return states
+
+
+@pytest.mark.parametrize("vehicles", [1, 10, 100])
+def test_a_fleet_equals_one_vehicle_at_a_time(vehicles):
+    """40 seeded instants of the room's units reading 1, 10 and 100 vehicles (from nothing tracked; hiding each
+    other's markers, the units locking them again on the predicted windows): equal results, most vehicles
+    posed, windows predicted."""
+    ids = list(range(1, vehicles + 1))
+    compiled, reference = _pair(room_units(ROOM_SEED), {k: marker_frequencies(k) for k in ids})
+    emitter = UnitEmitter(room_sensor_units(), ids, seed=vehicles)
+    poses = windows = 0
+    worst = 0.0
+    for n in range(40):
+        for f in emitter.frames(n * 20_000_000, _fleet_states(vehicles, n * 0.02)):
+            compiled.on_frame(f, n)
+            reference.on_frame(f, n)
+        got, answers, difference = _tick_both(compiled, reference, n)
+        worst = max(worst, difference)
+        for answer in answers:
+            emitter.apply(answer)
+        poses += len(got)
+        windows += sum(len(a.windows) for a in answers)
+    print(f"\n{vehicles} vehicles: {poses} poses, {windows} predicted windows, centres {worst:.1e} px apart at most")
+    assert poses >= 0.5 * 40 * vehicles and (windows > 0 or vehicles == 1)
+
+
+def _corrupted(n: int, rng, unit_id: int, corrupt) -> list[ReadingsFrame]:
+    """test_service's instant n with unit unit_id's readings of vehicle 1 through corrupt."""
+    frames = [frame(unit, n, rng)[0] for unit in UNITS]
+    bad = frames[unit_id]
+    frames[unit_id] = bad._replace(readings=tuple(corrupt(r) if r.marker_id in VEHICLES[1].marker_ids else r
+                                                  for r in bad.readings))
+    return frames
+
+
+def _absurd(n: int, rng) -> list[ReadingsFrame]:
+    """test_service's on-panel nonsense: random centres, every marker at one pixel, the panel's corners."""
+    ids = [m for sid in VEHICLES for m in VEHICLES[sid].marker_ids]
+    frames = []
+    for unit in UNITS:
+        uv = (rng.uniform([0, 0], [320, 240], (8, 2)) if n % 3 == 0 else np.full((8, 2), 100.0) if n % 3 == 1
+              else rng.choice([0.0, 320.0], (8, 2)) * [1.0, 0.75])
+        frames.append(ReadingsFrame(unit.unit_id, n, n * 20_000_000, tuple(
+            MarkerReading(m, float(u), float(v), int(a)) for m, (u, v), a in zip(ids, uv, rng.choice([1, 65535], 8)))))
+    return frames
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_outlying_and_absurd_readings_are_decided_alike(seed):
+    """After 50 clean instants: a reading 40 px off, one 3 px off, a unit reading nonsense (each rejected), 60
+    instants of absurd pixels (inconsistent, unresolved, the average forgotten after 25), then clean ones again:
+    every decision and count the same."""
+    compiled, reference = _pair(service().cameras, {sid: v.marker_ids for sid, v in VEHICLES.items()})
+    rng = np.random.default_rng(seed)
+    front = VEHICLES[1].marker_ids[0]
+    plan = ([lambda n: [frame(unit, n, rng)[0] for unit in UNITS]] * 50
+            + [lambda n: _corrupted(n, rng, 1, lambda r: r._replace(u=r.u + 40.0) if r.marker_id == front else r),
+               lambda n: _corrupted(n, rng, 1, lambda r: r._replace(u=r.u + 3.0) if r.marker_id == front else r),
+               lambda n: _corrupted(n, rng, 2, lambda r: r._replace(u=float(rng.uniform(0, 320)),
+                                                                     v=float(rng.uniform(0, 240))))]
+            + [lambda n: _absurd(n, rng)] * 60 + [lambda n: [frame(unit, n, rng)[0] for unit in UNITS]] * 10)
+    for n, make in enumerate(plan):
+        for f in make(n):
+            compiled.on_frame(f, n)
+            reference.on_frame(f, n)
+        _tick_both(compiled, reference, n)
+    stats = compiled.stats
+    print(f"\nseed {seed}: {stats}")
+    assert stats["rejected_readings"] >= 6 and stats["inconsistent"] >= 25 and stats["unresolved"] > stats["inconsistent"]
+
+
+def test_the_fuzzers_hostile_frames_are_decided_alike():
+    """3000 datagrams of the fuzzer's seeded instants (hostile frames among the good ones), decoded as the
+    service's loop does: the same poses, windows and counts."""
+    compiled, reference = _pair(service().cameras, {sid: v.marker_ids for sid, v in VEHICLES.items()})
+    instant = None
+    for _, d in zip(range(3000), ReadingsInputs(5).instants()):
+        if instant is not None and d.instant != instant:
+            _tick_both(compiled, reference, instant * 20_000_000 + compiled.deadline_ns)
+        instant = d.instant
+        try:
+            msg = decode(d.data)
+        except WireError:
+            continue
+        if isinstance(msg, ReadingsFrame):
+            compiled.on_frame(msg, d.receive_ns)
+            reference.on_frame(msg, d.receive_ns)
+    print(f"\n{compiled.stats}")
+    assert compiled.stats["poses"] > 100 and compiled.stats["unknown_markers"] > 0
