@@ -1,20 +1,20 @@
 """The sensor units' wire format: one UDP datagram per unit and frame (what the real units' CAN frames of one
 exposure carry), and the central unit's predicted windows back to a unit. Pure encode / decode.
 
-Every datagram is an 18-byte header followed by n fixed-size records; little-endian, no padding, no
+Every datagram is a 19-byte header followed by n fixed-size records; little-endian, no padding, no
 alignment. A receiver rejects (WireError) anything that is not exactly this.
 
-Header (18 bytes)
+Header (19 bytes)
 
 | offset | size | type  | field                                                                              |
 |-------:|-----:|-------|------------------------------------------------------------------------------------|
 | 0      | 2    | bytes | magic `QU` (0x51 0x55)                                                             |
-| 2      | 1    | u8    | version, 1                                                                         |
+| 2      | 1    | u8    | version, 2 (version 1 had n as a u8: 255 records, 63 vehicles' markers)            |
 | 3      | 1    | u8    | kind: 1 readings (unit -> central unit), 2 predicted windows (central unit -> unit) |
 | 4      | 1    | u8    | unit id: the unit's index in the calibration file (0-based; sim.sensor_units' id)   |
-| 5      | 1    | u8    | n, the records that follow (0..255)                                                |
-| 6      | 4    | u32   | frame counter of the unit, wrapping at 2^32; kind 2: the readings frame it answers |
-| 10     | 8    | u64   | exposure instant, ns, on the system's shared clock (the SITL: simulation time); kind 2: the answered frame's |
+| 5      | 2    | u16   | n, the records that follow (0..4096)                                               |
+| 7      | 4    | u32   | frame counter of the unit, wrapping at 2^32; kind 2: the readings frame it answers |
+| 11     | 8    | u64   | exposure instant, ns, on the system's shared clock (the SITL: simulation time); kind 2: the answered frame's |
 
 Readings record (kind 1, 12 bytes): one marker the unit tracks in this frame
 
@@ -38,22 +38,27 @@ answers every readings frame with one kind 2 frame, n = 0 when it predicts nothi
 | 2      | 4    | f32  | u, px              |
 | 6      | 4    | f32  | v, px              |
 
-A datagram is at most 18 + 255 x 12 = 3078 bytes. UDP's checksum stands in for the CAN CRC.
+A datagram is at most 19 + 4096 x 12 = 49171 bytes, within UDP's 65507 (a unit reading 100 vehicles' markers
+sends 4819: on loopback one packet, on Ethernet IP fragments). UDP's checksum stands in for the CAN CRC.
 """
 
-import math
 import struct
 from typing import NamedTuple
+
+import numpy as np
 
 from positioning.camera import IMAGE_SIZE_PX
 
 MAGIC = b"QU"
-VERSION = 1
+VERSION = 2
 KIND_READINGS, KIND_WINDOWS = 1, 2
-HEADER = struct.Struct("<2sBBBBIQ")
+HEADER = struct.Struct("<2sBBBHIQ")
+TIME_OFFSET = 11  # of the header's exposure instant
 READING = struct.Struct("<HffH")
 WINDOW = struct.Struct("<Hff")
-MAX_RECORDS = 255
+READING_DTYPE = np.dtype([("marker_id", "<u2"), ("u", "<f4"), ("v", "<f4"), ("area", "<u2")])  # READING's layout
+WINDOW_DTYPE = np.dtype([("marker_id", "<u2"), ("u", "<f4"), ("v", "<f4")])
+MAX_RECORDS = 4096
 
 
 class WireError(ValueError):
@@ -74,6 +79,15 @@ class ReadingsFrame(NamedTuple):
     frame: int  # the unit's frame counter
     time_ns: int  # exposure instant, ns
     readings: tuple  # MarkerReading, ...
+
+
+class ReadingsArrays(NamedTuple):
+    """One unit's readings at one instant, its records as they came (decode_arrays)."""
+
+    unit_id: int
+    frame: int
+    time_ns: int
+    records: np.ndarray  # (n,) READING_DTYPE: marker_id (Hz), u, v (px), area (px^2)
 
 
 class Window(NamedTuple):
@@ -119,6 +133,14 @@ def encode(msg: ReadingsFrame | WindowsFrame) -> bytes:
 def decode(data: bytes) -> ReadingsFrame | WindowsFrame:
     """The frame in a datagram; WireError if it is short, long, of another format or version, or holds a
     window centre off the panel (or not finite), an empty window or a marker twice."""
+    msg = decode_arrays(data)
+    if isinstance(msg, ReadingsArrays):
+        return ReadingsFrame(msg.unit_id, msg.frame, msg.time_ns, tuple(MarkerReading(*row) for row in msg.records.tolist()))
+    return msg
+
+
+def decode_arrays(data: bytes) -> ReadingsArrays | WindowsFrame:
+    """decode, a readings frame's records left as an array (what the service takes: no object per reading)."""
     if len(data) < HEADER.size:
         raise WireError(f"{len(data)} bytes: shorter than the {HEADER.size}-byte header")
     magic, version, kind, unit_id, n, frame, time_ns = HEADER.unpack_from(data)
@@ -126,22 +148,27 @@ def decode(data: bytes) -> ReadingsFrame | WindowsFrame:
         raise WireError(f"magic {magic!r} is not {MAGIC!r}")
     if version != VERSION:
         raise WireError(f"version {version} unsupported (this is {VERSION})")
-    record = {KIND_READINGS: READING, KIND_WINDOWS: WINDOW}.get(kind)
+    record = {KIND_READINGS: READING_DTYPE, KIND_WINDOWS: WINDOW_DTYPE}.get(kind)
     if record is None:
         raise WireError(f"kind {kind} unknown")
-    if len(data) != HEADER.size + n * record.size:
-        raise WireError(f"{len(data)} bytes for {n} records of {record.size}: expected {HEADER.size + n * record.size}")
-    rows = list(record.iter_unpack(memoryview(data)[HEADER.size:])) if n else []
-    if not all(math.isfinite(row[1]) and math.isfinite(row[2]) for row in rows):
+    if n > MAX_RECORDS:
+        raise WireError(f"{n} records: at most {MAX_RECORDS} fit a frame")
+    if len(data) != HEADER.size + n * record.itemsize:
+        raise WireError(f"{len(data)} bytes for {n} records of {record.itemsize}: expected "
+                        f"{HEADER.size + n * record.itemsize}")
+    rows = np.frombuffer(data, record, n, HEADER.size)
+    u, v = rows["u"], rows["v"]
+    if not (np.isfinite(u).all() and np.isfinite(v).all()):
         raise WireError("a window centre is not finite")
     width, height = IMAGE_SIZE_PX  # the panel's columns x rows
-    off = next((row for row in rows if not (0.0 <= row[1] <= width and 0.0 <= row[2] <= height)), None)
-    if off is not None:
-        raise WireError(f"window centre ({off[1]:g}, {off[2]:g}) px is off the {width:g} x {height:g} panel")
-    if len({row[0] for row in rows}) < n:
+    off = np.flatnonzero(~((u >= 0.0) & (u <= width) & (v >= 0.0) & (v <= height)))
+    if len(off):
+        raise WireError(f"window centre ({float(u[off[0]]):g}, {float(v[off[0]]):g}) px is off the {width:g} x "
+                        f"{height:g} panel")
+    if len(np.unique(rows["marker_id"])) < n:
         raise WireError("a marker id appears twice in one frame")
     if kind == KIND_READINGS:
-        if any(row[3] < 1 for row in rows):
+        if (rows["area"] < 1).any():
             raise WireError("a window's area is 0")
-        return ReadingsFrame(unit_id, frame, time_ns, tuple(MarkerReading(*row) for row in rows))
-    return WindowsFrame(unit_id, frame, time_ns, tuple(Window(*row) for row in rows))
+        return ReadingsArrays(unit_id, frame, time_ns, rows)
+    return WindowsFrame(unit_id, frame, time_ns, tuple(Window(*row) for row in rows.tolist()))

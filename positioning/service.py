@@ -59,7 +59,7 @@ from positioning.camera import Camera
 from positioning.fleet_fit import INCONSISTENT, MAX_MARKERS, POSE, UNRESOLVED, FleetFit
 from positioning.marker import Rig, back_project
 from positioning.pose import Layout, estimate_pose, rotation_matrix
-from positioning.readings_wire import MarkerReading, ReadingsFrame, Window, WindowsFrame
+from positioning.readings_wire import MarkerReading, ReadingsArrays, ReadingsFrame, Window, WindowsFrame
 from positioning.reprojection import euler_covariance, reprojection
 
 RECENT_SOLVED = 64  # instants remembered as solved, beside the quorum's watermark
@@ -79,6 +79,9 @@ MAX_BEHIND_NS = 1_000_000_000  # units' clock: further behind the quorum's newes
 RESYNC_NS = 1_000_000_000  # caller's clock: no frame taken for this long, the next one sets a new time base
 
 
+_READINGS = np.dtype([("marker_id", np.int64), ("u", float), ("v", float), ("area", float)])  # a ReadingsFrame's
+
+
 class PoseEstimate(NamedTuple):
     """One vehicle's pose at one instant."""
 
@@ -96,7 +99,7 @@ class _Instant:
     __slots__ = ("frames", "first_ns", "last_ns")
 
     def __init__(self, receive_ns: int):
-        self.frames: dict[int, ReadingsFrame] = {}
+        self.frames: dict[int, ReadingsFrame | ReadingsArrays] = {}
         self.first_ns = self.last_ns = receive_ns
 
 
@@ -123,6 +126,9 @@ class PositioningService:
                     raise ValueError(f"frequency {frequency} Hz is used twice")
                 self._marker[frequency] = (k, m)
         self._frequencies = {sid: tuple(vehicles[sid]) for sid in self.system_ids}
+        self._known_ids = np.array(sorted(self._marker), np.int64)  # frequencies, Hz, and their k N + m
+        self._known_places = np.array([k * len(self.layout.body) + m for k, m in map(self._marker.get, self._known_ids)],
+                                      np.int64)
         self._pending: dict[int, _Instant] = {}
         self._solved_ns = -1  # newest instant solved with a quorum of the units' frames
         self._solved_recent: deque[int] = deque(maxlen=RECENT_SOLVED)  # the last instants solved, any quorum
@@ -167,7 +173,7 @@ class PositioningService:
                 probe.on_frame(ReadingsFrame(s, k, k, readings), 0)
             probe.tick(0)
 
-    def on_frame(self, frame: ReadingsFrame, receive_ns: int) -> None:
+    def on_frame(self, frame: ReadingsFrame | ReadingsArrays, receive_ns: int) -> None:
         """A unit's frame, received at receive_ns (caller's clock)."""
         self.stats["frames"] += 1
         if not 0 <= frame.unit_id < self.units:
@@ -265,17 +271,17 @@ class PositioningService:
     def _observations(self, instant: _Instant) -> tuple[np.ndarray, np.ndarray]:
         """uv (V, N, S, 2) px and area (V, N, S) px^2 of an instant's frames, NaN where missing."""
         n_markers = len(self.layout.body)
-        uv = np.full((len(self.system_ids), n_markers, self.units, 2), np.nan)
-        area = np.full((len(self.system_ids), n_markers, self.units), np.nan)
+        uv = np.full((len(self.system_ids) * n_markers, self.units, 2), np.nan)
+        area = np.full((len(self.system_ids) * n_markers, self.units), np.nan)
         for s, frame in instant.frames.items():
-            for r in frame.readings:
-                place = self._marker.get(r.marker_id)
-                if place is None:
-                    self.stats["unknown_markers"] += 1
-                    continue
-                uv[place[0], place[1], s] = r.u, r.v
-                area[place[0], place[1], s] = r.area
-        return uv, area
+            records = frame.records if isinstance(frame, ReadingsArrays) else np.array(
+                [tuple(r) for r in frame.readings], _READINGS)
+            at = np.minimum(np.searchsorted(self._known_ids, records["marker_id"]), len(self._known_ids) - 1)
+            known = self._known_ids[at] == records["marker_id"]
+            self.stats["unknown_markers"] += len(records) - int(np.count_nonzero(known))
+            place, records = self._known_places[at[known]], records[known]
+            uv[place, s, 0], uv[place, s, 1], area[place, s] = records["u"], records["v"], records["area"]
+        return uv.reshape(-1, n_markers, self.units, 2), area.reshape(-1, n_markers, self.units)
 
     def _solve_fleet(self, time_ns: int, uv, area, ready_ns: int, on_pose) -> tuple[list, dict]:
         """Every vehicle in one fleet_fit call: the poses, and the predicted windows per unit."""

@@ -33,7 +33,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from frames.ned import enu_to_ned, euler_enu_to_ned, pose_covariance_enu_to_ned
-from positioning.readings_wire import ReadingsFrame, WireError, decode, encode
+from positioning.readings_wire import ReadingsArrays, ReadingsFrame, WireError, decode, decode_arrays, encode
 from positioning.service import DEADLINE_NS, Health, PoseEstimate, PositioningService
 
 SERVICE_SYSTEM_ID = 200
@@ -138,8 +138,8 @@ class ServiceLink:
                 raise
             now = self.clock()
             try:
-                frame = decode(data)
-                if not isinstance(frame, ReadingsFrame):
+                frame = decode_arrays(data)
+                if not isinstance(frame, ReadingsArrays):
                     raise WireError("a predicted-windows frame sent to the central unit")
             except WireError as err:
                 self.bad_datagrams += 1

@@ -5,7 +5,7 @@ An instant (every 20 ms of the units' clock) is the four units' good frames (sim
 tracking, seeded noise) in a random order among `hostile_per_instant` hostile datagrams, each of one of KINDS:
 random bytes, a good frame with bit flips, truncated, extended, with a wrong record count, magic, version or
 kind; valid frames with extreme records (NaN, +-inf, +-1e30 or off-panel pixels, areas 0 and 65535, marker
-ids known and unknown, 255 records), unknown unit ids, stamps in the past, the near future and anywhere in
+ids known and unknown, MAX_RECORDS records), unknown unit ids, stamps in the past, the near future and anywhere in
 the u64 range, a good frame sent twice, and predicted-window frames (kind 2) sent to the service.
 """
 
@@ -22,6 +22,8 @@ from positioning.readings_wire import (
     HEADER,
     MAX_RECORDS,
     READING,
+    TIME_OFFSET,
+    VERSION,
     MarkerReading,
     ReadingsFrame,
     Window,
@@ -106,11 +108,11 @@ class ReadingsInputs:
     def _frame(self, unit: int, t: int, readings) -> bytes:
         """A readings frame packed as the wire lays it out (also what encode refuses: NaN, area 0)."""
         body = b"".join(READING.pack(r.marker_id, r.u, r.v, r.area) for r in readings)
-        return HEADER.pack(b"QU", 1, 1, unit, len(readings), t & 0xFFFFFFFF, (t * PERIOD_NS) & (2**64 - 1)) + body
+        return HEADER.pack(b"QU", VERSION, 1, unit, len(readings), t & 0xFFFFFFFF, (t * PERIOD_NS) & (2**64 - 1)) + body
 
     def _random_bytes(self, t: int) -> bytes:
         data = self.rng.randbytes(self.rng.randint(0, 400))
-        return b"QU\x01\x01" + data if self.rng.random() < 0.5 else data
+        return b"QU" + bytes((VERSION, 1)) + data if self.rng.random() < 0.5 else data
 
     def _bitflip(self, t: int) -> bytes:
         data = bytearray(self._a_good_frame())
@@ -146,7 +148,7 @@ class ReadingsInputs:
 
     def _stamped(self, stamp_ns: int) -> bytes:
         data = bytearray(self._a_good_frame())
-        struct.pack_into("<Q", data, 10, stamp_ns % 2**64)
+        struct.pack_into("<Q", data, TIME_OFFSET, stamp_ns % 2**64)
         return bytes(data)
 
     def _past(self, t: int) -> bytes:

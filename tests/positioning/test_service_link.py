@@ -136,28 +136,28 @@ def test_two_workers_behind_a_relay():
 def _garbage(good: bytes) -> tuple[list[bytes], list[bytes], list[bytes]]:
     """From one unit's good datagram: (malformed ones, well-formed ones with an implausible time, one from an
     unknown unit), every header and record field broken in turn."""
-    header, record = good[:18], good[18:30]
-    body = good[18:]
+    header, record = good[:19], good[19:31]
+    body = good[19:]
 
     def with_header(**fields) -> bytes:
         names = ("magic", "version", "kind", "unit", "n", "frame", "time")
-        values = dict(zip(names, struct.unpack("<2sBBBBIQ", header)))
+        values = dict(zip(names, struct.unpack("<2sBBBHIQ", header)))
         values.update(fields)
-        return struct.pack("<2sBBBBIQ", *values.values()) + body
+        return struct.pack("<2sBBBHIQ", *values.values()) + body
 
     def with_reading(u=None, v=None, area=None) -> bytes:
         marker, u0, v0, area0 = struct.unpack("<HffH", record)
         return header + struct.pack("<HffH", marker, u0 if u is None else u, v0 if v is None else v,
-                                    area0 if area is None else area) + good[30:]
-    malformed = [b"", good[:1], good[:17], header, good[:-1], good + b"\0", good + bytes(65000), bytes(len(good)),
-                 with_header(magic=b"UQ"), with_header(version=0), with_header(version=255), with_header(kind=0),
-                 with_header(kind=2), with_header(kind=255), with_header(n=0), with_header(n=255),
+                                    area0 if area is None else area) + good[31:]
+    malformed = [b"", good[:1], good[:18], header, good[:-1], good + b"\0", good + bytes(65000), bytes(len(good)),
+                 with_header(magic=b"UQ"), with_header(version=0), with_header(version=1), with_header(version=255), with_header(kind=0),
+                 with_header(kind=2), with_header(kind=255), with_header(n=0), with_header(n=255), with_header(n=65535),
                  with_header(n=(len(body) // 12) + 1)]
     for value in (math.nan, math.inf, -math.inf, -1.0, -1e30, 1e30, 3.4e38, 320.001 * 2):
         malformed += [with_reading(u=value), with_reading(v=value)]
-    malformed += [with_reading(area=0), header + record + record + good[42:]]  # an empty window, a marker twice
+    malformed += [with_reading(area=0), header + record + record + good[43:]]  # an empty window, a marker twice
     bad_times = [with_header(time=2**64 - 1), with_header(time=2**63), with_header(time=2**62),
-                 with_header(time=struct.unpack("<Q", header[10:18])[0] + 3_600 * 10**9)]
+                 with_header(time=struct.unpack("<Q", header[11:19])[0] + 3_600 * 10**9)]
     return malformed, bad_times, [with_header(unit=255)]
 
 
