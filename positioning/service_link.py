@@ -1,10 +1,10 @@
 """Sockets and clock around positioning.service.PositioningService: the loop of `quadstack positioning serve`,
-and the service's MAVLink edge (frames.ned converts K_E to NED here only).
+and the service's MAVLink edge (positioning/vision_messages.py converts K_E to NED).
 
 - Units: readings frames (positioning/readings_wire.py) arrive on the `listen` UDP address; predicted windows
   go back to the address each unit's frames come from.
-- Vehicles: each pose leaves as soon as it is computed, a VISION_POSITION_ESTIMATE to its vehicle's MAVLink
-  address: NED position (m), FRD-in-NED roll, pitch, yaw (rad), usec = the readings' instant (us on the
+- Vehicles: the poses of an instant leave as soon as they are computed (packed together), each a
+  VISION_POSITION_ESTIMATE to its vehicle's MAVLink address: NED position (m), FRD-in-NED roll, pitch, yaw (rad), usec = the readings' instant (us on the
   units' clock: simulation time in the SITL), covariance = the upper triangle, row-major, of the 6 x 6 of
   (x, y, z, roll, pitch, yaw) in that frame (positioning.service: first order, scaled by the residuals).
 - Identity: system 200, component 197 (MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY), MAVLink 2, common dialect; a
@@ -32,26 +32,15 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from frames.ned import enu_to_ned, euler_enu_to_ned, pose_covariance_enu_to_ned
 from positioning.readings_wire import ReadingsArrays, ReadingsFrame, WireError, decode, decode_arrays, encode
 from positioning.service import DEADLINE_NS, Health, PoseEstimate, PositioningService
+from positioning.vision_messages import vision_position_estimates
 
 SERVICE_SYSTEM_ID = 200
 SERVICE_COMPONENT_ID = M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 HEALTH_PERIOD_NS = 1_000_000_000
 SEEN_PERIOD_NS = 100_000_000
 SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
-_UPPER = np.triu_indices(6)
-
-
-def vision_position_estimate(mav: M.MAVLink, estimate: PoseEstimate):
-    """The VISION_POSITION_ESTIMATE of a pose (K_E -> NED / FRD)."""
-    north, east, down = enu_to_ned(estimate.position)
-    roll, pitch, yaw = euler_enu_to_ned(*estimate.attitude)
-    covariance = pose_covariance_enu_to_ned(estimate.covariance)[_UPPER]
-    return mav.vision_position_estimate_encode(estimate.time_ns // 1000, north, east, down, roll, pitch, yaw,
-                                               covariance.tolist())
-
 
 
 def receive_datagrams(sock: socket.socket):
@@ -121,10 +110,25 @@ class ServiceLink:
             except (BlockingIOError, ConnectionRefusedError):
                 pass
 
-    def _send_pose(self, estimate: PoseEstimate) -> None:
-        self._send(vision_position_estimate(self.mav, estimate), [self.vehicles[estimate.system_id]])
-        self.health.record(estimate, self.clock())
-        self.poses_sent += 1
+    def _send_poses(self, estimates: list[PoseEstimate]) -> None:
+        """Each pose's VISION_POSITION_ESTIMATE to its vehicle, packed together."""
+        if not estimates:
+            return
+        if self.mav.signing.sign_outgoing:
+            self._advance_signing_timestamp()
+        frames = vision_position_estimates(self.mav, np.array([e.time_ns for e in estimates], np.int64),
+                                           np.array([e.position for e in estimates]),
+                                           np.array([e.attitude for e in estimates]),
+                                           np.array([e.covariance for e in estimates]))
+        for estimate, data in zip(estimates, frames):
+            try:
+                self.mav_sock.sendto(data, self.vehicles[estimate.system_id])
+            except (BlockingIOError, ConnectionRefusedError):
+                pass
+        sent_ns = self.clock()
+        for estimate in estimates:
+            self.health.record(estimate, sent_ns)
+        self.poses_sent += len(estimates)
 
     def _receive_units(self) -> None:
         while True:
@@ -221,7 +225,7 @@ class ServiceLink:
         select.select([self.units_sock, self.mav_sock], [], [], min(max(due - now, 0) * 1e-9, max_wait_s))
         self._receive_units()
         self._drain_mavlink()
-        self.core.tick(self.clock(), self._send_pose)
+        self._send_poses(self.core.tick(self.clock()))
         self._send_windows()
         self._health(self.clock())
 
