@@ -11,10 +11,12 @@ service's own figure (its LAT_MS_K health values, from its receive to its send) 
 poses received per vehicle per second of the run. `sender_lateness_ms_p99` is how late this process itself
 woke to send its frames: the machine's scheduling jitter, which the latency's tail carries too.
 
-Targets: every vehicle at 50 Hz, and the typical pose (the median over all poses) within 5 ms of its readings.
-The 90th and 99th percentiles are reported, not judged: on this shared VM a process that sleeps between
-frames, as every process here does, is woken 20-50 ms late at the 99th percentile (`sender_lateness_ms_p99`,
-measured in the same run), and runs the same code 2-6 times slower after a sleep than in a loop.
+Targets: every vehicle at 50 Hz, and the poses (the median and the 99th percentile over all of them) within
+5 ms of their readings. The machine's part of the tail is measured beside it: `sender_lateness_ms_p50/p90/p99`,
+how late this process woke for its frames (a process that sleeps between frames, as the service does too, is
+woken late by the same scheduler), and `load_average` (1 min, at the start and the end of the run).
+
+`--vehicles 10,25,100` runs each size in turn and prints one JSON line per size.
 """
 
 import gc
@@ -102,13 +104,15 @@ def measure(vehicles: int = 10, seconds: float = 10.0, workers: int = 1) -> dict
             address = ("127.0.0.1", int(re.search(r"units on udp [\d.]+:(\d+)", ready).group(1)))
             gc.collect()
             gc.freeze()  # no full collection of what is loaded while measuring
+            load = [os.getloadavg()[0]]
             measured = _drive(frames, units, cars, gcs, address, service.pid)
+            load.append(os.getloadavg()[0])
         finally:
             service.terminate()
             service.communicate(timeout=20)
     for s in [units, gcs, *cars.values()]:
         s.close()
-    return _result(vehicles, seconds, count, *measured) | {"workers": workers}
+    return _result(vehicles, seconds, count, *measured) | {"workers": workers, "load_average": load}
 
 
 def _drive(frames, units, cars, gcs, address, pid):
@@ -181,19 +185,33 @@ def _result(vehicles: int, seconds: float, count: int, arrivals, sent, late, hea
               "latency_ms_median_worst_vehicle": max((float(np.median(v)) for v in per_vehicle_latency.values() if v),
                                                      default=float("nan")),
               "service_latency_ms_median_worst_vehicle": worst_service, "service_cpu_cores": cpu,
+              "sender_lateness_ms_p50": float(np.percentile(late, 50)) * 1e-6,
+              "sender_lateness_ms_p90": float(np.percentile(late, 90)) * 1e-6,
               "sender_lateness_ms_p99": float(np.percentile(late, 99)) * 1e-6,
-              "targets": {"rate_hz_min": TARGET_RATE_HZ, "latency_ms_median": TARGET_LATENCY_MS}}
+              "targets": {"rate_hz_min": TARGET_RATE_HZ, "latency_ms_median": TARGET_LATENCY_MS,
+                          "latency_ms_p99": TARGET_LATENCY_MS}}
     result["targets"]["met"] = bool(result["rate_hz_min"] >= 0.99 * TARGET_RATE_HZ
-                                    and result["latency_ms_median"] < TARGET_LATENCY_MS)
+                                    and result["latency_ms_median"] < TARGET_LATENCY_MS
+                                    and result["latency_ms_p99"] < TARGET_LATENCY_MS)
     return result
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=int, default=10, help="vehicles (default 10)")
+    parser.add_argument("--vehicles", type=_vehicle_counts, default=(10,),
+                        help="vehicles, or sizes run in turn, e.g. 10,25,100 (default 10)")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds of frames sent (default 10)")
     parser.add_argument("--workers", type=int, default=1, help="the service's --workers (default 1)")
 
 
+def _vehicle_counts(text: str) -> tuple[int, ...]:
+    """--vehicles: one count, or several separated by commas, each at least 1."""
+    counts = tuple(int(part) for part in text.split(","))
+    if min(counts) < 1:
+        raise ValueError(text)
+    return counts
+
+
 def run(args) -> int:
-    print(json.dumps(measure(args.vehicles, args.seconds, args.workers)))
+    for vehicles in args.vehicles:
+        print(json.dumps(measure(vehicles, args.seconds, args.workers)), flush=True)
     return 0
