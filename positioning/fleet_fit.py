@@ -240,55 +240,64 @@ def fit_instant(P, back, centres, body, virtual_length, tables, limits, uv, area
     position (V, 3) m, quaternion (V, 4), attitude (V, 3) rad, covariance (V, 6, 6) and the predicted windows
     (V, N, S, 2) px (NaN: none); variance and outliers updated."""
     vehicles, n_markers, n_units = area.shape
-    smoothing, outlier_ratio, outlier_reset = limits[5], limits[2], limits[6]
     status, rejected = np.zeros(vehicles, np.int64), np.zeros(vehicles, np.int64)
     seen_mask = np.zeros(vehicles, np.int64)
     position, quaternion = np.full((vehicles, 3), np.nan), np.full((vehicles, 4), np.nan)
     attitude, covariance = np.full((vehicles, 3), np.nan), np.full((vehicles, 6, 6), np.nan)
     windows = np.full((vehicles, n_markers, n_units, 2), np.nan)
     for k in range(vehicles):
-        readings = 0
-        for m in range(n_markers):
-            for s in range(n_units):
-                if not np.isnan(uv[k, m, s, 0]):
-                    seen_mask[k] += 1 << (m + n_markers * s)
-                    readings += 1
-        if readings == 0:
-            continue
-        average = variance[k]
-        try:
-            outcome, dropped, chosen, kept_uv = _estimate(P, back, centres, uv[k], area[k], body, virtual_length,
-                                                          tables, average, limits[:5])
-        except Exception:  # numba catches only all: the per-vehicle path's LinAlgError, ZeroDivisionError
-            status[k] = UNRESOLVED
-            continue
-        status[k] = outcome
-        if outcome == UNRESOLVED:
-            continue
-        if outcome == INCONSISTENT:
-            outliers[k] += 1
-            if outliers[k] >= outlier_reset:
-                variance[k] = np.nan
-            continue
-        rejected[k] = dropped
-        p, q, rotation, normal, s2 = chosen
-        if not np.isnan(average) and s2 * outlier_ratio >= average:
-            s2 = average + smoothing * (s2 - average)
-        angles = euler_from_quat(q)
-        try:
-            cov = euler_covariance(normal, s2, angles, rotation)
-        except Exception:  # as the per-vehicle path: no pose
-            status[k] = UNRESOLVED
-            continue
-        if not np.all(np.isfinite(cov)):
-            status[k] = UNRESOLVED
-            continue
-        variance[k], outliers[k] = s2, 0
-        position[k], quaternion[k], attitude[k], covariance[k] = p, q, angles, cov
-        kept = ~np.isnan(kept_uv[..., 0])
-        if not kept.all():
-            _windows(P, body, p, rotation, kept, windows[k])
+        _fit_vehicle(k, P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers,
+                     status, rejected, seen_mask, position, quaternion, attitude, covariance, windows)
     return status, rejected, seen_mask, position, quaternion, attitude, covariance, windows
+
+
+@njit(cache=True)
+def _fit_vehicle(k, P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers, status,
+                 rejected, seen_mask, position, quaternion, attitude, covariance, windows):
+    """fit_instant's vehicle k, its rows of the outputs written."""
+    n_markers, n_units = area.shape[1], area.shape[2]
+    smoothing, outlier_ratio, outlier_reset = limits[5], limits[2], limits[6]
+    readings = 0
+    for m in range(n_markers):
+        for s in range(n_units):
+            if not np.isnan(uv[k, m, s, 0]):
+                seen_mask[k] += 1 << (m + n_markers * s)
+                readings += 1
+    if readings == 0:
+        return
+    average = variance[k]
+    try:
+        outcome, dropped, chosen, kept_uv = _estimate(P, back, centres, uv[k], area[k], body, virtual_length,
+                                                      tables, average, limits[:5])
+    except Exception:  # numba catches only all: the per-vehicle path's LinAlgError, ZeroDivisionError
+        status[k] = UNRESOLVED
+        return
+    status[k] = outcome
+    if outcome == UNRESOLVED:
+        return
+    if outcome == INCONSISTENT:
+        outliers[k] += 1
+        if outliers[k] >= outlier_reset:
+            variance[k] = np.nan
+        return
+    rejected[k] = dropped
+    p, q, rotation, normal, s2 = chosen
+    if not np.isnan(average) and s2 * outlier_ratio >= average:
+        s2 = average + smoothing * (s2 - average)
+    angles = euler_from_quat(q)
+    try:
+        cov = euler_covariance(normal, s2, angles, rotation)
+    except Exception:  # as the per-vehicle path: no pose
+        status[k] = UNRESOLVED
+        return
+    if not np.all(np.isfinite(cov)):
+        status[k] = UNRESOLVED
+        return
+    variance[k], outliers[k] = s2, 0
+    position[k], quaternion[k], attitude[k], covariance[k] = p, q, angles, cov
+    kept = ~np.isnan(kept_uv[..., 0])
+    if not kept.all():
+        _windows(P, body, p, rotation, kept, windows[k])
 
 
 class FleetFit:

@@ -20,6 +20,9 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
 - Vehicles. A marker's PWM frequency names its vehicle and its place in the vehicle's layout (`vehicles`:
   system id -> the frequencies in layout order). Each vehicle with three markers seen by two units or more
   gets its pose from positioning.pose.estimate_pose (method "penalty" by default, Table 3.3's faster one).
+  With that method the vehicles of an instant are solved in one compiled call (positioning/fleet_fit.py: pose,
+  covariance, outlier tests and predicted windows, one row per vehicle), bit for bit the per-vehicle path
+  below, which serves the "constrained" method.
 - Covariance. First order, from the reprojection model at the estimated pose (positioning.reprojection): J
   (2k x 6) the derivative of the k readings' projections with respect to the CoG position and a rotation
   vector in K_E, the readings weighted by 1/area (the premise of (3.15): a window centre's variance grows
