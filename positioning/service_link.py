@@ -1,5 +1,5 @@
 """Sockets and clock around positioning.service.PositioningService: the loop of `quadstack positioning serve`,
-and the service's MAVLink edge (positioning/vision_messages.py converts K_E to NED).
+and the service's MAVLink edge (positioning/mavlink_batch.py packs the messages and converts K_E to NED).
 
 - Units: readings frames (positioning/readings_wire.py) arrive on the `listen` UDP address; predicted windows
   go back to the address each unit's frames come from.
@@ -32,9 +32,9 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
+from positioning.mavlink_batch import named_values, vision_position_estimates
 from positioning.readings_wire import ReadingsArrays, ReadingsFrame, WireError, decode, decode_arrays, encode
 from positioning.service import DEADLINE_NS, Health, PoseEstimate, PositioningService
-from positioning.vision_messages import vision_position_estimates
 
 SERVICE_SYSTEM_ID = 200
 SERVICE_COMPONENT_ID = M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
@@ -91,6 +91,10 @@ class ServiceLink:
         self.running = False
         self._start_ns = clock()
         self._next_health_ns = self._next_seen_ns = self._start_ns
+        named_values(M.MAVLink(None), 0, [b"WARM_UP"], [0], integer=True)  # numba's loading, before serving
+        self._seen_names = [f"SEEN_{sid}".encode() for sid in core.seen]
+        self._health_names = [name for sid in core.system_ids for name in (f"HZ_{sid}".encode(),
+                                                                             f"LAT_MS_{sid}".encode())]
 
     # ----- wire -----
     def _advance_signing_timestamp(self) -> None:
@@ -109,6 +113,15 @@ class ServiceLink:
                 self.mav_sock.sendto(data, address)
             except (BlockingIOError, ConnectionRefusedError):
                 pass
+
+    def _send_frames(self, frames: list[bytes], addresses) -> None:
+        """Packed frames (positioning.mavlink_batch) to every address."""
+        for data in frames:
+            for address in addresses:
+                try:
+                    self.mav_sock.sendto(data, address)
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass
 
     def _send_poses(self, estimates: list[PoseEstimate]) -> None:
         """Each pose's VISION_POSITION_ESTIMATE to its vehicle, packed together."""
@@ -177,10 +190,11 @@ class ServiceLink:
         boot_ms = (now_ns - self._start_ns) // 1_000_000 & 0xFFFFFFFF
         if now_ns >= self._next_seen_ns:
             self._next_seen_ns = now_ns + SEEN_PERIOD_NS
-            for sid, mask in self.core.seen.items():
-                low = mask & 0xFFFFFFFF  # the first 8 units' bits, as an int32
-                self._send(self.mav.named_value_int_encode(boot_ms, f"SEEN_{sid}".encode(),
-                                                           low - (1 << 32) if low >> 31 else low), self.gcs)
+            low = np.array([mask & 0xFFFFFFFF for mask in self.core.seen.values()], np.uint32)  # units 0..7's bits
+            if self.mav.signing.sign_outgoing:
+                self._advance_signing_timestamp()
+            self._send_frames(named_values(self.mav, boot_ms, self._seen_names, low.view(np.int32), integer=True),
+                              self.gcs)
         if now_ns < self._next_health_ns:
             return
         self._next_health_ns = now_ns + HEALTH_PERIOD_NS
@@ -188,9 +202,10 @@ class ServiceLink:
                                               M.MAV_STATE_ACTIVE)
         self._send(heartbeat, self.gcs + list(self.vehicles.values()))
         report = self.health.report(now_ns)
-        for sid, (hz, latency_ms) in report.items():
-            self._send(self.mav.named_value_float_encode(boot_ms, f"HZ_{sid}".encode(), hz), self.gcs)
-            self._send(self.mav.named_value_float_encode(boot_ms, f"LAT_MS_{sid}".encode(), latency_ms), self.gcs)
+        values = [v for sid in report for v in report[sid]]  # HZ_K, LAT_MS_K per vehicle
+        if self.mav.signing.sign_outgoing:
+            self._advance_signing_timestamp()
+        self._send_frames(named_values(self.mav, boot_ms, self._health_names, values, integer=False), self.gcs)
         rates = [hz for hz, _ in report.values()]
         latencies = [ms for _, ms in report.values() if math.isfinite(ms)]
         self._send(self.mav.named_value_float_encode(boot_ms, b"POS_HZ", min(rates, default=0.0)), self.gcs)

@@ -1,11 +1,12 @@
-"""The VISION_POSITION_ESTIMATEs of many poses packed at once (positioning/vision_messages.py): the bytes
-pymavlink packs one at a time from the same pose in NED, signed and unsigned, and seq carried on."""
+"""MAVLink frames of many messages packed at once (positioning/mavlink_batch.py): the bytes pymavlink packs one
+at a time (VISION_POSITION_ESTIMATE from the same pose in NED, NAMED_VALUE_INT and _FLOAT), signed and
+unsigned, and seq carried on."""
 
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
 from frames.ned import enu_to_ned, euler_enu_to_ned, pose_covariance_enu_to_ned
-from positioning.vision_messages import vision_position_estimates
+from positioning.mavlink_batch import named_values, vision_position_estimates
 
 KEY = bytes(range(32))
 
@@ -61,3 +62,23 @@ def test_signed_frames_are_pymavlinks():
     parsed = receiver.parse_buffer(b"".join(frames))
     assert len(parsed) == 20 and all(m.get_type() == "VISION_POSITION_ESTIMATE" for m in parsed)
     assert receiver.signing.goodsig_count == 20
+
+
+def test_named_values_are_pymavlinks():
+    """NAMED_VALUE_INT of int32 extremes and NAMED_VALUE_FLOAT with NaN and names of 1 to 10 bytes, signed
+    too: pymavlink's bytes."""
+    names = [b"S", b"SEEN_1", b"LAT_MS_100", b"HZ_7"]
+    ints, floats = [-2**31, 2**31 - 1, 0, 65535], [50.0, float("nan"), 1e-7, 3.25]
+    for sign in (False, True):
+        ours, theirs = (M.MAVLink(None, srcSystem=200, srcComponent=197) for _ in range(2))
+        for mav in (ours, theirs):
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = KEY, sign, 99
+        got = named_values(ours, 123_456, names, ints, integer=True)
+        got += named_values(ours, 2**32 - 1, names, floats, integer=False)
+        want = []
+        for encode, values, boot_ms in ((theirs.named_value_int_encode, ints, 123_456),
+                                        (theirs.named_value_float_encode, floats, 2**32 - 1)):
+            for name, value in zip(names, values):
+                want.append(encode(boot_ms, name, value).pack(theirs))
+                theirs.seq = (theirs.seq + 1) % 256
+        assert got == want and ours.seq == theirs.seq == 8
