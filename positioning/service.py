@@ -279,8 +279,8 @@ class PositioningService:
         for s, frame in instant.frames.items():
             records = frame.records if isinstance(frame, ReadingsArrays) else np.array(
                 [tuple(r) for r in frame.readings], _READINGS)
-            at = np.minimum(np.searchsorted(self._known_ids, records["marker_id"]), len(self._known_ids) - 1)
-            known = self._known_ids[at] == records["marker_id"]
+            at = np.minimum(np.searchsorted(self._known_ids, records["marker_id"]), max(len(self._known_ids) - 1, 0))
+            known = self._known_ids[at] == records["marker_id"] if len(self._known_ids) else np.zeros(len(at), bool)
             self.stats["unknown_markers"] += len(records) - int(np.count_nonzero(known))
             place, records = self._known_places[at[known]], records[known]
             uv[place, s, 0], uv[place, s, 1], area[place, s] = records["u"], records["v"], records["area"]

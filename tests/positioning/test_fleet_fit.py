@@ -150,3 +150,12 @@ def test_the_fuzzers_hostile_frames_are_decided_alike():
             reference.on_frame(msg, d.receive_ns)
     print(f"\n{compiled.stats}")
     assert compiled.stats["poses"] > 100 and compiled.stats["unknown_markers"] > 0
+
+
+def test_a_service_of_no_vehicles_answers_and_counts():
+    """No vehicles: every frame answered without windows, its readings counted as unknown markers."""
+    svc = PositioningService(service().cameras, {})
+    for unit in UNITS:
+        svc.on_frame(frame(unit, 0, np.random.default_rng(1))[0], 0)
+    assert svc.tick(0) == [] and svc.stats["unknown_markers"] == 32 and svc.stats["instants"] == 1
+    assert [(w.unit_id, w.windows) for w in svc.windows] == [(s, ()) for s in range(len(UNITS))]
