@@ -1,10 +1,10 @@
 """Sockets and clock around positioning.service.PositioningService: the loop of `quadstack positioning serve`,
-and the service's MAVLink edge (frames.ned converts K_E to NED here only).
+and the service's MAVLink edge (positioning/mavlink_batch.py packs the messages and converts K_E to NED).
 
 - Units: readings frames (positioning/readings_wire.py) arrive on the `listen` UDP address; predicted windows
   go back to the address each unit's frames come from.
-- Vehicles: each pose leaves as soon as it is computed, a VISION_POSITION_ESTIMATE to its vehicle's MAVLink
-  address: NED position (m), FRD-in-NED roll, pitch, yaw (rad), usec = the readings' instant (us on the
+- Vehicles: the poses of an instant leave as soon as they are computed (packed together), each a
+  VISION_POSITION_ESTIMATE to its vehicle's MAVLink address: NED position (m), FRD-in-NED roll, pitch, yaw (rad), usec = the readings' instant (us on the
   units' clock: simulation time in the SITL), covariance = the upper triangle, row-major, of the 6 x 6 of
   (x, y, z, roll, pitch, yaw) in that frame (positioning.service: first order, scaled by the residuals).
 - Identity: system 200, component 197 (MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY), MAVLink 2, common dialect; a
@@ -32,8 +32,8 @@ from typing import Callable
 import numpy as np
 from pymavlink.dialects.v20 import common as M
 
-from frames.ned import enu_to_ned, euler_enu_to_ned, pose_covariance_enu_to_ned
-from positioning.readings_wire import ReadingsFrame, WireError, decode, encode
+from positioning.mavlink_batch import named_values, vision_position_estimates
+from positioning.readings_wire import ReadingsArrays, ReadingsFrame, WireError, decode, decode_arrays, encode
 from positioning.service import DEADLINE_NS, Health, PoseEstimate, PositioningService
 
 SERVICE_SYSTEM_ID = 200
@@ -41,17 +41,6 @@ SERVICE_COMPONENT_ID = M.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY
 HEALTH_PERIOD_NS = 1_000_000_000
 SEEN_PERIOD_NS = 100_000_000
 SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
-_UPPER = np.triu_indices(6)
-
-
-def vision_position_estimate(mav: M.MAVLink, estimate: PoseEstimate):
-    """The VISION_POSITION_ESTIMATE of a pose (K_E -> NED / FRD)."""
-    north, east, down = enu_to_ned(estimate.position)
-    roll, pitch, yaw = euler_enu_to_ned(*estimate.attitude)
-    covariance = pose_covariance_enu_to_ned(estimate.covariance)[_UPPER]
-    return mav.vision_position_estimate_encode(estimate.time_ns // 1000, north, east, down, roll, pitch, yaw,
-                                               covariance.tolist())
-
 
 
 def receive_datagrams(sock: socket.socket):
@@ -102,6 +91,10 @@ class ServiceLink:
         self.running = False
         self._start_ns = clock()
         self._next_health_ns = self._next_seen_ns = self._start_ns
+        named_values(M.MAVLink(None), 0, [b"WARM_UP"], [0], integer=True)  # numba's loading, before serving
+        self._seen_names = [f"SEEN_{sid}".encode() for sid in core.seen]
+        self._health_names = [name for sid in core.system_ids for name in (f"HZ_{sid}".encode(),
+                                                                             f"LAT_MS_{sid}".encode())]
 
     # ----- wire -----
     def _advance_signing_timestamp(self) -> None:
@@ -121,10 +114,34 @@ class ServiceLink:
             except (BlockingIOError, ConnectionRefusedError):
                 pass
 
-    def _send_pose(self, estimate: PoseEstimate) -> None:
-        self._send(vision_position_estimate(self.mav, estimate), [self.vehicles[estimate.system_id]])
-        self.health.record(estimate, self.clock())
-        self.poses_sent += 1
+    def _send_frames(self, frames: list[bytes], addresses) -> None:
+        """Packed frames (positioning.mavlink_batch) to every address."""
+        for data in frames:
+            for address in addresses:
+                try:
+                    self.mav_sock.sendto(data, address)
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass
+
+    def _send_poses(self, estimates: list[PoseEstimate]) -> None:
+        """Each pose's VISION_POSITION_ESTIMATE to its vehicle, packed together."""
+        if not estimates:
+            return
+        if self.mav.signing.sign_outgoing:
+            self._advance_signing_timestamp()
+        frames = vision_position_estimates(self.mav, np.array([e.time_ns for e in estimates], np.int64),
+                                           np.array([e.position for e in estimates]),
+                                           np.array([e.attitude for e in estimates]),
+                                           np.array([e.covariance for e in estimates]))
+        for estimate, data in zip(estimates, frames):
+            try:
+                self.mav_sock.sendto(data, self.vehicles[estimate.system_id])
+            except (BlockingIOError, ConnectionRefusedError):
+                pass
+        sent_ns = self.clock()
+        for estimate in estimates:
+            self.health.record(estimate, sent_ns)
+        self.poses_sent += len(estimates)
 
     def _receive_units(self) -> None:
         while True:
@@ -138,8 +155,8 @@ class ServiceLink:
                 raise
             now = self.clock()
             try:
-                frame = decode(data)
-                if not isinstance(frame, ReadingsFrame):
+                frame = decode_arrays(data)
+                if not isinstance(frame, ReadingsArrays):
                     raise WireError("a predicted-windows frame sent to the central unit")
             except WireError as err:
                 self.bad_datagrams += 1
@@ -173,10 +190,11 @@ class ServiceLink:
         boot_ms = (now_ns - self._start_ns) // 1_000_000 & 0xFFFFFFFF
         if now_ns >= self._next_seen_ns:
             self._next_seen_ns = now_ns + SEEN_PERIOD_NS
-            for sid, mask in self.core.seen.items():
-                low = mask & 0xFFFFFFFF  # the first 8 units' bits, as an int32
-                self._send(self.mav.named_value_int_encode(boot_ms, f"SEEN_{sid}".encode(),
-                                                           low - (1 << 32) if low >> 31 else low), self.gcs)
+            low = np.array([mask & 0xFFFFFFFF for mask in self.core.seen.values()], np.uint32)  # units 0..7's bits
+            if self.mav.signing.sign_outgoing:
+                self._advance_signing_timestamp()
+            self._send_frames(named_values(self.mav, boot_ms, self._seen_names, low.view(np.int32), integer=True),
+                              self.gcs)
         if now_ns < self._next_health_ns:
             return
         self._next_health_ns = now_ns + HEALTH_PERIOD_NS
@@ -184,9 +202,10 @@ class ServiceLink:
                                               M.MAV_STATE_ACTIVE)
         self._send(heartbeat, self.gcs + list(self.vehicles.values()))
         report = self.health.report(now_ns)
-        for sid, (hz, latency_ms) in report.items():
-            self._send(self.mav.named_value_float_encode(boot_ms, f"HZ_{sid}".encode(), hz), self.gcs)
-            self._send(self.mav.named_value_float_encode(boot_ms, f"LAT_MS_{sid}".encode(), latency_ms), self.gcs)
+        values = [v for sid in report for v in report[sid]]  # HZ_K, LAT_MS_K per vehicle
+        if self.mav.signing.sign_outgoing:
+            self._advance_signing_timestamp()
+        self._send_frames(named_values(self.mav, boot_ms, self._health_names, values, integer=False), self.gcs)
         rates = [hz for hz, _ in report.values()]
         latencies = [ms for _, ms in report.values() if math.isfinite(ms)]
         self._send(self.mav.named_value_float_encode(boot_ms, b"POS_HZ", min(rates, default=0.0)), self.gcs)
@@ -221,7 +240,7 @@ class ServiceLink:
         select.select([self.units_sock, self.mav_sock], [], [], min(max(due - now, 0) * 1e-9, max_wait_s))
         self._receive_units()
         self._drain_mavlink()
-        self.core.tick(self.clock(), self._send_pose)
+        self._send_poses(self.core.tick(self.clock()))
         self._send_windows()
         self._health(self.clock())
 
