@@ -3,6 +3,7 @@ any row of the fleet, with its own parameters and battery."""
 
 import numpy as np
 
+from flightstack.commander import Commander
 from flightstack.mission import Pentagon
 from flightstack.params import ParamRegistry
 from quadstack.lockstep import LockstepFleet, LockstepVehicle
@@ -79,3 +80,76 @@ def test_every_vehicle_of_a_fleet_flies_as_it_does_alone_in_any_row():
         assert np.array_equal(reverse[k], alone, equal_nan=True), k
     heights = {k: in_order[k][-1, 2] for k in range(VEHICLES)}
     assert all(h > 0.9 for h in heights.values()), heights  # m: all took off
+
+
+# ----- a group with its commanders: what each vehicle is told, and a failsafe -----
+
+GROUP_STEPS = 2600  # 26 s: the battery failsafe comes about 9 s after its take-off at 3 s, the landing after it
+
+
+def _commands(k: int, step: int, commander: Commander) -> None:
+    """Vehicle 0 takes off at 3 s and flies a leg; 1 is armed at 12 s and takes off; 2 is armed at 3 s, disarmed
+    at 6 s; 3 (a nearly empty pack) takes off at 3 s and its battery failsafe lands it."""
+    if k == 0 and step == 300:
+        assert commander.takeoff(1.0).accepted
+    elif k == 0 and step == 900:
+        assert commander.reposition(commander.home + np.array([0.5, 0.3, 1.2]), None).accepted
+    elif k == 1 and step == 1200:
+        assert commander.takeoff(0.8).accepted
+    elif k == 2 and step == 300:
+        assert commander.arm().accepted
+    elif k == 2 and step == 600:
+        assert commander.disarm().accepted
+    elif k == 3 and step == 300:
+        assert commander.takeoff(1.0).accepted
+
+
+def _group_world_args(k: int) -> dict:
+    p = dynamics.as_params(QuadrotorParams())
+    args = {"initial_state": dynamics.initial_state(p, (1.0 * k - 1.5, -0.5, None))}
+    if k == 3:
+        args["battery"] = BatterySpec(capacity_ah=0.15, initial_charge=0.2)
+    return args
+
+
+def _group_trace(v, commander: Commander) -> np.ndarray:
+    return np.concatenate([v.world.state, v.volts, np.ravel(v.stack.estimator.out), [commander.armed]])
+
+
+def _fly_group(order: list[int]) -> tuple[dict[int, np.ndarray], dict[int, list[str]]]:
+    fleet = LockstepFleet(len(order))
+    vehicles = [fleet.add(_seed(k), None, **_group_world_args(k)) for k in order]
+    commanders = [Commander(v.stack) for v in vehicles]
+    traces, texts = {k: [] for k in order}, {k: [] for k in order}
+    for step in range(GROUP_STEPS):
+        for k, c in zip(order, commanders):
+            _commands(k, step, c)
+        fleet.step()
+        for k, v, c in zip(order, vehicles, commanders):
+            c.pose_received(v.last_pose_ns)
+            c.update(v.time_ns)
+            texts[k] += [n.text for n in c.notices]
+            c.notices.clear()
+            traces[k].append(_group_trace(v, c))
+    return {k: np.array(t) for k, t in traces.items()}, texts
+
+
+def _fly_group_alone(k: int) -> tuple[np.ndarray, list[str]]:
+    traces, texts = _fly_group([k])
+    return traces[k], texts[k]
+
+
+def test_a_group_told_different_things_flies_each_as_alone():
+    """Four vehicles with their commanders: one flies a take-off and a leg, one is armed later, one armed and
+    disarmed, one lands on its battery failsafe; in a fleet, in both orders, each vehicle's state, voltages,
+    estimate, arming and notices at every step equal those of the vehicle flown alone."""
+    forward, forward_texts = _fly_group([0, 1, 2, 3])
+    backward, backward_texts = _fly_group([3, 2, 1, 0])
+    for k in range(4):
+        alone, alone_texts = _fly_group_alone(k)
+        assert np.array_equal(forward[k], alone, equal_nan=True), k
+        assert np.array_equal(backward[k], alone, equal_nan=True), k
+        assert forward_texts[k] == alone_texts == backward_texts[k], k
+    assert any("battery critical" in t for t in forward_texts[3]), forward_texts[3]
+    assert forward[3][-1, -1] == 0.0 and forward[3][:, 2].max() > 0.9  # vehicle 3 flew, then landed and disarmed
+    assert forward[1][-1, 2] > 0.6 and forward[2][-1, -1] == 0.0  # 1 took off late; 2 is disarmed
