@@ -1,9 +1,11 @@
 """The Formation tab: plan a formation change for the connected vehicles (thesis planner or CAPT, ds, seed or
 instance file, from the instance's starts or from where the vehicles are), preview it in the 3D view on a time
-slider with Fig. 4.18 (one vehicle's distance to every other against ds), then take off, execute and abort.
+slider with Fig. 4.18 (one vehicle's distance to every other against ds; the least distance the vehicles' estimates
+kept beside the plan's while it flies), then execute and abort.
 
-Execution goes through the ground station's own link: groundstation.formation_executor decides, this panel
-sends (SET_POSITION_TARGET_LOCAL_NED, DO_SET_MODE) and shows. Plan vehicle i is the i-th connected system id."""
+Execute flies as `quadstack formation run` does: formation.executor decides (take off to the starts if on the floor,
+fly, hold at the targets or fly back and land), groundstation.formation_link sends it over the ground station's
+own link; this panel shows. Plan vehicle i is the i-th connected system id."""
 
 import math
 import threading
@@ -13,23 +15,31 @@ import viser
 from pymavlink.dialects.v20 import common as M
 from viser import uplot
 
+from formation.executor import Finish, FormationExecutor, Phase
 from formation.plan import Plan, PlanRefused
-from groundstation.formation_executor import FormationExecutor, ModeRequest, not_ready, setpoint_message
 from groundstation.formation_layers import FormationLayers
+from groundstation.formation_link import LinkedFormation
 from groundstation.formation_preview import (
     PLANNERS,
     PlanRequest,
     distance_figure,
+    flown_on,
     make_plan,
     request_instance,
     virtual_targets,
 )
 from groundstation.scene import vehicle_color
 
-PX4_MODES = {"OFFBOARD": (6, 0), "HOLD": (4, 3)}  # PX4 main mode, sub-mode
 STARTS = {"the instance's": False, "where the vehicles are": True}
+FINISHES = {"hold at the targets": Finish.HOLD, "fly back and land": Finish.LAND}
+PROXIMITY_MARGIN_M = 0.1  # HOLD all when two estimates come closer than ds minus this
 LAYER_HZ = 10.0  # preview and closest-pair updates a second
+FIGURE_HZ = 1.0  # Fig. 4.18's flown series redrawn this often while a plan flies
 PLAY_RATE = 1.0  # plan seconds per wall second when playing
+PHASE_TEXT = {Phase.CONNECT: "waiting for every vehicle's telemetry", Phase.CONFIGURE: "configuring",
+              Phase.TAKEOFF: "taking off to the starts", Phase.OFFBOARD: "switching to OFFBOARD",
+              Phase.PLAN: "flying", Phase.HOLD: "holding at the targets", Phase.LAND: "landing",
+              Phase.RESTORE: "restoring REF_TF_POS"}
 
 
 def plan_markdown(plan: Plan) -> str:
@@ -60,8 +70,11 @@ class FormationPanel:
         self.paths: list[np.ndarray] = []
         self.system_ids: list[int] = []
         self.executor: FormationExecutor | None = None
+        self.flight: LinkedFormation | None = None
         self._planning = threading.Lock()
         self._next_layers_s = 0.0
+        self._next_figure_s = 0.0
+        self._figure_flown = 0  # flown rows drawn in Fig. 4.18
         self._last_tick_s: float | None = None
         self._to_take_off: set[int] = set()  # system ids to arm and take off once their pre-arm checks pass
         self._takeoff_height = 1.5  # m
@@ -83,6 +96,7 @@ class FormationPanel:
             self.figure_folder = gui.add_folder("Fig. 4.18: distance to every other vehicle", expand_by_default=True)
         self.figure = None
         with gui.add_folder("Flight"):
+            self.finish = gui.add_dropdown("At the targets", options=list(FINISHES), initial_value="hold at the targets")
             self.takeoff_button = gui.add_button("Arm and take off all")
             self.takeoff_button.on_click(lambda _: self.take_off_all())
             self.execute_button = gui.add_button("Execute", color="green")
@@ -95,7 +109,7 @@ class FormationPanel:
     def request(self) -> PlanRequest:
         return PlanRequest(vehicles=len(self.app.link.vehicles), planner=self.planner.value, ds=float(self.ds.value),
                            seed=int(self.seed.value), instance_file=self.instance_file.value,
-                           vehicle_starts=STARTS[self.starts.value])
+                           vehicle_starts=STARTS[self.starts.value], takeoff_height=float(self.app.takeoff_alt.value))
 
     def make_plan(self) -> Plan | None:
         """Plan from the fields; the plan replaces the previous one (not while one is flown)."""
@@ -138,20 +152,33 @@ class FormationPanel:
         if self.plan is None or self.figure_vehicle.value not in [str(s) for s in self.system_ids]:
             return
         vehicle = self.system_ids.index(int(self.figure_vehicle.value))
-        t, to_others, least = distance_figure(self.paths, vehicle)
         others = [s for s in self.system_ids if s != self.system_ids[vehicle]]
         series = [uplot.Series(label="t (s)"),
                   uplot.Series(label=f"ds {self.plan.instance.ds:g} m", stroke="#d62728", width=2.0, dash=(6.0, 4.0)),
-                  uplot.Series(label="least of all pairs", stroke="#000000", width=2.0)]
+                  uplot.Series(label="least of all pairs", stroke="#000000", width=2.0),
+                  uplot.Series(label="least flown (estimates)", stroke="#ff7f0e", width=2.0)]
         series += [uplot.Series(label=f"to {s}", stroke="#%02x%02x%02x" % vehicle_color(s), width=1.0) for s in others]
-        data = (t, np.full(len(t), self.plan.instance.ds), least, *to_others)
         if self.figure is not None:
             self.figure.remove()
         with self.figure_folder:
             self.figure = self.gui.add_uplot(
-                data=data, series=tuple(series), title=f"vehicle {self.system_ids[vehicle]} (m) over plan time (s)",
+                data=self._figure_data(vehicle), series=tuple(series),
+                title=f"vehicle {self.system_ids[vehicle]} (m) over plan time (s)",
                 scales={"x": uplot.Scale(time=False, auto=True), "y": uplot.Scale(auto=True)},
                 legend=uplot.Legend(show=False), aspect=1.3)
+
+    def _figure_data(self, vehicle: int) -> tuple:
+        """(t, ds, the plan's least pairwise distance, the flown one, the vehicle's to every other)."""
+        t, to_others, least = distance_figure(self.paths, vehicle)
+        flown = self.executor.result.flown if self.executor is not None else []
+        self._figure_flown = len(flown)
+        return (t, np.full(len(t), self.plan.instance.ds), least, flown_on(t, flown), *to_others)
+
+    def _update_flown(self) -> None:
+        """Redraw Fig. 4.18's data when the executor flew more of the plan."""
+        if self.figure is None or self.executor is None or len(self.executor.result.flown) == self._figure_flown:
+            return
+        self.figure.data = self._figure_data(self.system_ids.index(int(self.figure_vehicle.value)))
 
     # ----- flight -----
     def take_off_all(self) -> None:
@@ -179,6 +206,7 @@ class FormationPanel:
                 v.commands.command(M.MAV_CMD_COMPONENT_ARM_DISARM, [1], self.app.clock(), armed)
 
     def execute(self) -> None:
+        """Fly the plan with the connected vehicles (taken off to the starts if on the floor), then hold or land."""
         if self.plan is None:
             set_text(self.flight_md, "plan first")
             return
@@ -187,39 +215,21 @@ class FormationPanel:
         if self.plan.validation is not None and not self.plan.validation.ok:
             set_text(self.flight_md, f"**refused**: the plan is not safe ({self.plan.validation.reason})")
             return
-        vehicles = self.app.link.vehicles
-        estimates = {s: vehicles[s].state.position for s in self.system_ids if s in vehicles}
-        flying = {s: vehicles[s].state.armed and vehicles[s].state.landed == "in air" for s in self.system_ids
-                  if s in vehicles}
-        why = not_ready(self.paths, self.system_ids, estimates, flying)
-        if why is not None:
-            set_text(self.flight_md, f"**cannot start**: {why}")
+        missing = [s for s in self.system_ids if s not in self.app.link.vehicles]
+        if missing:
+            set_text(self.flight_md, f"**cannot start**: vehicles {missing} not connected")
             return
-        self.executor = FormationExecutor(self.paths, self.system_ids, self.plan.instance.ds)
+        self.executor = FormationExecutor(self.paths, self.system_ids, self.plan.instance.ds, PROXIMITY_MARGIN_M,
+                                          FINISHES[self.finish.value])
+        self.flight = LinkedFormation(self.executor, self.app.link.vehicles)
+        self._to_take_off = set()
         self.play.value = False
+        self._draw_figure()
 
     def abort(self) -> None:
-        if self.executor is not None:
-            self._send(self.executor.abort("aborted by the operator"))
-
-    def _send(self, actions) -> None:
-        vehicles = self.app.link.vehicles
-        with self.app.lock:
-            for a in actions:
-                v = vehicles.get(a.system_id)
-                if v is None:
-                    continue
-                if isinstance(a, ModeRequest):
-                    done = None if a.mode == "HOLD" else (
-                        lambda r, text, s=a.system_id: self._offboard_answer(s, r, text))
-                    v.commands.command(M.MAV_CMD_DO_SET_MODE, [M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, *PX4_MODES[a.mode]],
-                                       self.app.clock(), done)
-                else:
-                    v.send(setpoint_message(v.mav, a, v.state.time_boot_ms))
-
-    def _offboard_answer(self, system_id: int, result, text: str) -> None:
-        if result != M.MAV_RESULT_ACCEPTED and self.executor is not None:
-            self._send(self.executor.mode_refused(system_id, text))
+        if self.flight is not None:
+            with self.app.lock:
+                self.flight.abort("aborted by the operator", self.app.clock())
 
     # ----- every frame -----
     def tick(self, now_s: float) -> None:
@@ -230,17 +240,17 @@ class FormationPanel:
             self._arm_ready()
         vehicles = self.app.link.vehicles
         ex = self.executor
-        if ex is not None and ex.active:
-            present = [s for s in self.system_ids if s in vehicles]
-            self._send(ex.update({s: vehicles[s].state.time_boot_ms / 1000.0 for s in present
-                                  if vehicles[s].state.time_boot_ms},
-                                 {s: vehicles[s].state.position for s in present},
-                                 {s: vehicles[s].state.mode for s in present}))
+        if ex is not None and (ex.active or ex.pending):
+            with self.app.lock:
+                self.flight.step(self.app.clock())
         if self.plan is None or now_s < self._next_layers_s:
             return
         self._next_layers_s = now_s + 1.0 / LAYER_HZ
+        if now_s >= self._next_figure_s:
+            self._next_figure_s = now_s + 1.0 / FIGURE_HZ
+            self._update_flown()
         if ex is not None and ex.active:
-            t = ex.plan_time
+            t = ex.plan_time()
         elif self.play.value:
             start = 0.0 if self.time.value >= self.plan.makespan - 0.01 else self.time.value  # at the end: again
             t = start + PLAY_RATE * max(dt, 1.0 / LAYER_HZ)
@@ -263,12 +273,17 @@ class FormationPanel:
         ex = self.executor
         if ex is None:
             return
-        seen = "" if ex.min_distance is None else (f", closest {ex.min_distance[0]:.2f} m "
-                                                    f"(#{ex.min_distance[1]}-#{ex.min_distance[2]})")
-        text = {"lead": f"streaming the starts; {ex.reason}", "running": "flying", "settling": ex.reason,
-                "done": f"done, every vehicle in HOLD {ex.reason or 'at its target'}",
-                "held": f"**HOLD all**: {ex.reason}"}[ex.phase]
-        set_text(self.flight_md, f"{text} (plan time {ex.plan_time:.1f} / {ex.makespan:.1f} s{seen})")
+        r = ex.result
+        seen = "" if r.min_estimated_pair is None else (f", closest {r.min_estimated_distance_m:.2f} m "
+                                                        f"(#{r.min_estimated_pair[0]}-#{r.min_estimated_pair[1]})")
+        arrived = "" if not r.arrival_error_m else f", arrived within {100 * max(r.arrival_error_m):.1f} cm"
+        if ex.phase is Phase.ABORTED:
+            text = f"**HOLD all**: {r.reason}"
+        elif ex.phase is Phase.DONE:
+            text = "done: " + ("every vehicle in HOLD at its target" if ex.finish is Finish.HOLD else "landed")
+        else:
+            text = PHASE_TEXT[ex.phase]
+        set_text(self.flight_md, f"{text} (plan time {ex.plan_time():.1f} / {ex.plan.makespan:.1f} s{seen}{arrived})")
 
 
 def _featured(plan: Plan) -> int:

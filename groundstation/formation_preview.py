@@ -14,13 +14,15 @@ from formation.planner import PlannerOptions, plan_formation
 
 PLANNERS = ("thesis", "capt")
 FIGURE_SAMPLES = 600  # instants of the Fig. 4.18 plot
+ON_FLOOR_M = 0.3  # m: a vehicle lower than this stands on the floor (it takes off to its start)
 
 
 @dataclass(frozen=True)
 class PlanRequest:
     """What the panel's fields ask for. instance_file empty: the thesis's first family (4.6.1) for the number
     of vehicles, seeded. vehicle_starts: plan from where the vehicles are (their positions replace the
-    instance's starts; the targets, ds and fixed points stay)."""
+    instance's starts, those on the floor's raised to takeoff_height above the floor; the targets, ds and
+    fixed points stay)."""
 
     vehicles: int
     planner: str = "thesis"
@@ -28,6 +30,7 @@ class PlanRequest:
     seed: int = 0
     instance_file: str = ""
     vehicle_starts: bool = False
+    takeoff_height: float = 1.5  # m: the start of a vehicle on the floor, straight above it
 
 
 def request_instance(request: PlanRequest, positions: np.ndarray | None = None) -> Instance:
@@ -47,6 +50,8 @@ def request_instance(request: PlanRequest, positions: np.ndarray | None = None) 
         raise ValueError(f"{len(positions)} vehicles for an instance of {len(base.starts)}")
     if not np.all(np.isfinite(positions)):
         raise ValueError("a vehicle has no position yet")
+    positions = positions.copy()
+    positions[positions[:, 2] < ON_FLOOR_M, 2] = request.takeoff_height
     return Instance(starts=positions, targets=base.targets, ds=base.ds, v_max=base.v_max,
                     malfunctioning=base.malfunctioning, obstacles=base.obstacles)
 
@@ -80,6 +85,20 @@ def closest(points: np.ndarray) -> tuple[float, int, int]:
     d[np.diag_indices(len(points))] = np.inf
     i, j = np.unravel_index(int(np.argmin(d)), d.shape)
     return float(d[i, j]), int(min(i, j)), int(max(i, j))
+
+
+def flown_on(t: np.ndarray, flown: list[tuple[float, float]]) -> np.ndarray:
+    """The least distance flown (m; formation.executor.ExecutorResult.flown: (plan time s, m) rows, plan time
+    never decreasing on the way there) interpolated at the plan times t (s); NaN where it was not flown. The
+    plan's return (plan times beyond t's last) is left out."""
+    out = np.full(len(t), np.nan)
+    rows = np.asarray(flown, float).reshape(-1, 2)
+    rows = rows[rows[:, 0] <= t[-1] + 1e-9] if len(t) else rows[:0]
+    if len(rows) < 2:
+        return out
+    inside = (t >= rows[0, 0]) & (t <= rows[-1, 0])
+    out[inside] = np.interp(t[inside], rows[:, 0], rows[:, 1])
+    return out
 
 
 def distance_figure(paths: list[np.ndarray], vehicle: int, samples: int = FIGURE_SAMPLES

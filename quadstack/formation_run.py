@@ -1,19 +1,19 @@
-"""`quadstack formation run`: fly a formation plan over MAVLink, the socket around quadstack/formation_executor.py.
+"""`quadstack formation run`: fly a formation plan over MAVLink with the executor the ground station flies
+(formation/executor.py through groundstation/formation_link.py), on the ground station's link.
 
-One UDP socket on 127.0.0.1 talks to every vehicle (each answers the address it hears from), one MAVLink
-parser per vehicle address, a GCS HEARTBEAT to each vehicle every wall second. Ctrl-C or the wall-clock
-timeout puts every vehicle in HOLD before exiting.
+The link's one UDP socket on 127.0.0.1 talks to every vehicle at its address (each answers the address it hears
+from) and sends each a GCS HEARTBEAT every wall second. Ctrl-C or the wall-clock timeout puts every vehicle in
+HOLD before exiting.
 """
 
 import argparse
 import json
-import socket
+import select
 import sys
 import time
 from pathlib import Path
 
-HEARTBEAT_PERIOD_S = 1.0  # wall s
-POLL_S = 0.005  # wall s: the longest wait for a datagram between ticks
+POLL_S = 0.005  # wall s: the longest wait for a datagram between executor steps
 DRAIN_S = 10.0  # wall s to see every vehicle in HOLD after an abort
 DEFAULT_BASE_PORT = 14600  # quadstack sitl: vehicle K on 127.0.0.1:(14600 + K)
 
@@ -42,6 +42,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT, help="the SITL's --base-port (14600)")
     parser.add_argument("--margin", type=float, help="HOLD all when two estimates are closer than ds - MARGIN, m "
                                                      "(default 0.15)")
+    parser.add_argument("--finish", choices=["land", "hold"], default="land",
+                        help="land: fly the plan back and land where the vehicles took off (default); hold: HOLD at "
+                             "the targets")
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before giving up (HOLD all)")
     parser.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
 
@@ -65,10 +68,10 @@ def _plan_paths(args):
 
 
 def run(args) -> int:
-    """Exit status 0: every vehicle flew the plan, arrived within 10 cm and landed; 1: aborted (every vehicle
-    told to HOLD) or arrived farther; 2: bad input, or no plan."""
+    """Exit status 0: every vehicle flew the plan, arrived within 10 cm and finished (landed, or in HOLD); 1:
+    aborted (every vehicle told to HOLD) or arrived farther; 2: bad input, or no plan."""
+    from formation.executor import DEFAULT_MARGIN_M, Finish, FormationExecutor
     from formation.plan import PlanRefused
-    from quadstack.formation_executor import DEFAULT_MARGIN_M, FormationExecutor
 
     try:
         paths, ds, planning_s = _plan_paths(args)
@@ -78,7 +81,7 @@ def run(args) -> int:
         if len(links) != len(paths):
             raise ValueError(f"{len(links)} --connect addresses for a plan of {len(paths)} vehicles")
         executor = FormationExecutor(paths, [k for k, _ in links], ds,
-                                     DEFAULT_MARGIN_M if args.margin is None else args.margin)
+                                     DEFAULT_MARGIN_M if args.margin is None else args.margin, Finish(args.finish))
     except (OSError, KeyError, ValueError, PlanRefused) as err:
         print(f"quadstack formation run: {err}", file=sys.stderr)
         return 2
@@ -87,54 +90,32 @@ def run(args) -> int:
         fly(executor, dict(links), args.timeout)
     except KeyboardInterrupt:
         print("quadstack formation run: interrupted: every vehicle to HOLD", file=sys.stderr)
-    result = {"vehicles": len(paths), **executor.result.as_json(ds), "planning_s": planning_s,
+    result = {"vehicles": len(paths), **executor.result.as_json(ds), "finish": args.finish, "planning_s": planning_s,
               "margin_m": executor.margin, "wall_seconds": round(time.monotonic() - started, 2)}
     line = json.dumps(result)
     print(line)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(line + "\n")
-    return 0 if result["landed"] and result["all_arrived"] and not result["aborted"] else 1
+    return 0 if result["finished"] and result["all_arrived"] and not result["aborted"] else 1
 
 
 def fly(executor, addresses: dict[int, tuple[str, int]], timeout_s: float) -> None:
     """Run the executor against the vehicles at addresses {system id: (host, port)} until it finishes, or
     timeout_s wall seconds (then HOLD all); a KeyboardInterrupt also puts every vehicle in HOLD, then re-raises."""
-    from pymavlink.dialects.v20 import common as M
+    from groundstation.formation_link import LinkedFormation
+    from groundstation.link import GroundLink
 
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
-    sock.bind(("127.0.0.1", 0))
-    sock.settimeout(POLL_S)
-    encoder = M.MAVLink(None, srcSystem=255, srcComponent=190)
-    parsers: dict[tuple[str, int], object] = {}
-    last_heartbeat = -float("inf")
+    link = GroundLink(("127.0.0.1", 0))
+    for system_id, address in addresses.items():
+        link.vehicle(system_id).state.address = address  # talk first: the vehicles answer whoever talks to them
+    flight = LinkedFormation(executor, link.vehicles)
 
     def exchange() -> None:
-        nonlocal last_heartbeat
+        select.select([link.sock], [], [], POLL_S)
         now = time.monotonic()
-        if now - last_heartbeat >= HEARTBEAT_PERIOD_S:
-            last_heartbeat = now
-            for address in addresses.values():
-                sock.sendto(encoder.heartbeat_encode(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0).pack(encoder),
-                            address)
-        try:
-            while True:
-                data, source = sock.recvfrom(65535)
-                parser = parsers.get(source)
-                if parser is None:
-                    parser = parsers[source] = M.MAVLink(None)
-                    parser.robust_parsing = True
-                for msg in parser.parse_buffer(data) or []:
-                    if msg.get_type() != "BAD_DATA":
-                        executor.receive(msg)
-                sock.settimeout(0.0)
-        except (socket.timeout, BlockingIOError):
-            pass
-        finally:
-            sock.settimeout(POLL_S)
-        for system_id, msg in executor.tick():
-            sock.sendto(msg.pack(encoder), addresses[system_id])
+        link.poll(now)
+        flight.step(now)
 
     try:
         deadline = time.monotonic() + timeout_s
@@ -148,7 +129,7 @@ def fly(executor, addresses: dict[int, tuple[str, int]], timeout_s: float) -> No
         _drain(executor, exchange)
         raise
     finally:
-        sock.close()
+        link.close()
 
 
 def _drain(executor, exchange) -> None:

@@ -92,3 +92,14 @@ def test_a_violated_premise_is_refused():
     assert np.array_equal(squeezed.targets, inst.targets)
     with pytest.raises(PlanRefused, match="premise violated: starts 0 and 1"):
         make_plan(squeezed, "thesis")
+
+
+def test_flown_distance_on_the_figure_clock():
+    from groundstation.formation_preview import flown_on
+
+    t = np.linspace(0.0, 4.0, 9)
+    flown = [(1.0, 2.0), (2.0, 1.0), (3.0, 3.0), (5.0, 0.1)]  # the last row is on the way back: left out
+    out = flown_on(t, flown)
+    assert np.isnan(out[:2]).all() and np.isnan(out[-2:]).all()
+    assert out[2:7] == pytest.approx([2.0, 1.5, 1.0, 2.0, 3.0])
+    assert np.isnan(flown_on(t, [])).all()
