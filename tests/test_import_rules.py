@@ -15,6 +15,8 @@ ALLOWED = {
     "sim": {"frames", "packing"},
     "flightstack": {"frames", "packing"},
     "logs": {"frames", "packing"},
+    "formation": set(),
+    "groundstation": {"frames", "logs", "formation"},
 }
 
 
