@@ -160,6 +160,7 @@ class ExecutorResult:
     min_estimated_distance_m: float = math.inf
     min_estimated_pair: tuple[int, int] | None = None  # system ids
     min_estimated_t_s: float | None = None  # plan time (the return starts at makespan + HOLD_AT_TARGETS_S)
+    program_t0_s: float | None = None  # the vehicles' clock (s, the last-heard vehicle's) at the program's time 0
     flown: list[tuple[float, float]] = field(default_factory=list)
 
     def as_json(self, ds: float) -> dict:
@@ -173,6 +174,7 @@ class ExecutorResult:
                 "min_estimated_pair": list(self.min_estimated_pair) if self.min_estimated_pair else None,
                 "min_estimated_t_s": (round(self.min_estimated_t_s, 2)
                                       if self.min_estimated_t_s is not None else None),
+                "program_t0_s": None if self.program_t0_s is None else round(self.program_t0_s, 3),
                 "finished": self.phase == Phase.DONE.value}
 
 
@@ -385,6 +387,7 @@ class FormationExecutor:
         elif not self._requests:
             self._enter(Phase.PLAN)
             self._plan_t0_s = self.now_s + PRE_ROLL_S
+            self.result.program_t0_s = self._plan_t0_s + max(self._first_heard_s.values())
         elif self.now_s - self._phase_since_s > PHASE_TIMEOUT_S:
             self.abort("not every vehicle went to OFFBOARD")
 

@@ -4,7 +4,7 @@ Per step (Figs. 4.14-4.17, 4.19): left, the paths of the vehicles that move (sta
 circles; correction routes with a dashed arrow from start to end, malfunctioning vehicles black crosses,
 virtual targets green crosses); right, the dual graph's adjacency as drawn and sorted by degree, with its
 nonzero count. Fig. 4.18: one vehicle's distance to every other over time, the ds line and the step
-boundaries. Drawn on `matplotlib.figure.Figure` with the Agg canvas: no pyplot state, no display.
+boundaries; and, for a flight, the least distance of any two vehicles as planned and as flown. Drawn on `matplotlib.figure.Figure` with the Agg canvas: no pyplot state, no display.
 """
 
 from pathlib import Path
@@ -80,6 +80,45 @@ def _distance_figure(plan: Plan, vehicle: int) -> Figure:
     ax.set_ylabel(f"distance from vehicle {vehicle} [m]")
     ax.legend(loc="upper right")
     return fig
+
+
+def least_distances(paths: list[np.ndarray], times: np.ndarray) -> np.ndarray:
+    """The least distance (m) of any two vehicles on paths (k x 4 breakpoints) at each of times (s)."""
+    xyz = np.stack([np.column_stack([np.interp(times, p[:, 0], p[:, 1 + a]) for a in range(3)]) for p in paths])
+    i, j = np.triu_indices(len(paths), 1)
+    return np.linalg.norm(xyz[i] - xyz[j], axis=2).min(axis=0)
+
+
+def flown_distance_figure(plan: Plan, flown: np.ndarray, hold_s: float, source: str) -> Figure:
+    """Fig. 4.18 of a flight: the least distance of any two vehicles over plan time as planned and as flown.
+
+    flown: rows (plan time s, least distance m) on the clock of the plan flown there, held hold_s (s) at the
+    targets and flown back (formation.setpoints.there_and_back); the way back is drawn mirrored onto the plan's
+    time, where its distances are the plan's. source names what the flown distance is measured on."""
+    clock = np.linspace(0.0, plan.makespan, 2000)
+    fig = Figure(figsize=(8.0, 5.0))
+    ax = fig.add_subplot(1, 1, 1)
+    ax.plot(clock, least_distances(plan.paths(), clock), color="k", lw=1.6, label="planned")
+    flown = np.asarray(flown, float).reshape(-1, 2)
+    there = flown[flown[:, 0] <= plan.makespan]
+    back = flown[flown[:, 0] >= plan.makespan + hold_s]
+    ax.plot(there[:, 0], there[:, 1], color="tab:orange", lw=1.2, label=f"flown there ({source})")
+    ax.plot(2 * plan.makespan + hold_s - back[:, 0], back[:, 1], color="tab:blue", lw=1.0, ls="--",
+            label=f"flown back ({source})")
+    ax.axhline(plan.instance.ds, color="tab:red", lw=1.2, label=f"ds = {plan.instance.ds} m")
+    for step in plan.steps[1:]:
+        ax.axvline(step.t_start, color="tab:gray", ls="--", lw=0.8)
+    ax.set_xlabel("plan time [s]")
+    ax.set_ylabel("least distance of two vehicles [m]")
+    ax.legend(loc="upper right")
+    return fig
+
+
+def write_flown_distance_figure(plan: Plan, flown: np.ndarray, hold_s: float, source: str, out_dir: Path) -> Path:
+    """`flown_distance_figure` as out_dir/least_distance_flown.png."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return _save(flown_distance_figure(plan, flown, hold_s, source), out_dir / "least_distance_flown.png")
 
 
 def _featured_vehicle(plan: Plan) -> int:

@@ -53,6 +53,7 @@ class FleetFlight:
     min_distance_pair: tuple[int, int] = (-1, -1)
     flight_min_distance_m: float = np.inf  # the same from take-off to touch-down
     max_deviation_m: float = 0.0  # true position against the plan's, over the plan there and back
+    flown: list[tuple[float, float]] = field(default_factory=list)  # (plan time, least true distance) per step
     near_collisions: list[NearCollision] = field(default_factory=list)
     took_off: bool = False
     landed: bool = False
@@ -239,6 +240,7 @@ def _fly_program(fleet: Fleet, plan: Plan, program: FlightProgram, flight: Fleet
         if 0.0 <= t <= program.duration:
             deviation = np.linalg.norm(true - program.all_planned(t), axis=1)
             flight.max_deviation_m = max(flight.max_deviation_m, float(deviation.max()))
+            flight.flown.append((program.plan_time(t), float(d[k])))
         if not flight.arrival_error_m and t >= arrival_t:
             targets = np.array([p[-1, 1:] for p in plan.paths()])
             flight.arrival_error_m = [float(e) for e in np.linalg.norm(true - targets, axis=1)]

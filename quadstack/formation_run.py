@@ -46,6 +46,8 @@ def add_arguments(parser) -> None:
                         help="land: fly the plan back and land where the vehicles took off (default); hold: HOLD at "
                              "the targets")
     parser.add_argument("--timeout", type=float, default=900.0, help="wall seconds before giving up (HOLD all)")
+    parser.add_argument("--truth", metavar="FILE", help="the SITL's truth file (quadstack sitl --truth FILE): judge "
+                                                       "the flight on the vehicles' true positions too")
     parser.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
 
 
@@ -68,9 +70,11 @@ def _plan_paths(args):
 
 
 def run(args) -> int:
-    """Exit status 0: every vehicle flew the plan, arrived within 10 cm and finished (landed, or in HOLD); 1:
-    aborted (every vehicle told to HOLD) or arrived farther; 2: bad input, or no plan."""
-    from formation.executor import DEFAULT_MARGIN_M, Finish, FormationExecutor
+    """Exit status 0: every vehicle flew the plan, arrived within 10 cm and finished (landed, or in HOLD), and
+    with --truth also truly arrived within 10 cm, the true minimum distance holding ds - 2 x the largest
+    deviation from the plan; 1: aborted (every vehicle told to HOLD), arrived farther, below that bound or no
+    truth to judge it on; 2: bad input, or no plan."""
+    from formation.executor import ARRIVAL_TOLERANCE_M, DEFAULT_MARGIN_M, Finish, FormationExecutor
     from formation.plan import PlanRefused
 
     try:
@@ -92,12 +96,23 @@ def run(args) -> int:
         print("quadstack formation run: interrupted: every vehicle to HOLD", file=sys.stderr)
     result = {"vehicles": len(paths), **executor.result.as_json(ds), "finish": args.finish, "planning_s": planning_s,
               "margin_m": executor.margin, "wall_seconds": round(time.monotonic() - started, 2)}
+    ok = result["finished"] and result["all_arrived"] and not result["aborted"]
+    if args.truth:
+        from quadstack.formation_truth import truth_metrics
+        from quadstack.sitl_truth import Truth
+
+        try:
+            true = truth_metrics(executor, Truth.read(Path(args.truth)))
+        except (OSError, ValueError) as err:
+            true = {"truth_error": str(err)}
+        result.update(true)
+        ok = ok and "bound_held" in true and true["bound_held"] and true["max_true_arrival_error_m"] <= ARRIVAL_TOLERANCE_M
     line = json.dumps(result)
     print(line)
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(line + "\n")
-    return 0 if result["finished"] and result["all_arrived"] and not result["aborted"] else 1
+    return 0 if ok else 1
 
 
 def fly(executor, addresses: dict[int, tuple[str, int]], timeout_s: float) -> None:

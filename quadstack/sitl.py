@@ -31,6 +31,7 @@ from flightstack.params import ParamError, ParamRegistry
 from quadstack.addresses import send_address
 from quadstack.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepVehicle, compile_kernels
+from quadstack.sitl_truth import TruthRecorder
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.vehicle_model import QuadrotorParams
@@ -189,11 +190,11 @@ SERVICE_PARAMS = {"POS_SOURCE": 1, "EKF1_ATT_MSD": 0.025, "EKF2_POS_MSD": 0.003}
 class Sitl:
     def __init__(self, vehicles: int = 1, speed: float = 1.0, gcs: list[str] | None = None, seed: int = 1,
                  base_port: int = DEFAULT_BASE_PORT, data_dir: Path = Path("var"), host: str = "127.0.0.1",
-                 log_dir: Path | None = None, positioning: str | None = None):
+                 log_dir: Path | None = None, positioning: str | None = None, truth: Path | None = None):
         """positioning: 'udp:HOST:PORT' of the positioning service: the sensor units are simulated and send it
         their readings (quadstack/unit_emitter.py), and every vehicle starts with SERVICE_PARAMS (POS_SOURCE = 1,
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
-        says."""
+        says. truth: a file for the vehicles' true positions (quadstack/sitl_truth.py)."""
         self.speed = speed
         if log_dir is not None:  # a log writer per vehicle, now: forking one when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
@@ -216,6 +217,7 @@ class Sitl:
             elif v.vehicle.stack.params["POS_SOURCE"] == 1:
                 v.load_warnings.append(f"vehicle {v.system_id}: POS_SOURCE = 1 from {v.param_file}, and no "
                                        "--positioning: it fuses only poses sent to it over MAVLink")
+        self.truth = None if truth is None else TruthRecorder(truth, [v.system_id for v in self.vehicles])
         self.running = False
         self.steps = 0
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
@@ -233,6 +235,9 @@ class Sitl:
             self.units.step(self.vehicles[0].vehicle.time_ns, {v.system_id: v.vehicle.world.state for v in self.vehicles})
         for v in self.vehicles:
             v.link.flush()
+        if self.truth is not None:
+            self.truth.record(self.vehicles[0].vehicle.time_ns * 1e-9, np.array([v.vehicle.world.state[dynamics.POS]
+                                                                                  for v in self.vehicles]))
         self.steps += 1
 
     def run(self, duration_s: float | None = None) -> None:
@@ -262,13 +267,16 @@ class Sitl:
             v.close()
         if self.units is not None:
             self.units.close()
+        if self.truth is not None:
+            self.truth.close()
 
 
 def main(args) -> int:
     """`quadstack sitl`; a vehicle that cannot start is one line on stderr and exit status 2."""
     try:
         sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
-                    log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning)
+                    log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning,
+                    truth=Path(args.truth) if args.truth else None)
     except SitlError as err:
         print(f"quadstack sitl: {err}", file=sys.stderr, flush=True)
         return 2

@@ -32,7 +32,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("mission", choices=["pentagon", "formation"])
     parser.add_argument("--seed", type=int, default=1, help="seed of every noise source (default 1)")
     parser.add_argument("--json", metavar="FILE", help="also write the JSON line to FILE")
-    parser.add_argument("--plot", metavar="DIR", help="write PNG figures (Figs. 2.10-2.13 and estimates) to DIR")
+    parser.add_argument("--plot", metavar="DIR", help="write PNG figures to DIR (pentagon: Figs. 2.10-2.13 and "
+                        "estimates; formation: the plan's Figs. 4.14-4.19 and Fig. 4.18 flown)")
     parser.add_argument("--log", metavar="FILE", help="write the on-board flight log (MCAP, logs/topics.py) to FILE")
     parser.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                         type=checked(lambda text: _set_param(ParamRegistry(), text)),

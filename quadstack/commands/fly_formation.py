@@ -23,8 +23,8 @@ def run(args) -> int:
     from quadstack.fleet_flight import DEFAULT_CLEARANCE_M, fly_formation
     from quadstack.formation_instance import DEMO_DS, FLIGHT_V_MAX, room_instance
 
-    if args.plot or args.param:
-        print("quadstack fly formation: --plot and --param are the pentagon's", file=sys.stderr)
+    if args.param:
+        print("quadstack fly formation: --param is the pentagon's", file=sys.stderr)
         return 2
     clearance = DEFAULT_CLEARANCE_M if args.clearance is None else args.clearance
     if args.vehicles < 1 or not clearance >= 0:
@@ -41,6 +41,12 @@ def run(args) -> int:
         print(json.dumps({"vehicles": args.vehicles, "failed": str(err)}))
         return 1
     result = flight.metrics()
+    if args.plot:
+        from formation.figures import write_figures, write_flown_distance_figure
+        from formation.setpoints import HOLD_AT_TARGETS_S
+
+        write_figures(flight.plan, Path(args.plot))
+        write_flown_distance_figure(flight.plan, flight.flown, HOLD_AT_TARGETS_S, "true", Path(args.plot))
     line = json.dumps(result)
     print(line)
     if args.json:

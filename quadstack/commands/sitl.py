@@ -18,6 +18,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--positioning", default=None, metavar="udp:HOST:PORT", type=checked(send_address),
                         help="simulate the sensor units and send their readings to the positioning service there; "
                              "the vehicles fuse its poses (POS_SOURCE = 1)")
+    parser.add_argument("--truth", default=None, metavar="FILE",
+                        help="write the vehicles' true positions to FILE (JSON lines, quadstack/sitl_truth.py)")
 
 
 def run(args) -> int:

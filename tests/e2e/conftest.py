@@ -14,7 +14,7 @@ def start_sitl(tmp_path):
     started: list[SitlProcess] = []
 
     def start(*, vehicles: int = 1, speed: float = 1.0, gcs_ports=(), seed: int = 1, params: dict | None = None,
-              log_dir=None):
+              log_dir=None, truth=None):
         data_dir = tmp_path / f"sitl{len(started)}"
         if params:
             (data_dir / "params").mkdir(parents=True)
@@ -27,6 +27,8 @@ def start_sitl(tmp_path):
             cmd += ["--gcs", f"udp:127.0.0.1:{port}"]
         if log_dir is not None:
             cmd += ["--log-dir", str(log_dir)]
+        if truth is not None:
+            cmd += ["--truth", str(truth)]
         proc, output = start_process(cmd, "quadstack sitl:")
         s = SitlProcess(proc, base, data_dir, output)
         started.append(s)

@@ -4,14 +4,17 @@ near-collision report on the console and in the flight logs."""
 import json
 
 import numpy as np
+import pytest
 
+from formation.figures import flown_distance_figure, write_flown_distance_figure
+from formation.setpoints import HOLD_AT_TARGETS_S
 from logs.reader import FlightLog
 from quadstack.fleet_flight import ARRIVAL_TOLERANCE_M, Fleet, fly_formation
 from quadstack.formation_instance import DEMO_DS, room_instance
 from sim import dynamics
 
 
-def test_ten_vehicles_fly_a_planned_change():
+def test_ten_vehicles_fly_a_planned_change(tmp_path):
     instance = room_instance(10, 1)
     flight = fly_formation(instance, 1)
     m = flight.metrics()
@@ -23,6 +26,16 @@ def test_ten_vehicles_fly_a_planned_change():
     assert m["near_collisions"] == 0
     assert flight.flight_min_distance_m <= flight.min_distance_m
     assert 0 < m["min_distance_pair"][0] < m["min_distance_pair"][1] <= 10
+    # Fig. 4.18 flown: the least true distance per step over the program, there and (mirrored) back
+    flown = np.array(flight.flown)
+    assert flown[:, 1].min() >= flight.min_distance_m and flown[-1, 0] == pytest.approx(
+        2 * flight.plan.makespan + HOLD_AT_TARGETS_S)
+    figure = flown_distance_figure(flight.plan, flown, HOLD_AT_TARGETS_S, "true")
+    planned, there, back = (line.get_xydata() for line in figure.axes[0].lines[:3])
+    assert np.all(back[:, 0] >= -1e-9) and np.all(back[:, 0] <= flight.plan.makespan + 1e-9)
+    assert there[:, 1].min() >= instance.ds - 2 * flight.max_deviation_m
+    assert planned[:, 1].min() == pytest.approx(flight.plan.validation.min_distance_m, abs=0.01)
+    assert write_flown_distance_figure(flight.plan, flown, HOLD_AT_TARGETS_S, "true", tmp_path).stat().st_size > 1000
 
 
 def test_a_near_collision_is_reported_on_the_console_and_in_both_logs(tmp_path, capsys):

@@ -21,7 +21,7 @@ def test_a_malformed_vehicle_address_is_an_argument_error(capsys):
     (["formation", "run", "--vehicles", "3", "--margin", "0.9"], "margin"),
     (["fly", "formation", "--vehicles", "0"], "--vehicles"),
     (["fly", "formation", "--clearance", "-1"], "--clearance"),
-    (["fly", "formation", "--plot", "var/plots"], "pentagon"),
+    (["fly", "formation", "--param", "REF_TF_POS=0.3"], "pentagon"),
 ])
 def test_bad_inputs_are_one_line_and_exit_2(capsys, argv, says):
     assert main(argv) == 2
