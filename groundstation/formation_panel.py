@@ -34,7 +34,7 @@ STARTS = {"the instance's": False, "where the vehicles are": True}
 FINISHES = {"hold at the targets": Finish.HOLD, "fly back and land": Finish.LAND}
 PROXIMITY_MARGIN_M = 0.1  # HOLD all when two estimates come closer than ds minus this
 LAYER_HZ = 10.0  # preview and closest-pair updates a second
-FIGURE_HZ = 1.0  # Fig. 4.18's flown series redrawn this often while a plan flies
+FIGURE_HZ = 0.5  # Fig. 4.18's flown series redrawn this often while a plan flies
 PLAY_RATE = 1.0  # plan seconds per wall second when playing
 PHASE_TEXT = {Phase.CONNECT: "waiting for every vehicle's telemetry", Phase.CONFIGURE: "configuring",
               Phase.TAKEOFF: "taking off to the starts", Phase.OFFBOARD: "switching to OFFBOARD",
@@ -75,6 +75,7 @@ class FormationPanel:
         self._next_layers_s = 0.0
         self._next_figure_s = 0.0
         self._figure_flown = 0  # flown rows drawn in Fig. 4.18
+        self._planned_figure: tuple = (None, None, None)  # (plan, vehicle, distance_figure's data) last drawn
         self._last_tick_s: float | None = None
         self._to_take_off: set[int] = set()  # system ids to arm and take off once their pre-arm checks pass
         self._takeoff_height = 1.5  # m
@@ -169,7 +170,11 @@ class FormationPanel:
 
     def _figure_data(self, vehicle: int) -> tuple:
         """(t, ds, the plan's least pairwise distance, the flown one, the vehicle's to every other)."""
-        t, to_others, least = distance_figure(self.paths, vehicle)
+        plan, drawn, data = self._planned_figure
+        if plan is not self.plan or drawn != vehicle:
+            data = distance_figure(self.paths, vehicle)
+            self._planned_figure = (self.plan, vehicle, data)
+        t, to_others, least = data
         flown = self.executor.result.flown if self.executor is not None else []
         self._figure_flown = len(flown)
         return (t, np.full(len(t), self.plan.instance.ds), least, flown_on(t, flown), *to_others)

@@ -237,10 +237,12 @@ def test_a_request_without_effect_aborts_with_the_refusal():
 def test_a_refused_offboard_holds_everyone():
     fleet = Fleet()
     ex = FormationExecutor(PATHS, [1, 2, 3], DS)
-    fleet.run_until(ex, lambda: ex.phase is Phase.OFFBOARD)
+    fleet.run_until(ex, lambda: any(isinstance(a, SetMode) and a.mode == "OFFBOARD" for _, a in fleet.sent))
+    fleet.mode[2] = "HOLD"  # vehicles 1 and 3 switched, vehicle 2 refuses
     ex.refused(2, "OFFBOARD", "denied")
     assert ex.result.aborted and "vehicle 2 refused OFFBOARD (denied)" in ex.result.reason
-    assert fleet.step(ex) == [SetMode(1, "HOLD"), SetMode(2, "HOLD"), SetMode(3, "HOLD")]
+    assert fleet.step(ex) == [SetMode(1, "HOLD"), SetMode(3, "HOLD")]  # vehicle 2 holds already
+    assert not any(isinstance(a, Setpoint) for a in fleet.step(ex))
 
 
 def test_waits_for_the_pre_arm_checks():
