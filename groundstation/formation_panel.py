@@ -7,6 +7,7 @@ Execute flies as `quadstack formation run` does: formation.executor decides (tak
 fly, hold at the targets or fly back and land), groundstation.formation_link sends it over the ground station's
 own link; this panel shows. Plan vehicle i is the i-th connected system id."""
 
+import gc
 import math
 import threading
 
@@ -227,6 +228,7 @@ class FormationPanel:
         self.executor = FormationExecutor(self.paths, self.system_ids, self.plan.instance.ds, PROXIMITY_MARGIN_M,
                                           FINISHES[self.finish.value])
         self.flight = LinkedFormation(self.executor, self.app.link.vehicles)
+        gc.freeze()  # what lives now stays out of every collection: a full one must not pause the setpoints
         self._to_take_off = set()
         self.play.value = False
         self._draw_figure()

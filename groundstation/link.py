@@ -101,17 +101,19 @@ class GroundLink:
                                                            self.mav.signing.timestamp if key else 0))
         self.use_signing_key(key)
 
-    def poll(self, now_s: float | None = None) -> int:
-        """Read and dispatch every waiting datagram, run the clients' timers, send our heartbeat (1 Hz)."""
+    def poll(self, now_s: float | None = None, max_datagrams: int | None = None) -> int:
+        """Read and dispatch every waiting datagram (at most max_datagrams), run the clients' timers, send our
+        heartbeat (1 Hz)."""
         now_s = time.monotonic() if now_s is None else now_s
-        n = 0
-        while True:
+        n = datagrams = 0
+        while max_datagrams is None or datagrams < max_datagrams:
             try:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, InterruptedError):
                 break
             except ConnectionRefusedError:
                 continue
+            datagrams += 1
             for msg in self.mav.parse_buffer(data) or []:
                 if self.recorder is not None:
                     self.recorder.record(msg, time.time_ns())

@@ -7,6 +7,7 @@ HOLD before exiting.
 """
 
 import argparse
+import gc
 import json
 import select
 import sys
@@ -14,6 +15,10 @@ import time
 from pathlib import Path
 
 POLL_S = 0.005  # wall s: the longest wait for a datagram between executor steps
+#: GC_NOTE: a full garbage collection scans every live object; with the planner's modules loaded it paused this
+#: loop for 0.23-0.25 s on the loaded 2-core machine, 0.5 s of a SITL at speed 2: OFB_TIMEOUT, after which the
+#: vehicles leave OFFBOARD. Frozen (gc.freeze) before the flight, they are left out of every collection.
+DATAGRAMS_PER_STEP = 50  # datagrams read between executor steps: a steady stream does not starve the setpoints
 DRAIN_S = 10.0  # wall s to see every vehicle in HOLD after an abort
 DEFAULT_BASE_PORT = 14600  # quadstack sitl: vehicle K on 127.0.0.1:(14600 + K)
 
@@ -125,11 +130,12 @@ def fly(executor, addresses: dict[int, tuple[str, int]], timeout_s: float) -> No
     for system_id, address in addresses.items():
         link.vehicle(system_id).state.address = address  # talk first: the vehicles answer whoever talks to them
     flight = LinkedFormation(executor, link.vehicles)
+    gc.freeze()  # the modules and the plan stay alive: a full collection need not scan them (see GC_NOTE)
 
     def exchange() -> None:
         select.select([link.sock], [], [], POLL_S)
         now = time.monotonic()
-        link.poll(now)
+        link.poll(now, DATAGRAMS_PER_STEP)
         flight.step(now)
 
     try:
