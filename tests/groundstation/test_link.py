@@ -109,3 +109,26 @@ def test_commands_report_their_ack_and_fly(setup):
     v.commands.command(M.MAV_CMD_DO_FENCE_ENABLE, [1], clock["t"], lambda r, t: results.append(t))
     run(0.1)
     assert results[-1] == "unsupported"
+
+
+def test_a_poll_reads_at_most_the_datagrams_it_is_given():
+    """A steady stream cannot keep one poll reading: the rest waits for the next (a formation run's setpoints
+    go out between polls)."""
+    import socket
+
+    link = GroundLink(("127.0.0.1", 0))
+    sender = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    mav = M.MAVLink(None, srcSystem=3, srcComponent=1)
+    try:
+        for k in range(5):
+            sender.sendto(mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, 0, 0, 0).pack(mav),
+                          link.address)
+        received = []
+        for _ in range(200):  # the datagrams arrive on loopback within a few polls
+            received.append(link.poll(0.0, max_datagrams=2))
+            if sum(received) == 5:
+                break
+        assert sum(received) == 5 and max(received) == 2
+    finally:
+        sender.close()
+        link.close()
