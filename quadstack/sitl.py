@@ -34,6 +34,7 @@ from quadstack.addresses import send_address
 from quadstack.commands.arguments import gust_seed
 from quadstack.flight_log import FlightLogger, log_level, start_writers
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepFleet, compile_kernels
+from quadstack.sitl_truth import TruthRecorder
 from quadstack.unit_emitter import sitl_units
 from sim import dynamics
 from sim.gusts import Gusts
@@ -218,12 +219,13 @@ SERVICE_PARAMS = {"POS_SOURCE": 1, "EKF1_ATT_MSD": 0.025, "EKF2_POS_MSD": 0.003}
 class Sitl:
     def __init__(self, vehicles: int = 1, speed: float = 1.0, gcs: list[str] | None = None, seed: int = 1,
                  base_port: int = DEFAULT_BASE_PORT, data_dir: Path = Path("var"), host: str = "127.0.0.1",
-                 log_dir: Path | None = None, positioning: str | None = None, gust_seed: int | None = None):
+                 log_dir: Path | None = None, positioning: str | None = None, gust_seed: int | None = None,
+                 truth: Path | None = None):
         """gust_seed: every vehicle flies in indoor airflow (sim/gusts.py), vehicle K's of [gust_seed, K].
         positioning: 'udp:HOST:PORT' of the positioning service: the sensor units are simulated and send it
         their readings (quadstack/unit_emitter.py), and every vehicle starts with SERVICE_PARAMS (POS_SOURCE = 1,
         fusing the service's poses, and EKF measurement noise matched to them), whatever its parameter file
-        says."""
+        says. truth: a file for the vehicles' true positions (quadstack/sitl_truth.py)."""
         self.speed = speed
         if log_dir is not None:  # a log slot per vehicle, now: forking a writer when arming would stall the loop
             start_writers(vehicles)  # (and before the sockets exist, which the writers would inherit)
@@ -248,6 +250,7 @@ class Sitl:
             elif v.vehicle.stack.params["POS_SOURCE"] == 1:
                 v.load_warnings.append(f"vehicle {v.system_id}: POS_SOURCE = 1 from {v.param_file}, and no "
                                        "--positioning: it fuses only poses sent to it over MAVLink")
+        self.truth = None if truth is None else TruthRecorder(truth, [v.system_id for v in self.vehicles])
         self.running = False
         self.steps = 0
         self.late_steps = 0  # steps that started after their real-time slot (speed > 0)
@@ -275,6 +278,8 @@ class Sitl:
         for v in self.vehicles:
             if v.endpoint.outbox:
                 v.link.flush()
+        if self.truth is not None:
+            self.truth.record(self.vehicles[0].vehicle.time_ns * 1e-9, self.fleet.worlds.state[:, dynamics.POS])
         self.steps += 1
         self.busy_ns += perf_counter_ns() - start
         self.busy_cpu_ns += thread_time_ns() - cpu
@@ -328,6 +333,8 @@ class Sitl:
             v.close()
         if self.units is not None:
             self.units.close()
+        if self.truth is not None:
+            self.truth.close()
 
 
 def main(args) -> int:
@@ -335,7 +342,7 @@ def main(args) -> int:
     try:
         sitl = Sitl(args.vehicles, args.speed, args.gcs or None, args.seed, args.base_port, Path(args.data_dir),
                     log_dir=Path(args.log_dir) if args.log_dir else None, positioning=args.positioning,
-                    gust_seed=gust_seed(args))
+                    gust_seed=gust_seed(args), truth=Path(args.truth) if args.truth else None)
     except SitlError as err:
         print(f"quadstack sitl: {err}", file=sys.stderr, flush=True)
         return 2

@@ -19,6 +19,8 @@ def add_arguments(parser) -> None:
                         help="simulate the sensor units and send their readings to the positioning service there; "
                              "the vehicles fuse its poses (POS_SOURCE = 1)")
     add_gust_arguments(parser, "every vehicle (K: gusts of [seed, K]): ")
+    parser.add_argument("--truth", default=None, metavar="FILE",
+                        help="write the vehicles' true positions to FILE (JSON lines, quadstack/sitl_truth.py)")
 
 
 def run(args) -> int:
