@@ -18,6 +18,7 @@ from formation.capt import plan_capt
 from formation.clique import bitset_from_dense, max_clique
 from formation.instance import scattered_instance
 from formation.planner import plan_formation, route_labels, warm_up
+from quadstack.commands.arguments import vehicle_counts
 
 #: Seeds per group size.
 SEEDS = {25: range(10), 50: range(10), 100: range(5)}
@@ -123,13 +124,8 @@ def measure(vehicles: int) -> dict:
     }
 
 
-def _vehicle_counts(text: str) -> tuple[int, ...]:
-    """--vehicles: one count, or several separated by commas."""
-    return tuple(int(part) for part in text.split(","))
-
-
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=_vehicle_counts, default=(25,),
+    parser.add_argument("--vehicles", type=vehicle_counts, default=(25,),
                         help="group sizes, e.g. 25,50,100 (default 25)")
 
 

@@ -36,6 +36,7 @@ from pymavlink.dialects.v20 import common as M
 from frames.rotations import quat_from_euler
 from positioning.readings_wire import encode
 from quadstack.bench.harness import quadstack_command
+from quadstack.commands.arguments import vehicle_counts
 from quadstack.unit_emitter import FRAME_PERIOD_NS, UnitEmitter, room_sensor_units
 from sim import dynamics
 
@@ -197,18 +198,10 @@ def _result(vehicles: int, seconds: float, count: int, arrivals, sent, late, hea
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=_vehicle_counts, default=(10,),
+    parser.add_argument("--vehicles", type=vehicle_counts, default=(10,),
                         help="vehicles, or sizes run in turn, e.g. 10,25,100 (default 10)")
     parser.add_argument("--seconds", type=float, default=10.0, help="seconds of frames sent (default 10)")
     parser.add_argument("--workers", type=int, default=1, help="the service's --workers (default 1)")
-
-
-def _vehicle_counts(text: str) -> tuple[int, ...]:
-    """--vehicles: one count, or several separated by commas, each at least 1."""
-    counts = tuple(int(part) for part in text.split(","))
-    if min(counts) < 1:
-        raise ValueError(text)
-    return counts
 
 
 def run(args) -> int:

@@ -5,7 +5,6 @@ compiled call), and, in the same run, N LockstepVehicles stepped one by one (the
 Each fleet size runs in a process of its own (spawned), so that its memory is measured from a clean start.
 """
 
-import argparse
 import json
 import multiprocessing
 import os
@@ -15,6 +14,7 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 from flightstack.mission import Pentagon
+from quadstack.commands.arguments import vehicle_counts
 from quadstack.lockstep import CONTROL_PERIOD_NS, LockstepFleet, LockstepVehicle, compile_kernels
 
 SETTLE_S = 2.0  # s on the ground before take-off, as the pentagon flight does (shorter)
@@ -101,16 +101,8 @@ def measure(vehicles: int = 1, sim_seconds: float = 60.0, seed: int = 1) -> dict
         return pool.submit(_measure_here, vehicles, sim_seconds, seed).result()
 
 
-def _vehicle_counts(text: str) -> tuple[int, ...]:
-    """--vehicles: one count, or several separated by commas."""
-    counts = tuple(int(part) for part in text.split(","))
-    if min(counts) < 1:
-        raise argparse.ArgumentTypeError(f"fleet sizes must be at least 1: {text}")
-    return counts
-
-
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=_vehicle_counts, default=(1,),
+    parser.add_argument("--vehicles", type=vehicle_counts, default=(1,),
                         help="fleet sizes, e.g. 1,25,100,1000 (default 1); one JSON line each")
     parser.add_argument("--seconds", type=float, default=60.0, help="simulated seconds (default 60)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the first vehicle's flight (default 1)")

@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as M
 
 from flightstack.mavlink.telemetry.streams import DEFAULT_RATES_HZ
 from quadstack.bench.harness import Process, free_base_port, free_port, quadstack_command
+from quadstack.commands.arguments import vehicle_counts
 from quadstack.lockstep import CONTROL_PERIOD_NS
 
 STARTUP_S = 900.0  # s for the SITL to be ready: numba's cache cold on a loaded machine
@@ -125,11 +126,11 @@ def measure(vehicles: int, seconds: float) -> dict:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", default="25,100", help="fleet sizes, comma-separated (default 25,100)")
+    parser.add_argument("--vehicles", type=vehicle_counts, default=(25, 100), help="fleet sizes, comma-separated (default 25,100)")
     parser.add_argument("--seconds", type=float, default=10.0, help="wall seconds counted per size (default 10)")
 
 
 def run(args) -> int:
-    for n in (int(v) for v in args.vehicles.split(",")):
+    for n in args.vehicles:
         print(json.dumps(measure(n, args.seconds)), flush=True)
     return 0

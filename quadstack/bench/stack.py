@@ -11,6 +11,7 @@ import numpy as np
 from flightstack.fleet import FLEET_INPUTS, FleetStack
 from flightstack.mission import Pentagon
 from flightstack.onboard import FlightStack
+from quadstack.commands.arguments import vehicle_counts
 from quadstack.lockstep import LockstepVehicle, compile_kernels
 
 SETTLE_STEPS = 200  # on the ground before the mission starts (2 s)
@@ -91,12 +92,12 @@ def measure(sizes: list[int], seed: int = 1) -> list[dict]:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", default="1,25,100,1000", help="fleet sizes, comma-separated (default "
+    parser.add_argument("--vehicles", type=vehicle_counts, default=(1, 25, 100, 1000), help="fleet sizes, comma-separated (default "
                                                                     "1,25,100,1000)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the recorded flight (default 1)")
 
 
 def run(args) -> int:
-    for result in measure([int(n) for n in args.vehicles.split(",")], args.seed):
+    for result in measure(list(args.vehicles), args.seed):
         print(json.dumps(result), flush=True)
     return 0

@@ -28,6 +28,17 @@ def port(text: str) -> int:
     return int(text)
 
 
+def vehicle_counts(text: str) -> tuple[int, ...]:
+    """An argparse type: one vehicle count, or several separated by commas (a benchmark's fleet sizes), each >= 1."""
+    try:
+        counts = tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a count or a comma-separated list of counts") from None
+    if min(counts) < 1:
+        raise argparse.ArgumentTypeError(f"fleet sizes must be at least 1: {text}")
+    return counts
+
+
 def add_gust_arguments(parser, what: str = "") -> None:
     """--gusts and --gust-seed S (sim/gusts.py); `what`: the help's note on where they apply."""
     parser.add_argument("--gusts", action="store_true",

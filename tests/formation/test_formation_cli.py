@@ -36,4 +36,4 @@ def test_refusal_and_capt_exit_codes(capsys):
 
 def test_bench_takes_a_list_of_sizes():
     assert build_parser().parse_args(["bench", "formation", "--vehicles", "25,50,100"]).vehicles == (25, 50, 100)
-    assert build_parser().parse_args(["bench", "sim", "--vehicles", "4"]).vehicles == 4
+    assert build_parser().parse_args(["bench", "sim", "--vehicles", "4"]).vehicles == (4,)
