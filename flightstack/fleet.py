@@ -100,9 +100,10 @@ def _control(u, row, dt):
 
 
 @njit(cache=True)
-def _row_step(u, volts, row, pool, dt):
-    """One control period of one vehicle: inputs u (FLEET_INPUTS), motor voltages to volts (V), its ROW and the
-    fleet's item pool. Returns the row's EVENT_* bits."""
+def row_sense(u, volts, row):
+    """The first phase of a row's step: the power module's voltage limit, the estimator and the landed -> disarm.
+    Returns (the row's EVENT_* bits, whether the navigator and the controller run this step); when they do not,
+    volts (V) is set: 0 disarmed or without an estimate, the idle voltage armed without a mission."""
     if u[IN_HAS_POWER] == 1.0:
         voltage = u[IN_POWER_VOLTAGE]
         row[_BATTERY_VOLTAGE], row[_BATTERY_CURRENT] = voltage, u[IN_POWER_CURRENT]
@@ -130,20 +131,42 @@ def _row_step(u, volts, row, pool, dt):
         events |= EVENT_DISARMED
     if row[_ARMED] == 0.0 or not ready:
         volts[:] = 0.0
-        return events
+        return events, False
     if row[_NAVIGATING] == 0.0:
         volts[:] = row[_S_V_IDLE]
-        return events
-    nav = row[_NAV]
-    navigator_update(nav, pool, est[_EST_POSITION], est[_EST_ATTITUDE, 2], est[_EST_VELOCITY], dt, row[_S_RADIUS],
-                     row[_S_LAMBDA], row[_S_YAW_TOL], row[_S_LND_SPEED], row[_S_LND_T])
+        return events, False
+    return events, True
+
+
+@njit(cache=True)
+def row_navigate(row, pool, dt):
+    """The second phase: the navigator one step on the estimate, its target to the row's."""
+    est = row[_EST_OUT].reshape(_EST_OUT_SHAPE)
+    navigator_update(row[_NAV], pool, est[_EST_POSITION], est[_EST_ATTITUDE, 2], est[_EST_VELOCITY], dt,
+                     row[_S_RADIUS], row[_S_LAMBDA], row[_S_YAW_TOL], row[_S_LND_SPEED], row[_S_LND_T])
     target = row[_TARGET]
     target[:3] = row[_NAV_TARGET:_NAV_TARGET + 3]
     target[3] = row[_NAV_TARGET_YAW]
-    if row[_S_CTRL_TYPE] == 1.0 and row[_MU_STARTED] == 0.0:
-        return events | EVENT_MU_START
+
+
+@njit(cache=True)
+def row_control(u, volts, row, dt):
+    """The third phase: the prefilter and the row's controller; the motor voltages (V) to volts."""
     _control(u, row, dt)
     volts[:] = row[_OUT][OUT_VOLTS]
+
+
+@njit(cache=True)
+def _row_step(u, volts, row, pool, dt):
+    """One control period of one vehicle: inputs u (FLEET_INPUTS), motor voltages to volts (V), its ROW and the
+    fleet's item pool. Returns the row's EVENT_* bits."""
+    events, flying = row_sense(u, volts, row)
+    if not flying:
+        return events
+    row_navigate(row, pool, dt)
+    if row[_S_CTRL_TYPE] == 1.0 and row[_MU_STARTED] == 0.0:
+        return events | EVENT_MU_START
+    row_control(u, volts, row, dt)
     return events
 
 
@@ -161,8 +184,7 @@ def _fleet_step(indices, inputs, volts, rows, pool, events, dt):
 def _fleet_control(indices, inputs, volts, rows, dt):
     """The control of the rows `indices` (their estimator and navigator have run this step)."""
     for i in indices:
-        _control(inputs[i], rows[i], dt)
-        volts[i] = rows[i, _OUT][OUT_VOLTS]
+        row_control(inputs[i], volts[i], rows[i], dt)
 
 
 class FleetStack:
