@@ -21,7 +21,14 @@ from numba import njit
 from flightstack.config import CONTROL_PERIOD
 from flightstack.control import backstepping, mu_onboard
 from flightstack.control.step import CONFIG as CONTROL_CONFIG
-from flightstack.control.step import OUT, OUT_VOLTS, VOLTS_MAX, reference_and_control, reference_and_mu_control
+from flightstack.control.step import (
+    OUT,
+    OUT_VOLTS,
+    VOLTS_MAX,
+    WORK_SIZE,
+    reference_and_control,
+    reference_and_mu_control,
+)
 from flightstack.estimation import estimator
 from flightstack.estimation.estimator import BOOKS, INPUTS, STATE_SIZE, Estimate, estimator_row_step
 from flightstack.navigator import ITEM, NAV, PHASES, Phase, navigator_update
@@ -51,19 +58,22 @@ assert tuple(SETTING_PARAMS) == tuple(SETTINGS)
 #: voltage (V) and current (A) (NaN: none yet).
 STATUS = Layout([("armed", 1), ("navigating", 1), ("stepped", 1), ("battery_voltage", 1), ("battery_current", 1)])
 
-#: One vehicle's row: the estimator's filters, books, inputs, this step's sample, estimate and config; the control
+#: One vehicle's row: the estimator's filters, books, inputs, this step's sample, estimate, config and temporaries
+#: (estimator.WORK); the control
 #: config (CONTROL_CONFIG), the cascades' memory, the prefilter's state (3, 4), the navigator's target (x, y, z m,
-#: yaw rad), the control output (OUT); the mu controllers' config, state and whether they have started; the
+#: yaw rad), the control output (OUT) and the cascades' scratch; the mu controllers' config, state and whether they have started; the
 #: navigator (NAV), the settings and the status.
 ROW = Layout([("est_buffer", STATE_SIZE), ("est_books", BOOKS.size), ("est_inputs", INPUTS.size),
               ("est_sample", INPUTS.size), ("est_out", (len(Estimate._fields), 3)), ("est_config", estimator.CONFIG.size),
+              ("est_work", estimator.WORK.size),
               ("control", CONTROL_CONFIG.size), ("memory", backstepping.MEMORY.size), ("prefilter", (3, 4)),
-              ("target", 4), ("out", OUT.size), ("mu_config", mu_onboard.CONFIG.size),
+              ("target", 4), ("out", OUT.size), ("control_work", WORK_SIZE), ("mu_config", mu_onboard.CONFIG.size),
               ("mu_state", mu_onboard.STATE.size), ("mu_started", 1), ("nav", NAV.size), ("settings", SETTINGS.size),
               ("status", STATUS.size)])
 _EST_BUFFER, _EST_BOOKS, _EST_INPUTS, _EST_SAMPLE = (ROW[n] for n in ("est_buffer", "est_books", "est_inputs",
                                                                       "est_sample"))
 _EST_OUT, _EST_CONFIG, _CONTROL, _MEMORY = ROW["est_out"], ROW["est_config"], ROW["control"], ROW["memory"]
+_EST_WORK, _CONTROL_WORK = ROW["est_work"], ROW["control_work"]
 _EST_OUT_SHAPE, _PREFILTER_SHAPE = ROW.shapes["est_out"], ROW.shapes["prefilter"]
 _PREFILTER, _TARGET, _OUT, _NAV = ROW["prefilter"], ROW["target"], ROW["out"], ROW["nav"]
 _MU_CONFIG, _MU_STATE, _MU_STARTED = ROW["mu_config"], ROW["mu_state"], ROW.start("mu_started")
@@ -96,7 +106,7 @@ def _control(u, row, dt):
                                  row[_MU_CONFIG], row[_CONTROL], row[_OUT], dt)
     else:
         reference_and_control(est, u[IN_ROTOR_SPEEDS], pf, row[_TARGET], row[_MEMORY], row[_CONTROL], row[_OUT],
-                              dt)
+                              dt, row[_CONTROL_WORK])
 
 
 @njit(cache=True)
@@ -122,7 +132,7 @@ def row_sense(u, volts, row):
             sample[_S_VARIANCE] = u[IN_POSE_VARIANCE]
     est = row[_EST_OUT].reshape(_EST_OUT_SHAPE)
     ready = estimator_row_step(row[_EST_BUFFER], row[_EST_BOOKS], row[_EST_INPUTS], sample, has_pose,
-                               row[_EST_CONFIG], est)
+                               row[_EST_CONFIG], est, row[_EST_WORK])
     events = 0
     if row[_ARMED] == 1.0 and row[_NAVIGATING] == 1.0 and row[_NAV_PHASE] == _LANDED:
         row[_ARMED] = row[_NAVIGATING] = row[_MU_STARTED] = 0.0
@@ -178,6 +188,7 @@ def _fleet_step(indices, inputs, volts, rows, pool, events, dt):
         events[i] = _row_step(inputs[i], volts[i], rows[i], pool, dt)
         raised += events[i] != 0
     return raised
+
 
 
 @njit(cache=True)

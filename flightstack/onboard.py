@@ -65,7 +65,7 @@ class FlightStack:
                                         estimator_initial_std(self.params), {
                                             "buffer": v["est_buffer"], "books": v["est_books"],
                                             "inputs": v["est_inputs"], "out": v["est_out"],
-                                            "packed": v["est_config"]})
+                                            "packed": v["est_config"], "work": v["est_work"]})
         self.prefilter = Prefilter(self.params["REF_TF_POS"], self.params["REF_TF_YAW"], self.dt, v["prefilter"])
         self.memory = ControlMemory(v["memory"])
         self.mu: MuController | None = None  # the mu controllers when CTRL_TYPE = 1

@@ -13,10 +13,17 @@ from numba import njit
 @njit(cache=True)
 def rot_body_to_world(phi, theta, psi):
     """R_t of (2.1): body-to-world rotation for roll phi, pitch theta, yaw psi (rad)."""
+    r = np.empty((3, 3))
+    rot_body_to_world_into(r, phi, theta, psi)
+    return r
+
+
+@njit(cache=True)
+def rot_body_to_world_into(r, phi, theta, psi):
+    """R_t of (2.1) written into r (3, 3): no allocation (the flight stack's per-step kernels)."""
     sf, cf = math.sin(phi), math.cos(phi)
     st, ct = math.sin(theta), math.cos(theta)
     sp, cp = math.sin(psi), math.cos(psi)
-    r = np.empty((3, 3))
     r[0, 0] = ct * cp
     r[0, 1] = sf * st * cp - cf * sp
     r[0, 2] = cf * st * cp + sf * sp
@@ -26,7 +33,6 @@ def rot_body_to_world(phi, theta, psi):
     r[2, 0] = -st
     r[2, 1] = sf * ct
     r[2, 2] = cf * ct
-    return r
 
 
 @njit(cache=True)

@@ -17,7 +17,7 @@ from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from frames.constants import GRAVITY
-from frames.rotations import cross, rates_to_body, rates_to_body_dot, rot_body_to_world
+from frames.rotations import rot_body_to_world_into
 from packing.layout import Layout
 
 
@@ -70,34 +70,36 @@ def unpack(packed):
 
 
 @njit(cache=True)
-def position_control(pos, vel, att, ref_pos, ref_vel, ref_acc, c):
-    """(2.31) with (2.37)-(2.39). pos, vel: estimated xi, xi_dot (K_E); att: estimated (phi, theta, psi).
+def position_control(pos, vel, att, ref_pos, ref_vel, ref_acc, c, rot):
+    """(2.31) with (2.37)-(2.39). pos, vel: estimated xi, xi_dot (K_E); att: estimated (phi, theta, psi);
+    rot: (3, 3) scratch (R_t goes there).
 
     Returns (lift f in N, phi_d, theta_d in rad). The tilt is limited to c.tilt_max, the lift to
     [c.lift_min, lift the rotors can give at c.volts_max].
     """
-    q1 = ref_pos - pos
-    q1_dot = ref_vel - vel
     k1 = 1.0 + c.pos_a2 * c.pos_a1
     k2 = c.pos_a2 + c.pos_a1
-    v = k1 * q1 + k2 * q1_dot
+    v0 = k1 * (ref_pos[0] - pos[0]) + k2 * (ref_vel[0] - vel[0])
+    v1 = k1 * (ref_pos[1] - pos[1]) + k2 * (ref_vel[1] - vel[1])
+    v2 = k1 * (ref_pos[2] - pos[2]) + k2 * (ref_vel[2] - vel[2])
     if c.ref_acc_ff > 0.5:
-        v = v + ref_acc
-    v[2] += GRAVITY  # -f_xi contains +G in both models
+        v0, v1, v2 = v0 + ref_acc[0], v1 + ref_acc[1], v2 + ref_acc[2]
+    v2 += GRAVITY  # -f_xi contains +G in both models
     if c.full_model > 0.5:  # -f_xi = G + R_t K_t R_t^T xi_dot / m  (2.19)
-        r = rot_body_to_world(att[0], att[1], att[2])
-        vb = r.T @ vel
-        vb[0] *= c.kt_xy
-        vb[1] *= c.kt_xy
-        vb[2] *= c.kt_z
-        v = v + (r @ vb) / c.mass
+        rot_body_to_world_into(rot, att[0], att[1], att[2])
+        vb0 = (rot[0, 0] * vel[0] + rot[1, 0] * vel[1] + rot[2, 0] * vel[2]) * c.kt_xy
+        vb1 = (rot[0, 1] * vel[0] + rot[1, 1] * vel[1] + rot[2, 1] * vel[2]) * c.kt_xy
+        vb2 = (rot[0, 2] * vel[0] + rot[1, 2] * vel[1] + rot[2, 2] * vel[2]) * c.kt_z
+        v0 += (rot[0, 0] * vb0 + rot[0, 1] * vb1 + rot[0, 2] * vb2) / c.mass
+        v1 += (rot[1, 0] * vb0 + rot[1, 1] * vb1 + rot[1, 2] * vb2) / c.mass
+        v2 += (rot[2, 0] * vb0 + rot[2, 1] * vb1 + rot[2, 2] * vb2) / c.mass
     phi, theta, psi = att[0], att[1], att[2]
     cc = max(math.cos(phi) * math.cos(theta), 0.5)
     omega_max = max_rotor_speed(c)
     lift_max = 4.0 * c.lift_b * omega_max * omega_max
-    f = min(max(c.mass * v[2] / cc, c.lift_min), lift_max)
-    ux = c.mass * v[0] / f
-    uy = c.mass * v[1] / f
+    f = min(max(c.mass * v2 / cc, c.lift_min), lift_max)
+    ux = c.mass * v0 / f
+    uy = c.mass * v1 / f
     sp, cp = math.sin(psi), math.cos(psi)
     s_phi = min(max(sp * ux - cp * uy, -1.0), 1.0)
     phi_d = min(max(math.asin(s_phi), -c.tilt_max), c.tilt_max)
@@ -107,35 +109,40 @@ def position_control(pos, vel, att, ref_pos, ref_vel, ref_acc, c):
 
 
 @njit(cache=True)
-def attitude_control(att, att_rate, ref_att, ref_rate, ref_acc, rotor_speeds, c):
-    """(2.42): torque T (N m, K_h) from estimated eta, eta_dot and the attitude reference with derivatives.
+def attitude_control(att, att_rate, ref_att, ref_rate, ref_acc, rotor_speeds, c, torque):
+    """(2.42): torque T (N m, K_h) to `torque` (3,) from estimated eta, eta_dot and the attitude reference with
+    derivatives.
 
     rotor_speeds (rad/s) give the rotors' angular momentum h_r = I_r (O1 - O2 + O3 - O4) along body z
     (the physical sign; see sim/dynamics.py on (2.10)).
     """
-    q1 = ref_att - att
-    q1_dot = ref_rate - att_rate
     k1 = 1.0 + c.att_a2 * c.att_a1
     k2 = c.att_a2 + c.att_a1
-    v = k1 * q1 + k2 * q1_dot
+    v0 = k1 * (ref_att[0] - att[0]) + k2 * (ref_rate[0] - att_rate[0])
+    v1 = k1 * (ref_att[1] - att[1]) + k2 * (ref_rate[1] - att_rate[1])
+    v2 = k1 * (ref_att[2] - att[2]) + k2 * (ref_rate[2] - att_rate[2])
     if c.ref_acc_ff > 0.5:
-        v = v + ref_acc
+        v0, v1, v2 = v0 + ref_acc[0], v1 + ref_acc[1], v2 + ref_acc[2]
     h_r = c.rotor_inertia * (rotor_speeds[0] - rotor_speeds[1] + rotor_speeds[2] - rotor_speeds[3])
-    inertia = np.array([c.ixx, c.iyy, c.izz])
+    d0, d1, d2 = att_rate[0], att_rate[1], att_rate[2]
     if c.full_model > 0.5:  # T = I_h R_r v + I_h dR_r eta_dot + K_r omega + omega x (I_h omega + h_r)   (2.20)
-        rr = rates_to_body(att[0], att[1])
-        omega = rr @ att_rate
-        rr_dot = rates_to_body_dot(att[0], att[1], att_rate[0], att_rate[1])
-        torque = inertia * (rr @ v + rr_dot @ att_rate)
-        torque[0] += c.kr_xy * omega[0]
-        torque[1] += c.kr_xy * omega[1]
-        torque[2] += c.kr_z * omega[2]
-        spin = inertia * omega
-        spin[2] += h_r
-        return torque + cross(omega, spin)
-    spin = inertia * att_rate  # simplified (2.43): T = I_h v + eta_dot x (I_h eta_dot + h_r)
-    spin[2] += h_r
-    return inertia * v + cross(att_rate, spin)
+        sf, cf = math.sin(att[0]), math.cos(att[0])
+        st, ct = math.sin(att[1]), math.cos(att[1])
+        # omega = R_r eta_dot (2.3); R_r v; dR_r/dt eta_dot (2.5): frames.rotations' rates_to_body(_dot) written out
+        o0, o1, o2 = d0 - st * d2, cf * d1 + sf * ct * d2, -sf * d1 + cf * ct * d2
+        rv0, rv1, rv2 = v0 - st * v2, cf * v1 + sf * ct * v2, -sf * v1 + cf * ct * v2
+        rd0 = -ct * d1 * d2
+        rd1 = -sf * d0 * d1 + (cf * ct * d0 - sf * st * d1) * d2
+        rd2 = -cf * d0 * d1 + (-sf * ct * d0 - cf * st * d1) * d2
+        s0, s1, s2 = c.ixx * o0, c.iyy * o1, c.izz * o2 + h_r
+        torque[0] = c.ixx * (rv0 + rd0) + c.kr_xy * o0 + (o1 * s2 - o2 * s1)
+        torque[1] = c.iyy * (rv1 + rd1) + c.kr_xy * o1 + (o2 * s0 - o0 * s2)
+        torque[2] = c.izz * (rv2 + rd2) + c.kr_z * o2 + (o0 * s1 - o1 * s0)
+        return
+    s0, s1, s2 = c.ixx * d0, c.iyy * d1, c.izz * d2 + h_r  # simplified (2.43): T = I_h v + eta_dot x (I_h eta_dot + h_r)
+    torque[0] = c.ixx * v0 + (d1 * s2 - d2 * s1)
+    torque[1] = c.iyy * v1 + (d2 * s0 - d0 * s2)
+    torque[2] = c.izz * v2 + (d0 * s1 - d1 * s0)
 
 
 @njit(cache=True)
@@ -155,17 +162,21 @@ def allocation_matrix(c):
 
 
 @njit(cache=True)
-def allocate(torque, lift, c):
-    """Omega^2 = M^-1 (T, f), (2.48) with the last column (4b)^-1 as (2.8) demands. May be negative."""
+def _squared_speeds(torque, lift, c):
+    """(Omega_1^2, ..., Omega_4^2) = M^-1 (T, f), (2.48) with the last column (4b)^-1 as (2.8) demands."""
     lb2 = 1.0 / (2.0 * c.arm * c.lift_b)
     d4 = 1.0 / (4.0 * c.drag_d)
     b4 = 1.0 / (4.0 * c.lift_b)
     tx, ty, tz = torque[0], torque[1], torque[2]
+    return (-lb2 * ty - d4 * tz + b4 * lift, -lb2 * tx + d4 * tz + b4 * lift, lb2 * ty - d4 * tz + b4 * lift,
+            lb2 * tx + d4 * tz + b4 * lift)
+
+
+@njit(cache=True)
+def allocate(torque, lift, c):
+    """Omega^2 = M^-1 (T, f), (2.48) with the last column (4b)^-1 as (2.8) demands. May be negative."""
     out = np.empty(4)
-    out[0] = -lb2 * ty - d4 * tz + b4 * lift
-    out[1] = -lb2 * tx + d4 * tz + b4 * lift
-    out[2] = lb2 * ty - d4 * tz + b4 * lift
-    out[3] = lb2 * tx + d4 * tz + b4 * lift
+    out[0], out[1], out[2], out[3] = _squared_speeds(torque, lift, c)
     return out
 
 
@@ -183,17 +194,22 @@ def max_rotor_speed(c):
 @njit(cache=True)
 def rotor_speed_reference(torque, lift, c):
     """Omega_d: element-wise square root of (2.48), each clipped to [0, max_rotor_speed]."""
-    sq = allocate(torque, lift, c)
-    top = max_rotor_speed(c)
     out = np.empty(4)
-    for k in range(4):
-        out[k] = min(math.sqrt(max(sq[k], 0.0)), top)
+    _rotor_speed_reference_into(out, torque, lift, c)
     return out
 
 
 @njit(cache=True)
-def motor_control(ref_speed, ref_speed_rate, speeds, c):
-    """(2.46): motor voltages (V) in [0, volts_max] from Omega_d, dOmega_d/dt and measured Omega.
+def _rotor_speed_reference_into(out, torque, lift, c):
+    sq = _squared_speeds(torque, lift, c)
+    top = max_rotor_speed(c)
+    for k in range(4):
+        out[k] = min(math.sqrt(max(sq[k], 0.0)), top)
+
+
+@njit(cache=True)
+def motor_control(ref_speed, ref_speed_rate, speeds, c, volts):
+    """(2.46): motor voltages (V) in [0, volts_max] to `volts` (4,) from Omega_d, dOmega_d/dt and measured Omega.
 
     (2.46) holds q_m1_dot = dOmega_d/dt - dOmega/dt, and dOmega/dt itself depends on u_m through (2.18).
     Solved for u_m at the same instant this is
@@ -201,13 +217,12 @@ def motor_control(ref_speed, ref_speed_rate, speeds, c):
     the factor of (2.49), so the rotor error decays at (1 + a1 a2) / (1 + a1 + a2). (Taking dOmega/dt from
     the previous step's voltage instead makes a recursion with pole -(a1 + a2): unstable above 1.)
     """
-    q1 = ref_speed - speeds
-    f_m = -c.k_omega0 - c.k_omega1 * speeds - c.k_omega2 * speeds * speeds
     rate = (1.0 + c.mot_a2 * c.mot_a1) / (1.0 + c.mot_a2 + c.mot_a1)
-    u = (ref_speed_rate - f_m + rate * q1) / c.k_u
     for k in range(4):
-        u[k] = min(max(u[k], 0.0), c.volts_max)
-    return u
+        speed = speeds[k]
+        f_m = -c.k_omega0 - c.k_omega1 * speed - c.k_omega2 * speed * speed
+        u = (ref_speed_rate[k] - f_m + rate * (ref_speed[k] - speed)) / c.k_u
+        volts[k] = min(max(u, 0.0), c.volts_max)
 
 
 #: ControlMemory's buffer: the last Omega_d (rad/s; NaN: none yet), the filtered dOmega_d/dt (rad/s^2).
@@ -232,40 +247,43 @@ class ControlMemory:
 
 @njit(cache=True)
 def control_step(est_pos, est_vel, est_att, est_att_rate, rotor_speeds, reference, mem_speed_ref,
-                 mem_speed_ref_rate, dt, c):
+                 mem_speed_ref_rate, dt, c, volts, torque, att_ref, work):
     """One 10 ms step through all three cascades; the memory arrays are updated in place.
 
-    reference: (3, 4) prefilter state, rows value / rate / acceleration, columns x, y, z, yaw.
-    Returns (volts, lift, torque, att_ref).
+    reference: (3, 4) prefilter state, rows value / rate / acceleration, columns x, y, z, yaw. The motor
+    voltages (V), torque (N m, K_h) and attitude reference (rad) go to volts (4,), torque (3,), att_ref (3,);
+    work: at least 15 floats of scratch. Returns the lift (N).
 
     Roll and pitch references come from the position loop with no rate or acceleration of their own
     (differencing them amplifies the estimate noise by 1/Ts^2: 50 rad/s^2 of reference acceleration from
     5 mrad of noise); the yaw reference brings its exact rates from the prefilter. Then drive_motors.
     """
     lift, phi_d, theta_d = position_control(est_pos, est_vel, est_att, reference[0, 0:3], reference[1, 0:3],
-                                            reference[2, 0:3], c)
-    att_ref = np.array([phi_d, theta_d, reference[0, 3]])
-    att_ref_rate = np.zeros(3)
-    att_ref_acc = np.zeros(3)
-    att_ref_rate[2] = reference[1, 3]
-    att_ref_acc[2] = reference[2, 3]
-    torque = attitude_control(est_att, est_att_rate, att_ref, att_ref_rate, att_ref_acc, rotor_speeds, c)
-    volts = drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c)
-    return volts, lift, torque, att_ref
+                                            reference[2, 0:3], c, work[0:9].reshape(3, 3))
+    att_ref[0], att_ref[1], att_ref[2] = phi_d, theta_d, reference[0, 3]
+    att_ref_rate, att_ref_acc = work[9:12], work[12:15]
+    att_ref_rate[0], att_ref_rate[1], att_ref_rate[2] = 0.0, 0.0, reference[1, 3]
+    att_ref_acc[0], att_ref_acc[1], att_ref_acc[2] = 0.0, 0.0, reference[2, 3]
+    attitude_control(est_att, est_att_rate, att_ref, att_ref_rate, att_ref_acc, rotor_speeds, c, torque)
+    drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c, volts)
+    return lift
 
 
 @njit(cache=True)
-def drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c):
-    """Allocation (2.48) and motor loop (2.46): motor voltages (V) for torque T (N m, K_h) and lift f (N).
+def drive_motors(torque, lift, rotor_speeds, mem_speed_ref, mem_speed_ref_rate, dt, c, volts):
+    """Allocation (2.48) and motor loop (2.46): motor voltages (V) to volts (4,) for torque T (N m, K_h) and
+    lift f (N).
 
     dOmega_d/dt, fed forward by (2.46), is the backward difference of Omega_d through a first-order low-pass
-    of time constant c.mot_rate_tau; the memory arrays are updated in place.
+    of time constant c.mot_rate_tau; the memory arrays are updated in place (mem_speed_ref to the new Omega_d).
     """
-    speed_ref = rotor_speed_reference(torque, lift, c)
-    if not math.isnan(mem_speed_ref[0]):
+    if math.isnan(mem_speed_ref[0]):
+        _rotor_speed_reference_into(mem_speed_ref, torque, lift, c)
+    else:
+        previous0, previous1, previous2, previous3 = mem_speed_ref[0], mem_speed_ref[1], mem_speed_ref[2], \
+            mem_speed_ref[3]
+        _rotor_speed_reference_into(mem_speed_ref, torque, lift, c)
         alpha = dt / (c.mot_rate_tau + dt)
-        for k in range(4):
-            mem_speed_ref_rate[k] += alpha * ((speed_ref[k] - mem_speed_ref[k]) / dt - mem_speed_ref_rate[k])
-    volts = motor_control(speed_ref, mem_speed_ref_rate, rotor_speeds, c)
-    mem_speed_ref[:] = speed_ref
-    return volts
+        for k, previous in enumerate((previous0, previous1, previous2, previous3)):
+            mem_speed_ref_rate[k] += alpha * ((mem_speed_ref[k] - previous) / dt - mem_speed_ref_rate[k])
+    motor_control(mem_speed_ref, mem_speed_ref_rate, rotor_speeds, c, volts)

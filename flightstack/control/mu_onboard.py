@@ -26,7 +26,7 @@ from flightstack.control.mu import (
 )
 from flightstack.estimation.estimator import Estimate
 from frames.constants import GRAVITY
-from frames.rotations import rot_body_to_world
+from frames.rotations import rot_body_to_world_into
 from packing.layout import Layout
 
 CHANNELS = ("x", "y", "z", "psi")
@@ -47,9 +47,9 @@ MATRICES = Layout([(f"{name}_{ch}", shape) for ch in CHANNELS for name, shape in
 #: The packed config: the matrices, then the options MU_XY_FRAME and MU_TILT_COMP (0.0 / 1.0).
 CONFIG = Layout([("matrices", MATRICES.size), ("xy_frame", 1), ("tilt_comp", 1)])
 #: The controller state: each channel's x_k, the yaw (rad) its x/y states are expressed at, the inputs y_k of
-#: the step and a scratch row for controller_step.
+#: the step and a scratch row for controller_step and write_inputs' R_t (3, 3).
 STATE = Layout([*((f"state_{ch}", ORDERS[ch]) for ch in CHANNELS), ("yaw", 1),
-                *((f"inputs_{ch}", N_INPUTS[ch]) for ch in CHANNELS), ("scratch", max(ORDERS.values()))])
+                *((f"inputs_{ch}", N_INPUTS[ch]) for ch in CHANNELS), ("scratch", max(9, *ORDERS.values()))])
 
 _M = {name: MATRICES[name] for name in MATRICES}
 _S = {name: MATRICES.shapes[name] for name in MATRICES}
@@ -124,16 +124,19 @@ def arming_refusal(c: backstepping.ControlConfig) -> str | None:
 def write_inputs(est, pf_state, state):
     """The channels' inputs y_k (state's inputs_* fields) from the estimate rows est and the prefilter state."""
     att, rate, pos, acc_t = est[_EST_ATTITUDE], est[_EST_ATTITUDE_RATE], est[_EST_POSITION], est[_EST_ACCEL_T]
-    r = rot_body_to_world(att[0], att[1], att[2])
-    acc = r @ acc_t
+    r = state[_SCRATCH][:9].reshape(3, 3)
+    rot_body_to_world_into(r, att[0], att[1], att[2])
+    acc0 = r[0, 0] * acc_t[0] + r[0, 1] * acc_t[1] + r[0, 2] * acc_t[2]  # R_t a_t, in K_E
+    acc1 = r[1, 0] * acc_t[0] + r[1, 1] * acc_t[1] + r[1, 2] * acc_t[2]
+    acc2 = r[2, 0] * acc_t[0] + r[2, 1] * acc_t[1] + r[2, 2] * acc_t[2]
     psi = att[2]
     rx, ry = heading_frame(psi, pf_state[0, 0], pf_state[0, 1])
     px, py = heading_frame(psi, pos[0], pos[1])
-    ax, ay = heading_frame(psi, acc[0], acc[1])
+    ax, ay = heading_frame(psi, acc0, acc1)
     ix, iy, iz, ip = state[_IN_X], state[_IN_Y], state[_IN_Z], state[_IN_P]
     ix[0], ix[1], ix[2], ix[3], ix[4] = rx, px, ax, att[1], rate[1]
     iy[0], iy[1], iy[2], iy[3], iy[4] = ry, py, ay, att[0], rate[0]
-    iz[0], iz[1], iz[2] = pf_state[0, 2], pos[2], acc[2]
+    iz[0], iz[1], iz[2] = pf_state[0, 2], pos[2], acc2
     ip[0], ip[1], ip[2] = pf_state[0, 3], psi, rate[2]
 
 

@@ -22,27 +22,27 @@ _CONTROL, _PREFILTER_A, _PREFILTER_B = (CONFIG[name] for name in CONFIG)
 VOLTS_MAX = _CONTROL.start + backstepping.ControlConfig._fields.index("volts_max")
 _MEMORY_SPEED_REF, _MEMORY_SPEED_REF_RATE = backstepping.MEMORY["speed_ref"], backstepping.MEMORY["speed_ref_rate"]
 _PREFILTER_A_SHAPE, _PREFILTER_B_SHAPE = CONFIG.shapes["prefilter_a"], CONFIG.shapes["prefilter_b"]
+#: The scratch reference_and_control needs (backstepping.control_step's work).
+WORK_SIZE = 15
 #: The estimate rows (Estimate's order) the cascades read.
 _EST_ATTITUDE, _EST_ATTITUDE_RATE, _EST_POSITION, _EST_VELOCITY = (Estimate._fields.index(name) for name in (
     "attitude", "attitude_rate", "position", "velocity"))
 
 
 @njit(cache=True)
-def reference_and_control(est, rotor_speeds, pf_state, target, memory, config, out, dt):
+def reference_and_control(est, rotor_speeds, pf_state, target, memory, config, out, dt, work):
     """Prefilter one step toward the target, then run the cascades on the estimate rows `est`.
 
-    config: the CONFIG layout; memory: ControlMemory's buffer; out: the OUT layout.
+    config: the CONFIG layout; memory: ControlMemory's buffer; out: the OUT layout; work: WORK_SIZE floats of
+    scratch.
     """
     prefilter_step(pf_state, config[_PREFILTER_A].reshape(_PREFILTER_A_SHAPE),
                    config[_PREFILTER_B].reshape(_PREFILTER_B_SHAPE), target)
     c = backstepping.unpack(config[_CONTROL])
-    volts, lift, torque, att_ref = backstepping.control_step(
+    out[OUT_LIFT] = backstepping.control_step(
         est[_EST_POSITION], est[_EST_VELOCITY], est[_EST_ATTITUDE], est[_EST_ATTITUDE_RATE], rotor_speeds, pf_state,
-        memory[_MEMORY_SPEED_REF], memory[_MEMORY_SPEED_REF_RATE], dt, c)
-    out[OUT_VOLTS] = volts
-    out[OUT_LIFT] = lift
-    out[OUT_TORQUE] = torque
-    out[OUT_ATT_REF] = att_ref
+        memory[_MEMORY_SPEED_REF], memory[_MEMORY_SPEED_REF_RATE], dt, c, out[OUT_VOLTS], out[OUT_TORQUE],
+        out[OUT_ATT_REF], work)
 
 
 @njit(cache=True)
@@ -54,8 +54,8 @@ def reference_and_mu_control(est, rotor_speeds, pf_state, target, memory, mu_sta
     c = backstepping.unpack(config[_CONTROL])
     torque = out[OUT_TORQUE]
     torque[0], torque[1], torque[2], lift, clips = mu_control_step(est, pf_state, mu_state, mu_config, c)
-    out[OUT_VOLTS] = backstepping.drive_motors(torque, lift, rotor_speeds, memory[_MEMORY_SPEED_REF],
-                                               memory[_MEMORY_SPEED_REF_RATE], dt, c)
+    backstepping.drive_motors(torque, lift, rotor_speeds, memory[_MEMORY_SPEED_REF], memory[_MEMORY_SPEED_REF_RATE],
+                              dt, c, out[OUT_VOLTS])
     out[OUT_LIFT] = lift
     att_ref = out[OUT_ATT_REF]
     att_ref[0], att_ref[1], att_ref[2] = 0.0, 0.0, pf_state[0, 3]

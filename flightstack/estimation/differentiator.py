@@ -18,20 +18,18 @@ LAMBDA0 = 1.1
 
 @njit(cache=True)
 def differentiator_step(state, signal, lipschitz, dt):
-    """One step; returns the new state. A state whose first row is NaN starts at the signal, rate 0."""
-    out = np.empty_like(state)
+    """One step, state updated in place. A channel whose z0 is NaN starts at the signal, rate 0."""
     sqrt_l = math.sqrt(lipschitz)
     for i in range(state.shape[0]):
         z0, z1 = state[i, 0], state[i, 1]
         if math.isnan(z0):
-            out[i, 0] = signal[i]
-            out[i, 1] = 0.0
+            state[i, 0] = signal[i]
+            state[i, 1] = 0.0
             continue
         e = z0 - signal[i]
         s = 1.0 if e > 0.0 else (-1.0 if e < 0.0 else 0.0)
-        out[i, 0] = z0 + dt * (-LAMBDA1 * sqrt_l * math.sqrt(abs(e)) * s + z1)
-        out[i, 1] = z1 + dt * (-LAMBDA0 * lipschitz * s)
-    return out
+        state[i, 0] = z0 + dt * (-LAMBDA1 * sqrt_l * math.sqrt(abs(e)) * s + z1)
+        state[i, 1] = z1 + dt * (-LAMBDA0 * lipschitz * s)
 
 
 def new_differentiator(channels: int) -> np.ndarray:

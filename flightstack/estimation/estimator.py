@@ -4,10 +4,11 @@ Each 10 ms step: predict both filters with the previous step's inputs (2.58), up
 sample when one arrived (the positioning system runs at its own rate), then form the outputs that the
 controller needs (Table 2.3): eta, eta_dot, xi, xi_dot, plus the biases.
 
-The compiled step works in place on the filter arrays held by `StateEstimator` (one call per step, no
-allocations crossing into Python); the filter algebra it calls (flightstack.estimation.ekf) is pure.
+The compiled step works in place on the filter arrays held by `StateEstimator` (one call per step, nothing
+allocated: its temporaries live in a WORK array the caller holds).
 """
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -16,16 +17,8 @@ from numba.np.unsafe.ndarray import to_fixed_tuple
 
 from flightstack.estimation.accel_transform import transformed_acceleration
 from flightstack.estimation.differentiator import differentiator_step
-from flightstack.estimation.ekf import (
-    X1,
-    X2,
-    ekf1_matrices,
-    ekf2_matrices,
-    predict,
-    update_position_block,
-    within_gate,
-)
-from frames.rotations import body_to_rates, rot_body_to_world
+from flightstack.estimation.ekf import X1, X2, ekf1_predict, ekf2_predict, update_position_block, within_gate
+from frames.rotations import rot_body_to_world_into
 from packing.layout import Layout
 
 
@@ -154,71 +147,84 @@ REJECTED_ATTITUDE, REJECTED_POSITION = 1, 2
 GATE_RESET_S = 1.0
 
 
+#: The step's temporaries (overwritten by every step): the filters' (ekf's work), R_t (3, 3), the accelerometer
+#: noise per sensor axis, the pose's resolved variances (attitude rad^2, position m^2).
+WORK = Layout([("ekf", 27), ("rot", 9), ("acc_nsd", 3), ("att_var", 3), ("pos_var", 3)])
+_W_EKF, _W_ROT, _W_ACC_NSD, _W_ATT_VAR, _W_POS_VAR = (WORK[name] for name in WORK)
+
+
 @njit(cache=True)
-def estimator_step(buffer, inputs, has_pose, config, out):
+def _resolve_variances(out, given, default):
+    """out <- given, its NaN entries replaced by default."""
+    for k in range(3):
+        out[k] = default if np.isnan(given[k]) else given[k]
+
+
+@njit(cache=True)
+def estimator_step(buffer, inputs, has_pose, config, out, work):
     """One step of Fig. 2.2 on the state buffer (updated in place, innovations included); the estimate goes
-    to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3).
-    A pose part outside the innovation gate is not fused (its innovation is still recorded); returns the
-    REJECTED_* bits of this step."""
+    to out (10, 3), rows in the order of `Estimate`. config: packed EstimatorConfig, then A_s (9) and p_s (3);
+    work: the WORK layout (temporaries). A pose part outside the innovation gate is not fused (its innovation is
+    still recorded); returns the REJECTED_* bits of this step."""
     c = _unpack(config[_CONFIG])
     mount_rot = config[_MOUNT_ROT].reshape(_MOUNT_ROT_SHAPE)
     mount_pos = config[_MOUNT_POS]
     gyro, accel, pose_pos, pose_att = inputs[_IN_GYRO], inputs[_IN_ACCEL], inputs[_IN_POSE_POS], inputs[_IN_POSE_ATT]
-    pos_var, att_var = inputs[_IN_POS_VAR], inputs[_IN_ATT_VAR]
-    s_x1, s_p1, s_x2, s_p2, s_red, s_gyro, s_accel_t, s_omega, s_innovation1, s_innovation2 = _views(buffer)
-    x1, p1, x2, p2 = s_x1.copy(), s_p1.copy(), s_x2.copy(), s_p2.copy()
+    x1, p1, x2, p2, red, s_gyro, s_accel_t, s_omega, innovation1, innovation2 = _views(buffer)
+    ekf_work, rot = work[_W_EKF], work[_W_ROT].reshape(3, 3)
     rejected = 0
     if not np.isnan(s_gyro[0]):
-        rot_prev = rot_body_to_world(x1[0], x1[1], x1[2])
-        x1b, a1, q1 = ekf1_matrices(x1, s_gyro, mount_rot, c.dt, c.gyro_nsd, c.gyro_bias_nsd)
-        x1, p1 = predict(x1b, p1, a1, q1)
-        acc_nsd = np.array([c.acc_nsd_xy, c.acc_nsd_xy, c.acc_nsd_z])
-        x2b, a2, q2 = ekf2_matrices(x2, s_accel_t, s_omega, rot_prev, mount_rot, c.dt, acc_nsd, c.acc_bias_nsd,
-                                    c.vel_nsd)
-        x2, p2 = predict(x2b, p2, a2, q2)
+        rot_body_to_world_into(rot, x1[0], x1[1], x1[2])  # R_t before EKF1's prediction
+        ekf1_predict(x1, p1, s_gyro, mount_rot, c.dt, c.gyro_nsd, c.gyro_bias_nsd, ekf_work)
+        acc_nsd = work[_W_ACC_NSD]
+        acc_nsd[0], acc_nsd[1], acc_nsd[2] = c.acc_nsd_xy, c.acc_nsd_xy, c.acc_nsd_z
+        ekf2_predict(x2, p2, s_accel_t, s_omega, rot, mount_rot, c.dt, acc_nsd, c.acc_bias_nsd, c.vel_nsd, ekf_work)
     if has_pose:
-        att_var = np.where(np.isnan(att_var), c.att_msd**2, att_var)
-        pos_var = np.where(np.isnan(pos_var), c.pos_msd**2, pos_var)
+        att_var, pos_var = work[_W_ATT_VAR], work[_W_POS_VAR]
+        _resolve_variances(att_var, inputs[_IN_ATT_VAR], c.att_msd**2)
+        _resolve_variances(pos_var, inputs[_IN_POS_VAR], c.pos_msd**2)
         if within_gate(x1, p1, pose_att, _X1_ATTITUDE_AT, att_var, True, c.pose_gate, 0.0):
-            x1, p1, innovation1 = update_position_block(x1, p1, pose_att, _X1_ATTITUDE_AT, att_var, True)
+            update_position_block(x1, p1, pose_att, _X1_ATTITUDE_AT, att_var, True, innovation1, ekf_work)
         else:
-            innovation1 = pose_att - x1[_X1_ATTITUDE]
+            for k in range(3):
+                innovation1[k] = pose_att[k] - x1[_X1_ATTITUDE_AT + k]
             rejected |= REJECTED_ATTITUDE
         if within_gate(x2, p2, pose_pos, _X2_POSITION_AT, pos_var, False, c.pose_gate, c.pose_gate_min):
-            x2, p2, innovation2 = update_position_block(x2, p2, pose_pos, _X2_POSITION_AT, pos_var, False)
+            update_position_block(x2, p2, pose_pos, _X2_POSITION_AT, pos_var, False, innovation2, ekf_work)
         else:
-            innovation2 = pose_pos - x2[_X2_POSITION]
+            for k in range(3):
+                innovation2[k] = pose_pos[k] - x2[_X2_POSITION_AT + k]
             rejected |= REJECTED_POSITION
-        s_innovation1[:] = innovation1
-        s_innovation2[:] = innovation2
     else:
-        s_innovation1[:] = np.nan
-        s_innovation2[:] = np.nan
+        innovation1[:] = np.nan
+        innovation2[:] = np.nan
 
-    omega = mount_rot @ (gyro - x1[_X1_GYRO_BIAS])
-    red = differentiator_step(s_red, omega, c.lipschitz, c.dt)
-    beta = red[:, 1].copy()
-    rot = rot_body_to_world(x1[0], x1[1], x1[2])
-    accel_t = transformed_acceleration(accel, omega, beta, rot, mount_rot, mount_pos)
-
-    s_x1[:] = x1
-    s_p1[:, :] = p1
-    s_x2[:] = x2
-    s_p2[:, :] = p2
-    s_red[:, :] = red
+    b0, b1, b2 = gyro[0] - x1[3], gyro[1] - x1[4], gyro[2] - x1[5]
+    for i in range(3):  # omega = A_s (gyro - bias)
+        s_omega[i] = mount_rot[i, 0] * b0 + mount_rot[i, 1] * b1 + mount_rot[i, 2] * b2
+    differentiator_step(red, s_omega, c.lipschitz, c.dt)
+    rot_body_to_world_into(rot, x1[0], x1[1], x1[2])
+    transformed_acceleration(accel, s_omega, red[:, 1], rot, mount_rot, mount_pos, s_accel_t)
     s_gyro[:] = gyro
-    s_accel_t[:] = accel_t
-    s_omega[:] = omega
+
+    w0, w1, w2 = s_omega[0], s_omega[1], s_omega[2]
+    sf, cf = math.sin(x1[0]), math.cos(x1[0])
+    ct, tt = math.cos(x1[1]), math.tan(x1[1])
+    rate = out[_OUT_ATTITUDE_RATE]  # eta_dot = R_r^-1 omega, (2.4)
+    rate[0] = w0 + sf * tt * w1 + cf * tt * w2
+    rate[1] = cf * w1 - sf * w2
+    rate[2] = sf / ct * w1 + cf / ct * w2
+    velocity = out[_OUT_VELOCITY]  # R_t v
+    for i in range(3):
+        velocity[i] = rot[i, 0] * x2[0] + rot[i, 1] * x2[1] + rot[i, 2] * x2[2]
     out[_OUT_ATTITUDE] = x1[_X1_ATTITUDE]
-    out[_OUT_ATTITUDE_RATE] = body_to_rates(x1[0], x1[1]) @ omega
-    out[_OUT_OMEGA] = omega
-    out[_OUT_BETA] = beta
+    out[_OUT_OMEGA] = s_omega
+    out[_OUT_BETA] = red[:, 1]
     out[_OUT_POSITION] = x2[_X2_POSITION]
-    out[_OUT_VELOCITY] = rot @ x2[_X2_VELOCITY]
     out[_OUT_VELOCITY_BODY] = x2[_X2_VELOCITY]
     out[_OUT_GYRO_BIAS] = x1[_X1_GYRO_BIAS]
     out[_OUT_ACCEL_BIAS] = x2[_X2_ACCEL_BIAS]
-    out[_OUT_ACCEL_T] = accel_t
+    out[_OUT_ACCEL_T] = s_accel_t
     return rejected
 
 
@@ -230,11 +236,11 @@ _UNFUSED_ATTITUDE, _UNFUSED_POSITION = _UNFUSED_S.start, _UNFUSED_S.start + 1
 
 
 @njit(cache=True)
-def estimator_row_step(buffer, books, inputs, sample, has_pose, config, out):
+def estimator_row_step(buffer, books, inputs, sample, has_pose, config, out, work):
     """One step of one vehicle's estimator: started at the first positioning sample, then estimator_step on
     `sample` (the INPUTS layout, pose variances resolved: NaN the parameters'), copied to `inputs`; a filter part
-    whose poses have all been rejected for GATE_RESET_S resets to the pose. books: the BOOKS layout. Returns
-    whether an estimate exists."""
+    whose poses have all been rejected for GATE_RESET_S resets to the pose. books: the BOOKS layout; work: the
+    WORK layout. Returns whether an estimate exists."""
     if books[_STARTED] == 0.0:
         if not has_pose:
             return False
@@ -246,7 +252,7 @@ def estimator_row_step(buffer, books, inputs, sample, has_pose, config, out):
         inputs[_IN_POSE_POS] = sample[_IN_POSE_POS]
         inputs[_IN_POSE_ATT] = sample[_IN_POSE_ATT]
         inputs[_IN_POSE_VARIANCE] = sample[_IN_POSE_VARIANCE]
-    rejected = estimator_step(buffer, inputs, has_pose, config, out)
+    rejected = estimator_step(buffer, inputs, has_pose, config, out, work)
     dt = _unpack(config[_CONFIG]).dt
     books[_UNFUSED_ATTITUDE] += dt
     books[_UNFUSED_POSITION] += dt
@@ -270,18 +276,17 @@ def estimator_row_step(buffer, books, inputs, sample, has_pose, config, out):
 def _reset_to_pose(buffer, part, pose, p0_variance, out):
     """Attitude (part 0) or position (part 1) set to the pose's, uncorrelated, at its initial variance."""
     x1, p1, x2, p2 = _views(buffer)[:4]
-    value = pose.copy()
     if part == 0:
         x, p, at, variance, row = x1, p1, _X1_ATTITUDE_AT, p0_variance[0], _OUT_ATTITUDE
-        value[2] = x[2] + (value[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi  # the estimate's yaw is continuous
     else:
         x, p, at, variance, row = x2, p2, _X2_POSITION_AT, p0_variance[4], _OUT_POSITION
-    x[at:at + 3] = value
+    yaw = x[2] + (pose[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi  # the estimate's yaw is continuous
+    x[at], x[at + 1], x[at + 2] = pose[0], pose[1], yaw if part == 0 else pose[2]
     p[at:at + 3, :] = 0.0
     p[:, at:at + 3] = 0.0
     for k in range(3):
         p[at + k, at + k] = variance
-    out[row] = value
+    out[row] = x[at:at + 3]
 
 
 class StateEstimator:
@@ -291,12 +296,13 @@ class StateEstimator:
     def __init__(self, config: EstimatorConfig, mount_rot: np.ndarray, mount_pos: np.ndarray,
                  p0: tuple[float, float, float, float, float], arrays: dict[str, np.ndarray] | None = None):
         """p0: initial stds (EKF1_P0_ATT, EKF1_P0_GB, EKF2_P0_VEL, EKF2_P0_AB, EKF2_P0_POS). arrays: views to
-        work in, by name: buffer (STATE), books (BOOKS), inputs (INPUTS), out (10, 3), packed (CONFIG); default
-        its own."""
+        work in, by name: buffer (STATE), books (BOOKS), inputs (INPUTS), out (10, 3), packed (CONFIG), work
+        (WORK); default its own."""
         if arrays is None:
             arrays = {"buffer": np.zeros(STATE_SIZE), "books": np.zeros(BOOKS.size), "inputs": np.zeros(INPUT_SIZE),
-                      "out": np.zeros((len(Estimate._fields), 3)), "packed": np.zeros(CONFIG.size)}
-        self._buffer, self._books = arrays["buffer"], arrays["books"]
+                      "out": np.zeros((len(Estimate._fields), 3)), "packed": np.zeros(CONFIG.size),
+                      "work": np.zeros(WORK.size)}
+        self._buffer, self._books, self._work = arrays["buffer"], arrays["books"], arrays["work"]
         self.inputs = arrays["inputs"]  # this step's samples (INPUTS layout); the pose part when one came
         self.out = arrays["out"]
         self._packed = arrays["packed"]
@@ -346,4 +352,5 @@ class StateEstimator:
             u[_IN_POSE_POS] = pose_position
             u[_IN_POSE_ATT] = pose_attitude
             u[_IN_POSE_VARIANCE] = np.nan if pose_variance is None else pose_variance
-        return estimator_row_step(self._buffer, self._books, self.inputs, u, has_pose, self._packed, self.out)
+        return estimator_row_step(self._buffer, self._books, self.inputs, u, has_pose, self._packed, self.out,
+                                  self._work)

@@ -30,14 +30,10 @@ def third_order_lag(tf: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
 @njit(cache=True)
 def prefilter_step(state, a, b, target):
     """state (3, 4) <- one step toward target (4,), in place. a: (4, 3, 3), b: (3, 4) per channel."""
-    new = np.empty((3, 4))
     for ch in range(4):
+        y0, y1, y2 = state[0, ch], state[1, ch], state[2, ch]
         for i in range(3):
-            acc = b[i, ch] * target[ch]
-            for j in range(3):
-                acc += a[ch, i, j] * state[j, ch]
-            new[i, ch] = acc
-    state[:, :] = new
+            state[i, ch] = b[i, ch] * target[ch] + a[ch, i, 0] * y0 + a[ch, i, 1] * y1 + a[ch, i, 2] * y2
 
 
 class Prefilter:

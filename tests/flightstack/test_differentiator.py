@@ -44,7 +44,7 @@ def run(lipschitz, seconds, eps=0.0, seed=0):
     state = new_differentiator(3)
     out = np.empty((len(t), 3, 2))
     for k in range(len(t)):
-        state = differentiator_step(state, f[k], lipschitz, DT)
+        differentiator_step(state, f[k], lipschitz, DT)
         out[k] = state
     return t, out
 
@@ -88,18 +88,19 @@ def test_noise_error_is_order_sqrt_l_eps(lipschitz, eps):
 def test_nan_state_starts_at_signal_with_zero_rate():
     """A state whose row is NaN starts at the signal with rate 0 (exactly), per channel: a channel that is
     already running is stepped as usual in the same call (to rtol 1e-14: the same formula evaluated
-    here), and the result carries no NaN."""
+    here), and the state (stepped in place) carries no NaN."""
     state = new_differentiator(3)
     assert np.isnan(state).all()
     sig = np.array([0.7, -1.3, 2.0])
-    out = differentiator_step(state, sig, 5.0, DT)
+    differentiator_step(state, sig, 5.0, DT)
+    out = state
     np.testing.assert_array_equal(out, np.column_stack([sig, np.zeros(3)]))
     mixed = np.array([[np.nan, np.nan], [1.0, 0.5], [np.nan, np.nan]])
-    out = differentiator_step(mixed, sig, 4.0, DT)
+    differentiator_step(mixed, sig, 4.0, DT)
+    out = mixed
     np.testing.assert_array_equal(out[[0, 2]], [[0.7, 0.0], [2.0, 0.0]])
     # running channel: e = 1 - (-1.3) = 2.3 > 0, Euler step of both equations with Levant's lambda1 = 1.5,
     # lambda0 = 1.1 and sqrt(L) = 2
     np.testing.assert_allclose(out[1], [1.0 + DT * (-1.5 * 2.0 * math.sqrt(2.3) + 0.5), 0.5 - DT * 1.1 * 4.0],
                                rtol=1e-14)
     assert not np.isnan(out).any()
-    assert np.isnan(mixed[0, 0])  # the input state is not modified

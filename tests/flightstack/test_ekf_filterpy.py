@@ -25,7 +25,7 @@ import pytest
 from filterpy.kalman import ExtendedKalmanFilter
 
 from flightstack.config import estimator_config
-from flightstack.estimation.ekf import ekf1_matrices, ekf2_matrices, predict, update_position_block
+from flightstack.estimation.ekf import ekf1_matrices, ekf1_predict, ekf2_matrices, ekf2_predict, update_position_block
 from flightstack.params import ParamRegistry
 from frames.rotations import body_to_rates, rates_to_body, rot_body_to_world, skew
 
@@ -38,6 +38,7 @@ ACC_NSD = np.array([CFG.acc_nsd_xy, CFG.acc_nsd_xy, CFG.acc_nsd_z])
 RTOL, ATOL = 1e-9, 1e-12
 H1 = np.hstack([np.eye(3), np.zeros((3, 3))])
 H2 = np.hstack([np.zeros((3, 6)), np.eye(3)])
+WORK = np.zeros(27)  # the in-place kernels' temporaries
 
 
 def wrap(a):
@@ -107,12 +108,11 @@ def run_ekf1_against_filterpy(psi0, yaw_rate, seed):
     fp = FilterpyEKF1(x, p)
     var = CFG.att_msd ** 2
     for k in range(1, N_STEPS):
-        x_bar, a, q = ekf1_matrices(x, gyro[k - 1], A_S, DT, CFG.gyro_nsd, CFG.gyro_bias_nsd)
-        x, p = predict(x_bar, p, a, q)
+        ekf1_predict(x, p, gyro[k - 1], A_S, DT, CFG.gyro_nsd, CFG.gyro_bias_nsd, WORK)
         _, fp.F, fp.Q = ekf1_matrices(fp.x.ravel(), gyro[k - 1], A_S, DT, CFG.gyro_nsd, CFG.gyro_bias_nsd)
         fp.predict(u=gyro[k - 1])
         if k % 2 == 0:  # 50 Hz positioning against the 100 Hz loop
-            x, p, _ = update_position_block(x, p, meas[k], 0, np.full(3, var), True)
+            update_position_block(x, p, meas[k], 0, np.full(3, var), True, np.empty(3), WORK)
             fp.update(meas[k].reshape(3, 1), HJacobian=lambda s: H1, Hx=lambda s: H1 @ s, R=var * np.eye(3),
                       residual=yaw_residual)
         np.testing.assert_allclose(x, fp.x.ravel(), rtol=RTOL, atol=ATOL, err_msg=f"x at step {k}")
@@ -143,10 +143,11 @@ def test_yaw_innovation_wraps_into_minus_pi_pi():
     x = np.array([0.1, -0.1, 3.0 * math.pi - 0.01, 0.0, 0.0, 0.0])
     p = np.eye(6) * 1e-4
     y = np.array([0.1 + 4.0, -0.1, -math.pi + 0.01])
-    _, _, innovation = update_position_block(x, p, y, 0, np.full(3, 1e-4), True)
+    innovation = np.empty(3)
+    update_position_block(x.copy(), p.copy(), y, 0, np.full(3, 1e-4), True, innovation, WORK)
     np.testing.assert_allclose(innovation, [4.0, 0.0, 0.02], atol=1e-12)
     y = np.array([0.1, -0.1, 3.0 * math.pi - 0.01 - 3.0])  # a negative innovation inside (-pi, pi) stays
-    _, _, innovation = update_position_block(x, p, y, 0, np.full(3, 1e-4), True)
+    update_position_block(x.copy(), p.copy(), y, 0, np.full(3, 1e-4), True, innovation, WORK)
     np.testing.assert_allclose(innovation, [0.0, 0.0, -3.0], atol=1e-12)
 
 
@@ -180,12 +181,11 @@ def test_ekf2_equals_filterpy_step_for_step():
     var = CFG.pos_msd ** 2
     for k in range(1, N_STEPS):
         u = (accel_t[k - 1], omega[k - 1], rot[k - 1])
-        x_bar, a, q = ekf2_matrices(x, *u, A_S, DT, ACC_NSD, CFG.acc_bias_nsd, CFG.vel_nsd)
-        x, p = predict(x_bar, p, a, q)
+        ekf2_predict(x, p, *u, A_S, DT, ACC_NSD, CFG.acc_bias_nsd, CFG.vel_nsd, WORK)
         _, fp.F, fp.Q = ekf2_matrices(fp.x.ravel(), *u, A_S, DT, ACC_NSD, CFG.acc_bias_nsd, CFG.vel_nsd)
         fp.predict(u=u)
         if k % 2 == 0:
-            x, p, _ = update_position_block(x, p, meas[k], 6, np.full(3, var), False)
+            update_position_block(x, p, meas[k], 6, np.full(3, var), False, np.empty(3), WORK)
             fp.update(meas[k].reshape(3, 1), HJacobian=lambda s: H2, Hx=lambda s: H2 @ s, R=var * np.eye(3))
         np.testing.assert_allclose(x, fp.x.ravel(), rtol=RTOL, atol=ATOL, err_msg=f"x at step {k}")
         np.testing.assert_allclose(p, fp.P, rtol=RTOL, atol=ATOL, err_msg=f"P at step {k}")
