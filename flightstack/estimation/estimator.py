@@ -280,8 +280,11 @@ def _reset_to_pose(buffer, part, pose, p0_variance, out):
         x, p, at, variance, row = x1, p1, _X1_ATTITUDE_AT, p0_variance[0], _OUT_ATTITUDE
     else:
         x, p, at, variance, row = x2, p2, _X2_POSITION_AT, p0_variance[4], _OUT_POSITION
-    yaw = x[2] + (pose[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi  # the estimate's yaw is continuous
-    x[at], x[at + 1], x[at + 2] = pose[0], pose[1], yaw if part == 0 else pose[2]
+    x[at], x[at + 1] = pose[0], pose[1]
+    if part == 0:
+        x[2] += (pose[2] - x[2] + np.pi) % (2.0 * np.pi) - np.pi  # the estimate's yaw is continuous
+    else:
+        x[at + 2] = pose[2]
     p[at:at + 3, :] = 0.0
     p[:, at:at + 3] = 0.0
     for k in range(3):
