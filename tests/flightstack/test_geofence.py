@@ -124,10 +124,16 @@ def _pushed_out(rig: Rig, action: int) -> float:
                             round(lat * 1e7), round(lon * 1e7), NAN)
     assert rig.acks(reply, M.MAV_CMD_DO_REPOSITION) == [M.MAV_RESULT_ACCEPTED]
     rig.run_until(lambda: abs(rig.true_pos[0] - 2.3) < 0.02 and abs(rig.world.state[3]) < 0.02, 20, "at 2.3 m")
-    control = rig.stack.step
-    rig.stack.step = lambda *args, **kwargs: control(*args, **kwargs) + np.array([-1.5, 0.0, 1.5, 0.0])
+    stacks, row = rig.stack.fleet, rig.stack.row  # the push: added to what the flight stack commands
+    control = stacks.step
+
+    def pushed(indices=None):
+        control(indices)
+        stacks.volts[row] += np.array([-1.5, 0.0, 1.5, 0.0])
+
+    stacks.step = pushed
     rig.run(0.4)
-    rig.stack.step = control
+    stacks.step = control
     return rig.t
 
 
