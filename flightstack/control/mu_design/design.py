@@ -20,9 +20,10 @@ from flightstack.control.mu_design.weights import ACTUATOR_TAU_S, P_DRAG, P_INER
 SAMPLE_TIME_S = 0.01  # the flight stack's control period (seed line 3308)
 #: The thesis's reduced orders (seed lines 3002-3004, 3127-3137).
 THESIS_ORDER = {"x": 8, "y": 8, "z": 5, "psi": 5}
-#: The orders tried first: the thesis's, but Psi's is the order the on-board runtime compiles its state layout for
-#: (flightstack/control/mu_onboard.py, ORDERS). Psi at order 5 keeps mu < 1 only by residualisation (0.877;
-#: truncation 2.25); it can ship once that layout changes.
+#: The orders tried first: the thesis's, but Psi at 7 (the on-board runtime's state layout is compiled for these,
+#: flightstack/control/mu_onboard.py ORDERS). Psi at order 5 keeps mu < 1 only by residualisation (0.877;
+#: truncation 2.25), and that controller departs from the full one by up to 13 dB and 70 deg at 3-4 rad/s (the
+#: reference input), where E4 asks 1 dB and 10 deg up to 30 rad/s; at order 7 the match holds.
 REDUCED_ORDER = {**THESIS_ORDER, "psi": 7}
 #: The NCF reduction's methods in the order tried at each order: the thesis's truncation (seed line 3002) first.
 REDUCTION_METHODS = ("truncate", "residualise")
