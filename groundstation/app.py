@@ -15,24 +15,28 @@ import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
+from groundstation.fleet_view import FleetView
 from groundstation.formation_panel import FormationPanel, set_text
 from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
 from groundstation.parameters_panel import ParametersPanel
 from groundstation.positioning_view import PositioningView
-from groundstation.scene import VehicleModel, add_room
+from groundstation.scene import MissionView, add_room
 from groundstation.signing_panel import SigningPanel
 from groundstation.tuning_panel import TuningPanel
 
-FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
+#: The loop: the link read and the scene drawn (every vehicle's new pose in one batched update) this often,
+#: whenever telemetry comes (50 Hz poses requested); the browser's view is as smooth as this.
+FRAME_HZ = 40.0
 PANEL_HZ = 4.0  # status text, plots, progress bars
 #: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
 #: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
 VEHICLE_SCALE = 2.5
 #: (m, deg): a disarmed vehicle's estimate moving less than this is not redrawn. Its jitter (0.2 mm median, 2 mm
 #: at the 90th percentile per pose) is invisible, and each scene update makes every browser render the view
-#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs).
+#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs)
+#: while the whole fleet stood on the ground.
 DISARMED_STILL = (0.005, 0.5)
 HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
@@ -53,13 +57,15 @@ class GroundStationApp:
         add_room(self.server.scene)
         self.positioning = PositioningView(self.server.scene)  # the positioning service: rays and health
         self.link.on_component = self.positioning.handle
-        self.models: dict[int, VehicleModel] = {}
+        self.fleet = FleetView(self.server.scene)
+        self.mission_views: dict[int, MissionView] = {}
         self._pose_seen: dict[int, int] = {}
         self.selected: int | None = None
         self.clock = time.monotonic  # s; tests drive the app on simulated time instead
         self.lock = threading.Lock()  # the link is used by the loop and by the GUI's callback threads
         self._running = False
         self._build_gui({m["name"]: m for m in metadata})
+        self.fleet.set_scale(self.vehicle_scale.value)
 
     @property
     def url(self) -> str:
@@ -112,8 +118,7 @@ class GroundStationApp:
         self.parameters.refresh()
 
     def _scale_vehicles(self) -> None:
-        for model in list(self.models.values()):
-            model.set_scale(self.vehicle_scale.value)
+        self.fleet.set_scale(self.vehicle_scale.value)
 
     def _camera_preset(self) -> None:
         mode = self.camera_mode.value
@@ -193,34 +198,45 @@ class GroundStationApp:
                 client.add_notification(f"vehicle {system_id}", line.text, color="red", auto_close_seconds=8.0)
 
     def step(self, now: float) -> None:
-        """Read the link; move each vehicle whose telemetry brought a new pose since the last frame."""
+        """Read the link; draw the frame: every vehicle whose telemetry brought a new pose since the last one,
+        all in one batched update (the server's atomic block: one wake-up of its sender, one websocket frame)."""
         with self.lock:
             self.link.poll(now)
         for sid, v in list(self.link.vehicles.items()):
-            if sid not in self.models:
-                self.models[sid] = VehicleModel(self.server.scene, sid)
-                self.models[sid].set_scale(self.vehicle_scale.value)
-                options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
-                self.vehicle_select.options = options
-                if self.selected is None:
-                    self.vehicle_select.value = options[0]
-                    self._select(options[0])
+            if sid not in self.mission_views:
+                self._add_vehicle(sid)
             s = v.state
             label = f"#{sid} {s.mode}{' armed' if s.armed else ''}"
             if self._pose_seen.get(sid) != s.pose_updates and (
-                    s.armed or label != self.models[sid].label.text
-                    or self.models[sid].moved(s.position, s.quaternion, *DISARMED_STILL)):
+                    s.armed or label != self.fleet.labels[sid]
+                    or self.fleet.moved(sid, s.position, s.quaternion, *DISARMED_STILL)):
                 self._pose_seen[sid] = s.pose_updates
-                self.models[sid].update(s.position, s.quaternion, label, now)
-                self.models[sid].show_setpoint(s.setpoint)
-        self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
-                              now)
-        self.tuning.tick(now)
-        self.formation.tick(now)
-        if self.camera_mode.value == "follow":
-            self._camera_preset()
+                self.fleet.set_pose(sid, s.position, s.quaternion)
+                self.fleet.set_label(sid, label)
+                self.fleet.show_setpoint(sid, s.setpoint)
+        with self.server.atomic():
+            self.fleet.draw(now)
+            self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
+                                  now)
+            self.tuning.tick(now)
+            self.formation.tick(now)
+            if self.camera_mode.value == "follow":
+                self._camera_preset()
+
+    def _add_vehicle(self, system_id: int) -> None:
+        self.fleet.add(system_id)
+        self.mission_views[system_id] = MissionView(self.server.scene, system_id)
+        options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
+        self.vehicle_select.options = options
+        if self.selected is None:
+            self.vehicle_select.value = options[0]
+            self._select(options[0])
 
     def refresh_panels(self) -> None:
+        with self.server.atomic():
+            self._refresh_panels()
+
+    def _refresh_panels(self) -> None:
         set_text(self.status_md, self._status_markdown())
         set_text(self.positioning_md, self.positioning.health.markdown(self.clock()))
         set_text(self.log_md, self._log_markdown())

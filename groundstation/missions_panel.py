@@ -193,7 +193,7 @@ class MissionsPanel:
         v = self.app.selected_vehicle()
         self.progress.value = 100.0 * v.missions.progress if v is not None else 0.0
         for sid, (points, seqs) in self.vehicle_missions.items():
-            model = self.app.models.get(sid)
+            model = self.app.mission_views.get(sid)
             vehicle = self.app.link.vehicles.get(sid)
             if model is None or vehicle is None:
                 continue

@@ -1,5 +1,6 @@
-"""The 3D view: the room, the positioning system's sensor units, and each vehicle as a quadrotor model
-with its label, fading trail, setpoint and mission. Z up, world frame K_E (ENU) as the thesis draws it.
+"""The 3D view: the room, the positioning system's sensor units, a replayed vehicle as a quadrotor model with
+its label, fading trail and setpoint, each vehicle's mission and the mission being edited. Z up, world frame
+K_E (ENU) as the thesis draws it. (The live fleet: groundstation.fleet_view.)
 """
 
 import math
@@ -17,7 +18,7 @@ UNIT_VERTICAL_FOV = 2.0 * math.atan(4.32 / 6.1)
 ARM = 0.23  # m, motor axes from the centre (Table 2.6)
 ROTOR_RADIUS = 0.11
 TRAIL_POINTS = 300  # kept every >= 1 cm of motion
-TRAIL_REDRAW_S = 0.2  # the trail is one line-segment node, resent whole: at most 5 times a second
+TRAIL_REDRAW_S = 0.2  # s: a trail node is resent whole, so at most 5 times a second
 PLAN_COLOR = (200, 40, 160)  # the plan being edited: magenta, apart from every vehicle colour
 PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
            (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
@@ -41,7 +42,8 @@ def look_at_quaternion(direction) -> np.ndarray:
 
 
 class VehicleModel:
-    """One vehicle in the scene; `update` moves it and extends its trail."""
+    """One vehicle of a replay in the scene, a node per part (the live view draws its fleet with
+    groundstation.fleet_view); `move` places it, `set_trail` draws the path behind it."""
 
     def __init__(self, scene: viser.SceneApi, system_id: int):
         self.scene, self.system_id = scene, system_id
@@ -49,54 +51,18 @@ class VehicleModel:
         root = f"/vehicles/{system_id}"
         self.frame = scene.add_frame(root, show_axes=False)
         arms = np.array([[[-ARM, 0, 0], [ARM, 0, 0]], [[0, -ARM, 0], [0, ARM, 0]]])
-        self.parts = [scene.add_line_segments(f"{root}/arms", arms, color, thickness=0.025)]
+        scene.add_line_segments(f"{root}/arms", arms, color, thickness=0.025)
         for k, (x, y) in enumerate(((ARM, 0), (0, -ARM), (-ARM, 0), (0, ARM))):
             rotor_color = (230, 60, 60) if k == 0 else color  # motor 1 at the front is red
-            self.parts.append(scene.add_cylinder(f"{root}/rotor{k + 1}", radius=ROTOR_RADIUS, height=0.012,
-                                                 color=rotor_color, opacity=0.6, position=(x, y, 0.03)))
-        self.parts.append(scene.add_box(f"{root}/body", color=color, dimensions=(0.12, 0.12, 0.05)))
-        self.parts.append(scene.add_box(f"{root}/heading", color=(230, 60, 60), dimensions=(0.12, 0.03, 0.03),
-                                        position=(0.14, 0, 0.03)))
+            scene.add_cylinder(f"{root}/rotor{k + 1}", radius=ROTOR_RADIUS, height=0.012, color=rotor_color,
+                               opacity=0.6, position=(x, y, 0.03))
+        scene.add_box(f"{root}/body", color=color, dimensions=(0.12, 0.12, 0.05))
+        scene.add_box(f"{root}/heading", color=(230, 60, 60), dimensions=(0.12, 0.03, 0.03), position=(0.14, 0, 0.03))
         self.label = scene.add_label(f"{root}/label", f"#{system_id}", position=(0, 0, 0.25))
-        self._part_positions = [np.array(part.position, float) for part in self.parts + [self.label]]
-        self.scale = 1.0
         self.setpoint = scene.add_icosphere(f"/setpoints/{system_id}", radius=0.04, color=color, opacity=0.5,
                                             visible=False)
         self.trail_handle = None
         self.trail: list[np.ndarray] = []
-        self._trail_drawn_s = -math.inf
-        self._trail_dirty = False
-        self.mission_handle = None
-        self.active_handle = None
-        self._mission_shown: tuple | None = None
-
-    def set_scale(self, scale: float) -> None:
-        """Draw the model `scale` times its true size (the trail and setpoint keep theirs), so that a vehicle
-        stays visible in a view of the whole room; the label stays just above it."""
-        self.scale = float(scale)
-        for part, position in zip(self.parts + [self.label], self._part_positions):
-            part.position = tuple(position * self.scale)
-        for part in self.parts:
-            part.scale = self.scale
-
-    def update(self, position, quaternion, label: str, now_s: float) -> None:
-        """Move the model to a K_E pose (m; quaternion w, x, y, z of FLU in ENU); now_s paces the trail."""
-        if not np.all(np.isfinite(position)):
-            return
-        self.move(position, quaternion, label)
-        if not self.trail or np.linalg.norm(position - self.trail[-1]) > 0.01:
-            self.trail.append(np.array(position, float))
-            self.trail = self.trail[-TRAIL_POINTS:]
-            self._trail_dirty = True
-        if self._trail_dirty and now_s - self._trail_drawn_s >= TRAIL_REDRAW_S:
-            self._trail_drawn_s, self._trail_dirty = now_s, False
-            self._draw_trail()
-
-    def moved(self, position, quaternion, metres: float, degrees: float) -> bool:
-        """Whether a pose (K_E, m; w, x, y, z) is farther than metres or degrees from the one drawn."""
-        drawn_p, drawn_q = np.asarray(self.frame.position, float), np.asarray(self.frame.wxyz, float)
-        turned = 2.0 * math.degrees(math.acos(min(1.0, abs(float(np.dot(drawn_q, quaternion))))))
-        return bool(np.linalg.norm(np.asarray(position, float) - drawn_p) > metres or turned > degrees)
 
     def move(self, position, quaternion, label: str) -> None:
         """Pose and label only (K_E, m; quaternion w, x, y, z of FLU in ENU)."""
@@ -106,11 +72,10 @@ class VehicleModel:
             self.label.text = label
 
     def set_trail(self, points: np.ndarray) -> None:
-        """Replace the trail (K_E, m, oldest first; thinned evenly to TRAIL_POINTS): the replay draws the
-        path behind its cursor."""
+        """Replace the trail (K_E, m, oldest first; thinned evenly to TRAIL_POINTS): the path behind the
+        replay's cursor."""
         keep = np.unique(np.linspace(0, len(points) - 1, min(len(points), TRAIL_POINTS)).round().astype(int))
         self.trail = [np.asarray(points[k], float) for k in keep] if len(points) else []
-        self._trail_dirty = False
         self._draw_trail()
 
     def _draw_trail(self) -> None:
@@ -121,11 +86,8 @@ class VehicleModel:
             return
         pts = np.array(self.trail)
         segments = np.stack([pts[:-1], pts[1:]], axis=1)
-        fade = np.linspace(0.15, 1.0, len(segments))[:, None]  # older segments fade into the background
-        base = np.array(vehicle_color(self.system_id), float)
-        colors = (255 - (255 - base) * fade).astype(np.uint8)
-        colors = np.repeat(colors[:, None, :], 2, axis=1)
-        self.trail_handle = self.scene.add_line_segments(f"/trails/{self.system_id}", segments, colors,
+        self.trail_handle = self.scene.add_line_segments(f"/trails/{self.system_id}", segments,
+                                                         trail_colors(self.system_id, len(segments)),
                                                          thickness=0.012)
 
     def show_setpoint(self, position) -> None:
@@ -135,9 +97,25 @@ class VehicleModel:
         self.setpoint.position = tuple(position)
         self.setpoint.visible = True
 
+
+def trail_colors(system_id: int, segments: int) -> np.ndarray:
+    """Colours (segments x 2 x 3, uint8) of a trail, oldest first: older segments fade into the background."""
+    fade = np.linspace(0.15, 1.0, segments)[:, None]
+    base = np.array(vehicle_color(system_id), float)
+    return np.repeat((255 - (255 - base) * fade).astype(np.uint8)[:, None, :], 2, axis=1)
+
+
+class MissionView:
+    """A vehicle's mission in the scene: its waypoints (K_E, m) joined by lines, the active one highlighted."""
+
+    def __init__(self, scene: viser.SceneApi, system_id: int):
+        self.scene, self.system_id = scene, system_id
+        self.mission_handle = None
+        self.active_handle = None
+        self._mission_shown: tuple | None = None
+
     def show_mission(self, points: list, active: int) -> None:
-        """The mission's waypoints (K_E, m) joined by lines, the active one highlighted; redrawn only when
-        the mission or the active waypoint changed."""
+        """Redrawn only when the mission or the active waypoint changed."""
         shown = (tuple(map(tuple, points)), active)
         if shown == self._mission_shown:
             return

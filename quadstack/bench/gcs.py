@@ -4,7 +4,8 @@ The SITL (`quadstack sitl --vehicles N --speed 1`) and the ground station (`quad
 own processes, as a user starts them; a headless Chromium driven by Playwright opens the page.
 
 - pose rate: every websocket frame the browser receives is decoded (viser's wire format, see
-  `decode_frame`) and its SetPositionMessage for "/vehicles/{id}" (the vehicle's scene node) counted.
+  `decode_frame`) and, per vehicle, the frames that change its model's pose counted (`FrameReader`: its row
+  of the fleet's batched hull node).
   Once all N vehicles are in the scene this process arms them and takes them off to 1.5 m over MAVLink
   (each vehicle's own port answers any peer), then counts over `seconds` with the default camera, every
   vehicle in view. Reported: position updates per second per vehicle (min / median / max over vehicles)
@@ -30,10 +31,12 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from groundstation.fleet_view import HULL_NODE, LABEL_PREFIX
 from quadstack.bench.harness import Process, free_port, launch_chromium, quadstack_command, quietly
 from quadstack.bench.viser_frames import decode_frame
 
-VEHICLE_PREFIX = "/vehicles/"
 PARAM = "WPT_RADIUS"
 PARAM_VALUES = [0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6]  # default 0.1, step 0.01
 TAKEOFF_M = 1.5
@@ -42,50 +45,75 @@ CONFIRM_TARGET_MS = 300.0
 CONFIRM_TIMEOUT_S = 5.0
 
 
-# ----- what the frames carry for the vehicles (pure) -----
+# ----- what the frames carry for the vehicles -----
 def _vehicle_id(name) -> int | None:
-    """System id of the vehicle's own scene node "/vehicles/{id}" (not its children), else None."""
-    if not isinstance(name, str) or not name.startswith(VEHICLE_PREFIX):
+    """System id of a vehicle's label anchor "/vehicles/{id}" (not its children), else None."""
+    if not isinstance(name, str) or not name.startswith(LABEL_PREFIX):
         return None
-    rest = name[len(VEHICLE_PREFIX):]
+    rest = name[len(LABEL_PREFIX):]
     return int(rest) if rest.isdigit() else None
 
 
 @dataclass
 class FrameSummary:
-    """What one frame carries for the vehicles' scene nodes."""
+    """What one frame carries for the vehicles' models."""
 
     nbytes: int
     messages: int = 0
     positions: Counter = field(default_factory=Counter)  # system id -> position updates
     orientations: Counter = field(default_factory=Counter)  # system id -> orientation updates
-    created: set = field(default_factory=set)  # system ids whose node was (re)created
+    created: set = field(default_factory=set)  # system ids whose label anchor was (re)created
     last_position: dict = field(default_factory=dict)  # system id -> (x, y, z) last sent
 
 
-def summarize_frame(frame: bytes | str) -> FrameSummary:
-    """Count, per vehicle, the position and orientation updates in one websocket frame. A position update
-    is a SetPositionMessage, or a generic SceneNodeUpdateMessage whose `updates` hold "position"
-    (likewise "wxyz" / SetOrientationMessage); a FrameMessage creating the node counts as its appearance."""
-    if isinstance(frame, str):  # viser sends binary frames only; a text frame carries no scene update
-        return FrameSummary(len(frame.encode()))
-    out = FrameSummary(len(frame))
-    for m in decode_frame(frame):
-        out.messages += 1
-        sid = _vehicle_id(m.get("name"))
-        if sid is None:
-            continue
-        kind = m.get("type")
-        updates = m.get("updates") if kind == "SceneNodeUpdateMessage" else None
-        updates = updates if isinstance(updates, dict) else {}
-        if kind == "SetPositionMessage" or "position" in updates:
-            out.positions[sid] += 1
-            out.last_position[sid] = tuple(m["position"] if kind == "SetPositionMessage" else updates["position"])
-        if kind == "SetOrientationMessage" or "wxyz" in updates:
-            out.orientations[sid] += 1
-        if kind == "FrameMessage":
-            out.created.add(sid)
-    return out
+class FrameReader:
+    """Reads the page's websocket frames in order and counts, per vehicle, the poses its model receives.
+
+    The live fleet is drawn by batched nodes whose rows are the vehicles in ascending system id
+    (groundstation.fleet_view): a vehicle's pose update is its row of the hull node's `batched_positions`
+    (`batched_wxyzs` for orientation) changed from the one before; the node's creation sets the rows, for the
+    vehicles whose label anchors "/vehicles/{id}" came before it."""
+
+    def __init__(self):
+        self.system_ids: set[int] = set()  # label anchors seen
+        self.rows: list[int] = []  # system id of each hull row
+        self._last = {"batched_positions": None, "batched_wxyzs": None}
+
+    def summarize(self, frame: bytes | str) -> FrameSummary:
+        if isinstance(frame, str):  # viser sends binary frames only; a text frame carries no scene update
+            return FrameSummary(len(frame.encode()))
+        out = FrameSummary(len(frame))
+        for m in decode_frame(frame):
+            out.messages += 1
+            kind, name = m.get("type"), m.get("name")
+            sid = _vehicle_id(name)
+            if sid is not None and kind == "FrameMessage":
+                self.system_ids.add(sid)
+                out.created.add(sid)
+            if name != HULL_NODE:
+                continue
+            if kind == "BatchedMeshesMessage":
+                self.rows = sorted(self.system_ids)
+                self._last = {"batched_positions": None, "batched_wxyzs": None}
+                arrays = m["props"]
+            elif kind == "SceneNodeUpdateMessage" and isinstance(m.get("updates"), dict):
+                arrays = m["updates"]
+            else:
+                continue
+            for prop, width, counter in (("batched_positions", 3, out.positions),
+                                         ("batched_wxyzs", 4, out.orientations)):
+                if prop not in arrays:
+                    continue
+                rows = np.asarray(arrays[prop], np.float32).reshape(-1, width)
+                last = self._last[prop]
+                changed = (np.ones(len(rows), bool) if last is None or last.shape != rows.shape
+                           else np.any(rows != last, axis=1))
+                self._last[prop] = rows
+                for k in np.flatnonzero(changed[:len(self.rows)]):
+                    counter[self.rows[k]] += 1
+                    if width == 3:
+                        out.last_position[self.rows[k]] = tuple(float(x) for x in rows[k])
+        return out
 
 
 def pose_rates(frames: list[tuple[float, FrameSummary]], t0: float, t1: float, vehicles) -> dict:
@@ -266,10 +294,11 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
     ids = list(range(1, vehicles + 1))
     frames: list[tuple[float, FrameSummary]] = []
     errors: list[str] = []
+    reader = FrameReader()
 
     def on_frame(payload) -> None:
         try:
-            frames.append((time.monotonic(), summarize_frame(payload)))
+            frames.append((time.monotonic(), reader.summarize(payload)))
         except Exception as err:  # a frame we cannot read is counted and reported, not fatal here
             errors.append(repr(err))
 

@@ -58,7 +58,7 @@ class Harness:
 def test_streams_are_requested_and_vehicles_drawn(gs):
     """On first hearing a vehicle the ground station asks for 50 Hz poses (SET_MESSAGE_INTERVAL, as
     QGroundControl does): over 2 simulated seconds LOCAL_POSITION_NED arrives at 50 Hz, not the default 10."""
-    assert sorted(gs.app.models) == [1, 2] and gs.app.selected == 1
+    assert gs.app.fleet.system_ids == [1, 2] and gs.app.selected == 1
     before = gs.link.vehicles[1].state.pose_updates
     gs.run(2.0)
     per_second = (gs.link.vehicles[1].state.pose_updates - before) / 2.0
@@ -88,8 +88,7 @@ def test_mission_preset_upload_download_and_active_item(gs):
     gs.app._mode("MISSION")
     gs.run_until(lambda: gs.link.vehicles[1].state.mission_current >= 2, 60, "mission under way")
     gs.app.refresh_panels()
-    model = gs.app.models[1]
-    points, active = model._mission_shown
+    points, active = gs.app.mission_views[1]._mission_shown
     assert len(points) == 8 and active == gs.link.vehicles[1].state.mission_current
     assert "mission" not in gs.app.command_md.content or "accepted" in gs.app.command_md.content
 

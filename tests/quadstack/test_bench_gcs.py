@@ -1,6 +1,7 @@
 """`quadstack bench gcs`'s frame decoding and counting, on frames made by viser's own code: its message
 producer (the coroutine that writes every websocket frame) fed with scene messages, and a live
-ViserServer read by a plain websocket client. If viser's wire format changes, these break."""
+ViserServer, drawn by the ground station's FleetView, read by a plain websocket client. If viser's wire
+format changes, these break."""
 
 import asyncio
 import socket
@@ -14,7 +15,8 @@ from viser import _messages
 from viser.infra._async_message_buffer import AsyncMessageBuffer
 from viser.infra._infra import _message_producer
 
-from quadstack.bench.gcs import FrameSummary, pose_rates, summarize_frame
+from groundstation.fleet_view import FleetView
+from quadstack.bench.gcs import FrameReader, FrameSummary, pose_rates
 from quadstack.bench.viser_frames import decode_frame
 
 
@@ -63,42 +65,25 @@ def _trail(name: str, n: int) -> _messages.LineSegmentsMessage:
     return _messages.LineSegmentsMessage(name=name, props=props)
 
 
-def test_one_frame_batches_many_messages_and_only_vehicle_nodes_count():
+def test_one_frame_batches_many_messages_and_its_arrays_are_decoded():
     batch = [_frame_message("/vehicles/1"), _frame_message("/vehicles/12"),
              _messages.SetPositionMessage("/vehicles/1", (0.5, -1.0, 1.5)),
-             _messages.SetOrientationMessage("/vehicles/1", (1.0, 0.0, 0.0, 0.0)),
-             _messages.SetPositionMessage("/vehicles/12", (1.0, 2.0, 0.0)),
-             _messages.SetPositionMessage("/vehicles/1/body", (0.0, 0.0, 0.1)),  # a child, not the vehicle
-             _messages.SetPositionMessage("/setpoints/1", (0.0, 0.0, 1.5)),
              _messages.SceneNodeUpdateMessage("/vehicles/12", {"position": (1.0, 2.0, 0.5)}),
-             _trail("/trails/1", 299)]  # numpy buffers follow the compressed msgpack
+             _trail("/trails/1", 299), _trail("/trails/2", 7)]  # numpy buffers follow the compressed msgpack
     frames = _produce([batch])
     assert len(frames) == 1  # viser sends a window of queued messages as one websocket frame
     messages = decode_frame(frames[0])
     assert [m["type"] for m in messages] == [type(m).__name__ for m in batch]
     assert messages[2]["name"] == "/vehicles/1" and tuple(messages[2]["position"]) == (0.5, -1.0, 1.5)
+    for sent, got in zip(batch[-2:], messages[-2:]):
+        np.testing.assert_array_equal(got["props"]["points"].reshape(-1, 2, 3), sent.props.points)
+        np.testing.assert_array_equal(got["props"]["colors"].reshape(-1, 2, 3), sent.props.colors)
 
-    s = summarize_frame(frames[0])
-    assert s.nbytes == len(frames[0]) > 299 * 2 * 3 * 4  # the trail's raw float32 points are in the frame
+    s = FrameReader().summarize(frames[0])
+    assert s.nbytes == len(frames[0]) > 306 * 2 * 3 * 4  # the trails' raw float32 points are in the frame
     assert s.messages == len(batch)
     assert s.created == {1, 12}
-    assert s.positions == {1: 1, 12: 2}
-    assert s.orientations == {1: 1}
-    assert s.last_position == {1: (0.5, -1.0, 1.5), 12: (1.0, 2.0, 0.5)}
-
-
-def test_updates_are_counted_across_frames():
-    batches = [[_messages.SetPositionMessage(f"/vehicles/{v}", (0.0, 0.0, 0.1 * k)) for v in (1, 2)]
-               for k in range(1, 6)]
-    batches[2].append(_messages.SetPositionMessage("/vehicles/3", (0.0, 0.0, 1.0)))
-    frames = _produce(batches)
-    assert len(frames) == 5
-    summaries = [summarize_frame(f) for f in frames]
-    total = Counter()
-    for s in summaries:
-        total.update(s.positions)
-    assert total == {1: 5, 2: 5, 3: 1}
-    assert summaries[-1].last_position[2] == pytest.approx((0.0, 0.0, 0.5))
+    assert s.positions == {}  # a label anchor's position is not the model's pose
 
 
 def test_a_frame_that_is_not_viser_format_is_refused_and_text_is_ignored():
@@ -106,7 +91,7 @@ def test_a_frame_that_is_not_viser_format_is_refused_and_text_is_ignored():
         decode_frame(b"\x00" * 10)
     with pytest.raises(ValueError):
         decode_frame((10).to_bytes(8, "little") + (1000).to_bytes(8, "little") + b"x")
-    assert summarize_frame("hello").positions == {}
+    assert FrameReader().summarize("hello").positions == {}
 
 
 def _summary(positions: dict, nbytes: int = 1000) -> FrameSummary:
@@ -132,42 +117,49 @@ def _free_tcp_port() -> int:
         return s.getsockname()[1]
 
 
-def test_frames_of_a_live_viser_server_count_each_position_assignment():
-    """The app's path: a frame node "/vehicles/7" moved by `handle.position = ...`, read off the
-    websocket as the browser gets it."""
+def test_a_live_fleet_view_counts_the_poses_of_each_vehicle_that_moved():
+    """The app's path: the ground station's FleetView on a live viser server, read off the websocket as the
+    browser gets it; vehicles added out of order, one moved every frame, the other every second frame."""
     from websockets.sync.client import connect
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_tcp_port(), verbose=False)
+    fleet = FleetView(server.scene)
+    reader = FrameReader()
+    summaries: list[FrameSummary] = []
+    level = (1.0, 0.0, 0.0, 0.0)
     try:
-        frame = server.scene.add_frame("/vehicles/7", show_axes=False)
-        summaries: list[FrameSummary] = []
         with connect(f"ws://127.0.0.1:{server.get_port()}", subprotocols=[f"viser-v{viser.__version__}"],
                      max_size=None) as ws:
 
-            def receive(seconds: float, until=None, created: int | None = None) -> None:
-                """Frames for `seconds`, or until one carries position `until` of node 7, or creates node
-                `created`."""
-                end = time.monotonic() + seconds
+            def receive(until) -> None:
+                """Frames until vehicle 12's model is at `until` (m)."""
+                end = time.monotonic() + 30
                 while (left := end - time.monotonic()) > 0:
-                    try:
-                        summaries.append(summarize_frame(ws.recv(timeout=left)))
-                    except TimeoutError:
+                    summaries.append(reader.summarize(ws.recv(timeout=left)))
+                    if summaries[-1].last_position.get(12) == pytest.approx(until):
                         return
-                    if until is not None and summaries[-1].last_position.get(7) == pytest.approx(until):
-                        return
-                    if created is not None and created in summaries[-1].created:
-                        return
+                raise AssertionError(f"vehicle 12 never at {until}")
 
-            receive(30.0, created=7)  # the replayed scene
-            assert 7 in set().union(*(s.created for s in summaries))
-            replayed = sum(s.positions[7] for s in summaries)
+            for sid in (12, 1):
+                fleet.add(sid)
+                fleet.set_pose(sid, (0.0, 0.0, 0.1 * sid), level)
+            with server.atomic():
+                fleet.draw(0.0)
+            receive((0.0, 0.0, 1.2))
+            assert reader.rows == [1, 12]
             for k in range(1, 6):
-                frame.position = (0.1 * k, 0.0, 1.0)
-                frame.position = (0.1 * k, 0.0, 1.0)  # unchanged: viser sends nothing
-                receive(30.0, until=(0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
-            receive(0.5)
-        assert sum(s.positions[7] for s in summaries) - replayed == 5
-        last = [s.last_position[7] for s in summaries if 7 in s.last_position][-1]
-        assert last == pytest.approx((0.5, 0.0, 1.0))
+                fleet.set_pose(12, (0.1 * k, 0.0, 1.0), level)
+                if k % 2:
+                    fleet.set_pose(1, (0.0, 0.1 * k, 1.0), level)
+                with server.atomic():
+                    fleet.draw(float(k))
+                receive((0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
+        total, turned = Counter(), Counter()
+        for s in summaries:
+            total.update(s.positions)
+            turned.update(s.orientations)
+        assert total == {12: 6, 1: 4}  # the first drawn pose, then every move
+        assert turned == {12: 1, 1: 1}  # the attitude never changed after the first
+        assert set().union(*(s.created for s in summaries)) == {1, 12}
     finally:
         server.stop()
