@@ -1,6 +1,6 @@
 """Every live vehicle in the 3D view, drawn by a handful of batched scene nodes whatever the fleet's size (K_E, m,
-z up): the models (hull, translucent rotors, red nose: one instance per vehicle each), the setpoints, one node
-of trails, and a label per vehicle. Poses are written into arrays as telemetry brings them and sent by `draw`,
+z up): the models (hull, translucent rotors, translucent red nose: one instance per vehicle each), the setpoints,
+one node of trails of a fixed size (changed in place), and a label per vehicle. Poses are written into arrays as telemetry brings them and sent by `draw`,
 once per frame, as one update per node: 25 vehicles cost the same few messages as one. (A scene node per vehicle
 part cost viser about 0.1 ms a message in Python and the browser a draw call each; 25 vehicles were 300 nodes.)
 
@@ -104,7 +104,7 @@ class FleetView:
         self._scales_sent: np.ndarray | None = None
         self._next_labels_s = -math.inf
         self._trails_drawn_s = -math.inf
-        self._nodes: dict[str, viser.BatchedMeshHandle] = {}
+        self._nodes: dict[str, viser.SceneNodeHandle] = {}
         self._pose_dirty = self._setpoints_dirty = self._trails_dirty = False
 
     def row(self, system_id: int) -> int:
@@ -189,8 +189,12 @@ class FleetView:
             ROTORS_NODE: self.scene.add_batched_meshes_simple(ROTORS_NODE, *ROTORS_MESH, wxyzs, positions,
                                                               batched_colors=colors, opacity=ROTOR_OPACITY, **common),
             NOSE_NODE: self.scene.add_batched_meshes_simple(NOSE_NODE, *NOSE_MESH, wxyzs, positions,
-                                                            batched_colors=NOSE_COLOR, **common),
+                                                            batched_colors=NOSE_COLOR, opacity=ROTOR_OPACITY,
+                                                            **common),
         }
+        segments, trail_rgb = self._trail_arrays()
+        self._nodes[TRAILS_NODE] = self.scene.add_line_segments(TRAILS_NODE, segments, trail_rgb,
+                                                                thickness=0.012)
         setpoints, shown = self._setpoint_rows()
         self._nodes[SETPOINTS_NODE] = self.scene.add_batched_meshes_simple(
             SETPOINTS_NODE, *SETPOINT_MESH, np.tile(np.float32([1, 0, 0, 0]), (n, 1)), setpoints,
@@ -244,14 +248,29 @@ class FleetView:
             if self._label_texts[sid] != text:
                 self._label_texts[sid] = self._label_handles[sid].text = text
 
+    def _trail_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every vehicle's trail as TRAIL_POINTS - 1 segments (rows x segments, 2, 3; m, K_E) and their colours,
+        newest last: a trail not yet that long repeats its oldest segment, and one of fewer than two points is a
+        speck inside its vehicle (below the floor's centre before any pose). The node keeps its shape, so it is
+        changed in place, never made again."""
+        c = TRAIL_POINTS - 1
+        segments = np.zeros((len(self.system_ids), c, 2, 3), np.float32)
+        colors = np.zeros(segments.shape, np.uint8)
+        for k, sid in enumerate(self.system_ids):
+            trail = self.trails[sid]
+            if len(trail) >= 2:
+                pts = np.array(trail)
+                n = len(pts) - 1
+                segments[k, c - n:, 0], segments[k, c - n:, 1] = pts[:-1], pts[1:]
+                colors[k, c - n:] = _trail_colors(sid, n)
+                segments[k, :c - n], colors[k, :c - n] = segments[k, c - n], colors[k, c - n]
+            else:
+                at = self.positions[k] if np.all(np.isfinite(self.positions[k])) else (0.0, 0.0, -0.05)
+                segments[k] = np.array([at, np.add(at, (0.0, 0.0, 1e-4))])
+        return segments.reshape(-1, 2, 3), colors.reshape(-1, 2, 3)
+
     def _draw_trails(self) -> None:
-        segments, colors = [], []
-        for sid, trail in self.trails.items():
-            if len(trail) < 2:
-                continue
-            pts = np.array(trail)
-            segments.append(np.stack([pts[:-1], pts[1:]], axis=1))
-            colors.append(_trail_colors(sid, len(pts) - 1))
-        if segments:  # a trail only grows, so one there stays
-            self.scene.add_line_segments(TRAILS_NODE, np.concatenate(segments), np.concatenate(colors),
-                                         thickness=0.012)
+        segments, colors = self._trail_arrays()
+        trails = self._nodes[TRAILS_NODE]
+        trails.points = segments
+        trails.colors = colors

@@ -128,5 +128,13 @@ def test_setpoints_and_one_trail_node_for_the_fleet(server):
         fleet.draw(t)
     assert len(fleet.trails[1]) == TRAIL_POINTS and fleet.trails[1][-1][0] == pytest.approx(2 * fv.TRAIL_STEP_M * 349)
     assert 0.4 * (TRAIL_POINTS + 50) < len(fleet.trails[2]) < 0.6 * (TRAIL_POINTS + 50)
-    trails = [h for h in server.scene._handle_from_node_name.values() if h.name == fv.TRAILS_NODE]
-    assert len(trails) == 1 and len(trails[0].points) == len(fleet.trails[1]) + len(fleet.trails[2]) - 2
+    trails = fleet._nodes[fv.TRAILS_NODE]
+    assert [h for h in server.scene._handle_from_node_name.values() if h.name == fv.TRAILS_NODE] == [trails]
+    blocks = trails.points.reshape(2, TRAIL_POINTS - 1, 2, 3)  # one block per vehicle, newest segment last
+    np.testing.assert_allclose(blocks[0, -1, 1], fleet.trails[1][-1], atol=1e-6)
+    np.testing.assert_allclose(blocks[0, 0, 0], fleet.trails[1][0], atol=1e-6)
+    short = len(fleet.trails[2]) - 1  # segments of vehicle 2's trail; the rest repeat its oldest
+    np.testing.assert_allclose(blocks[1, :-short], np.broadcast_to(blocks[1, -short], blocks[1, :-short].shape))
+    np.testing.assert_allclose(blocks[1, -1, 1], fleet.trails[2][-1], atol=1e-6)
+    colors = trails.colors.reshape(2, TRAIL_POINTS - 1, 2, 3)
+    assert (colors[0, 0] > colors[0, -1]).all()  # the oldest faded towards white
