@@ -33,11 +33,11 @@ PANEL_HZ = 4.0  # status text, plots, progress bars
 #: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
 #: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
 VEHICLE_SCALE = 2.5
-#: (m, deg): a disarmed vehicle's estimate moving less than this is not redrawn. Its jitter (0.2 mm median, 2 mm
-#: at the 90th percentile per pose) is invisible, and each scene update makes every browser render the view
-#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs)
-#: while the whole fleet stood on the ground.
-DISARMED_STILL = (0.005, 0.5)
+#: (m, deg): a disarmed vehicle's estimate moving less than this from the pose drawn is not redrawn. Its jitter
+#: (0.2 mm median, 2 mm at the 90th percentile per pose) wanders past 5 mm now and then, and each scene update
+#: makes every browser render the view again: with 25 vehicles on the ground 5 mm still redrew the fleet 20 times
+#: a second, which without a GPU kept the page too busy to take a click. At 2.5x scale 2 cm is a pixel or two.
+DISARMED_STILL = (0.02, 2.0)
 HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
@@ -115,6 +115,8 @@ class GroundStationApp:
 
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
+        with self.lock:
+            self.link.focus(self.selected, self.clock())
         self.parameters.refresh()
 
     def _scale_vehicles(self) -> None:

@@ -29,7 +29,8 @@ SETPOINT_RADIUS = 0.04  # m
 LABEL_HEIGHT = 0.25  # m above the centre, times the model's scale
 LABEL_HZ = 10.0
 LABEL_STILL_M = 0.01
-TRAIL_STEP_M = 0.01  # a trail point is kept every this much motion
+TRAIL_STEP_M = 0.02  # a trail point is kept every this much motion: a hovering vehicle's jitter adds none
+TRAIL_PX = 2.0  # trail width on screen (pixels): one pass to draw, where world-unit lines take two
 
 
 def box(dimensions, centre=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -193,8 +194,8 @@ class FleetView:
                                                             **common),
         }
         segments, trail_rgb = self._trail_arrays()
-        self._nodes[TRAILS_NODE] = self.scene.add_line_segments(TRAILS_NODE, segments, trail_rgb,
-                                                                thickness=0.012)
+        self._nodes[TRAILS_NODE] = self.scene.add_line_segments(TRAILS_NODE, segments, trail_rgb, thickness=TRAIL_PX,
+                                                                thickness_units="screen")
         setpoints, shown = self._setpoint_rows()
         self._nodes[SETPOINTS_NODE] = self.scene.add_batched_meshes_simple(
             SETPOINTS_NODE, *SETPOINT_MESH, np.tile(np.float32([1, 0, 0, 0]), (n, 1)), setpoints,

@@ -16,8 +16,8 @@ from groundstation.vehicle_state import StatusLine, VehicleState
 
 GCS_SYSTEM_ID, GCS_COMPONENT_ID = 255, 190
 SIGNING_EPOCH_S = 1_420_070_400  # MAVLink 2 signing timestamps count 10 us from 2015-01-01 UTC
-#: Telemetry the ground station asks each vehicle for when it first hears it (SET_MESSAGE_INTERVAL), as
-#: QGroundControl does: poses above the 3D view's 30 Hz, the tuning plots' series at 25 Hz.
+#: Telemetry the ground station asks the focused vehicle for (SET_MESSAGE_INTERVAL), as QGroundControl does: poses
+#: above the 3D view's 30 Hz, the tuning plots' series at 25 Hz.
 STREAM_RATES_HZ = {
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
     M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
@@ -25,6 +25,24 @@ STREAM_RATES_HZ = {
     M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 25.0,
     M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 25.0,
     M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 25.0,
+}
+#: What every vehicle but the focused one (`GroundLink.focus`, the one the panels show; with none focused, every
+#: vehicle is asked for STREAM_RATES_HZ) is asked for: its pose for
+#: the 3D view and, at their defaults, its status and setpoint; the tuning plots' series and what no panel shows
+#: off (0 Hz). With 25 vehicles these were 100 of each vehicle's 240 messages a second, and reading MAVLink
+#: most of the ground station's CPU.
+FLEET_STREAM_RATES_HZ = {
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50.0,
+    M.MAVLINK_MSG_ID_ATTITUDE: 0.0,
+    M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 10.0,
+    M.MAVLINK_MSG_ID_ATTITUDE_TARGET: 0.0,
+    M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 0.0,
+    M.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 0.0,
+    M.MAVLINK_MSG_ID_VFR_HUD: 0.0,
+    M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 0.0,
+    M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 0.0,
 }
 
 
@@ -63,6 +81,7 @@ class GroundLink:
         self.on_component = on_component
         self.recorder = recorder
         self.target = target
+        self.focused: int | None = None  # the vehicle asked for every stream (STREAM_RATES_HZ); None: every vehicle
         self._next_heartbeat_s = 0.0
         self.use_signing_key(signing_key)
 
@@ -70,6 +89,23 @@ class GroundLink:
         if system_id not in self.vehicles:
             self.vehicles[system_id] = Vehicle(system_id, self.mav, lambda msg, s=system_id: self.send(s, msg))
         return self.vehicles[system_id]
+
+    def focus(self, system_id: int | None, now_s: float) -> None:
+        """Ask `system_id` for every stream (STREAM_RATES_HZ) and the vehicle focused before for the fleet's
+        (FLEET_STREAM_RATES_HZ); vehicles not heard yet are asked when they are."""
+        previous, self.focused = self.focused, system_id
+        if previous != system_id:
+            self._request_streams(previous, now_s)
+            self._request_streams(system_id, now_s)
+
+    def _request_streams(self, system_id: int | None, now_s: float) -> None:
+        """SET_MESSAGE_INTERVAL for each stream the vehicle is to send (0 Hz: off, -1 us)."""
+        if system_id not in self.vehicles:
+            return
+        rates = STREAM_RATES_HZ if self.focused in (None, system_id) else FLEET_STREAM_RATES_HZ
+        for message_id, hz in rates.items():
+            self.vehicles[system_id].commands.command(M.MAV_CMD_SET_MESSAGE_INTERVAL,
+                                                      [message_id, 1e6 / hz if hz > 0 else -1], now_s)
 
     def send(self, system_id: int, msg) -> None:
         address = self.vehicles[system_id].state.address if system_id in self.vehicles else None
@@ -148,8 +184,7 @@ class GroundLink:
         v = self.vehicle(msg.get_srcSystem())
         v.state.address = addr
         if new:
-            for message_id, hz in STREAM_RATES_HZ.items():
-                v.commands.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, [message_id, 1e6 / hz], now_s)
+            self._request_streams(v.state.system_id, now_s)
         line = v.state.apply(msg, now_s)
         if line is not None and self.on_status:
             self.on_status(v.state.system_id, line)

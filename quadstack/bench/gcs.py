@@ -9,7 +9,9 @@ own processes, as a user starts them; a headless Chromium driven by Playwright o
   Once all N vehicles are in the scene this process arms them and takes them off to 1.5 m over MAVLink
   (each vehicle's own port answers any peer), then counts over `seconds` with the default camera, every
   vehicle in view. Reported: position updates per second per vehicle (min / median / max over vehicles)
-  and the websocket's bytes per second (target >= 30 Hz each with 10 vehicles).
+  and the websocket's bytes per second (target >= 30 Hz each with 25 vehicles).
+- tab clicks: the Vehicles, Commands, Parameters and Formation tabs clicked, the vehicles flying, each timed
+  (target: within Playwright's default 30 s timeout; the page's waits here allow PAGE_TIMEOUT_MS).
 - parameter confirmation: Parameters tab, "Download all", then WPT_RADIUS edited in the page 10 times;
   measured in the page's clock (performance.now()) from the edit's `input` event (which is when viser's
   number input sends the value; Enter comes after it) until the page's text shows
@@ -18,11 +20,14 @@ own processes, as a user starts them; a headless Chromium driven by Playwright o
   vehicle's echo), and edits never confirmed (a lost edit fails the target).
 - page_animation_frames_per_s: requestAnimationFrame callbacks per second during the pose window. viser's
   client applies queued messages once per animation frame, so this bounds what the page can show.
+- sitl_real_time_factor: vehicle 1's simulated seconds per wall second in the pose window. A machine too busy
+  for the SITL slows its clock, and the poses there are to show with it (50 Hz of simulated time).
 """
 
 import contextlib
 import json
 import math
+import os
 import re
 import socket
 import statistics
@@ -43,6 +48,9 @@ TAKEOFF_M = 1.5
 POSE_TARGET_HZ = 30.0
 CONFIRM_TARGET_MS = 300.0
 CONFIRM_TIMEOUT_S = 5.0
+TABS = ("Vehicles", "Commands", "Parameters", "Formation")
+CLICK_TARGET_S = 30.0  # Playwright's default timeout
+PAGE_TIMEOUT_MS = 120_000  # the page's waits: a busy machine renders it slowly, and each click is measured
 
 
 # ----- what the frames carry for the vehicles -----
@@ -141,7 +149,7 @@ def pose_rates(frames: list[tuple[float, FrameSummary]], t0: float, t1: float, v
 
 
 # ----- MAVLink: arm and take off every vehicle -----
-class _Fleet:
+class Fleet:
     """One UDP socket talking to every vehicle's own port (each vehicle answers whoever talks to it)."""
 
     def __init__(self, ports: dict[int, int]):
@@ -154,6 +162,7 @@ class _Fleet:
         self.sock.setblocking(False)
         self.mav = M.MAVLink(None, srcSystem=254, srcComponent=190)
         self.parsers: dict = {}
+        self._sim_time: dict[int, float] = {}
 
     def send(self, sid: int, msg) -> None:
         self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", self.ports[sid]))
@@ -162,6 +171,27 @@ class _Fleet:
     def command(self, sid: int, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(sid, self.mav.command_long_encode(sid, 1, command, 0, *p))
+
+    def sim_time(self, sid: int) -> float | None:
+        """Vehicle sid's latest simulated time (s: the time_boot_ms of its ATTITUDE, sent to this socket since it
+        first talked to the vehicle), None before one; every other vehicle's datagrams are read and dropped."""
+        address = ("127.0.0.1", self.ports[sid])
+        if address not in self.parsers:
+            self.parsers[address] = self.M.MAVLink(None)
+            self.parsers[address].robust_parsing = True
+        parser = self.parsers[address]
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            if addr == address:
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "ATTITUDE":
+                        self._sim_time[sid] = m.time_boot_ms / 1000.0
+        return self._sim_time.get(sid)
 
     def poll(self) -> list:
         out = []
@@ -182,7 +212,7 @@ class _Fleet:
         self.sock.close()
 
 
-def _take_off_all(fleet: _Fleet, pump, timeout: float) -> float:
+def take_off_all(fleet: Fleet, pump, timeout: float) -> float:
     """Arm (retried until the pre-arm check passes) and NAV_TAKEOFF to TAKEOFF_M, every vehicle at once;
     `pump` keeps the browser's events flowing meanwhile. Returns the seconds it took."""
     M = fleet.M
@@ -285,7 +315,18 @@ def _param_confirm_times(page, repeats: int) -> tuple[list[float], list[float], 
     return page_ms, app_ms, lost
 
 
-def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
+def _tab_click_times(page) -> dict[str, float]:
+    """Wall seconds each tab takes to click (Playwright's actionability checks: visible, stable over two animation
+    frames, receiving the pointer), the vehicles flying."""
+    times = {}
+    for tab in TABS:
+        started = time.monotonic()
+        page.get_by_role("tab", name=tab).click()
+        times[tab] = round(time.monotonic() - started, 2)
+    return times
+
+
+def measure(vehicles: int = 25, seconds: float = 10.0) -> dict:
     from playwright.sync_api import sync_playwright
 
     if vehicles < 1 or seconds <= 0:
@@ -319,6 +360,7 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
         browser = launch_chromium(p)
         stack.callback(quietly, browser.close)  # a crashed browser must not hide the first error
         page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.set_default_timeout(PAGE_TIMEOUT_MS)
         page.on("websocket", lambda ws: ws.on("framereceived", on_frame))
         page.goto(f"http://127.0.0.1:{web_port}")
 
@@ -336,15 +378,16 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
                 raise RuntimeError(f"vehicles in the page: {sorted(seen())} of {ids}; frame errors {errors[:3]}")
             pump(0.1)
 
-        fleet = _Fleet({sid: base_port + sid for sid in ids})
+        fleet = Fleet({sid: base_port + sid for sid in ids})
         stack.callback(fleet.close)
-        takeoff_s = _take_off_all(fleet, pump, 90)
+        takeoff_s = take_off_all(fleet, pump, 90)
 
         page.evaluate(_COUNT_ANIMATION_FRAMES)
-        t0 = time.monotonic()
+        pump(0.5)
+        sim0, t0 = fleet.sim_time(1), time.monotonic()
         while (left := t0 + seconds - time.monotonic()) > 0:
             pump(min(left, 0.25))
-        t1 = time.monotonic()
+            sim1, t1 = fleet.sim_time(1), time.monotonic()
         animation_frames = page.evaluate("() => window.__qsFrames")
         rates = pose_rates(frames, t0, t1, ids)
         last = {}
@@ -353,12 +396,14 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
                 last.update(s.last_position)
         airborne = sum(1 for sid in ids if sid in last and last[sid][2] > 0.5)
 
+        clicks = _tab_click_times(page)
         confirm_ms, app_ms, lost = _param_confirm_times(page, len(PARAM_VALUES))
 
     result = {"bench": "gcs", "vehicles": vehicles, "seconds": seconds}
     result.update({k: v for k, v in rates.items() if k != "pose_hz"})
     result.update({
         "page_animation_frames_per_s": round(animation_frames / (t1 - t0), 1),
+        "sitl_real_time_factor": round((sim1 - sim0) / (t1 - t0), 2) if None not in (sim0, sim1) else None,
         "vehicles_airborne": airborne,
         "takeoff_accepted_s": round(takeoff_s, 2),
         "param_confirm_ms_median": round(statistics.median(confirm_ms), 1) if confirm_ms else None,
@@ -367,7 +412,10 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
         "param_edits": len(PARAM_VALUES),
         "param_edits_not_confirmed": len(lost),
         "frame_decode_errors": len(errors),
+        "tab_click_s": clicks,
+        "load_average": round(os.getloadavg()[0], 1),
         "targets": {"pose_hz_min>=30": rates["pose_hz_min"] >= POSE_TARGET_HZ,
+                    "tab_click_s<30": max(clicks.values()) < CLICK_TARGET_S,
                     "param_confirm_ms_max<=300": bool(confirm_ms) and not lost
                     and max(confirm_ms) <= CONFIRM_TARGET_MS},
     })
@@ -377,7 +425,7 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=int, default=10, help="vehicles (default 10)")
+    parser.add_argument("--vehicles", type=int, default=25, help="vehicles (default 25)")
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="seconds of pose counting in the browser (default 10)")
 

@@ -66,6 +66,26 @@ def test_streams_are_requested_and_vehicles_drawn(gs):
     assert "| 1 | no | HOLD |" in gs.app.status_md.content
 
 
+def test_only_the_focused_vehicle_sends_the_tuning_series(gs):
+    """The selected vehicle is asked for every stream, the others for their poses (50 Hz) and status only:
+    vehicle 2 sends no ATTITUDE until it is selected, and vehicle 1 none once it is not."""
+    def attitudes(sid):
+        return len(gs.link.vehicles[sid].state.series["attitude"])
+
+    def rates(seconds=1.0):
+        before = {sid: (attitudes(sid), gs.link.vehicles[sid].state.pose_updates) for sid in (1, 2)}
+        gs.run(seconds)
+        return {sid: ((attitudes(sid) - a) / seconds, (gs.link.vehicles[sid].state.pose_updates - p) / seconds)
+                for sid, (a, p) in before.items()}
+
+    r = rates()
+    assert r[1] == pytest.approx((25.0, 100.0), abs=3) and r[2] == pytest.approx((0.0, 100.0), abs=3)
+    gs.app._select("vehicle 2")
+    gs.run(0.5)  # the two vehicles' SET_MESSAGE_INTERVALs answered one at a time
+    r = rates()
+    assert r[2] == pytest.approx((25.0, 100.0), abs=3) and r[1] == pytest.approx((0.0, 100.0), abs=3)
+
+
 def test_mission_preset_upload_download_and_active_item(gs):
     """The pentagon preset goes up with progress, comes back down identical, the vehicle flies it from
     'Start mission', and the drawn mission highlights the item MISSION_CURRENT names."""
