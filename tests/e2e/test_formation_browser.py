@@ -13,7 +13,7 @@ import pytest
 from sitl_helpers import free_tcp_port, free_udp_port, start_process, stop_process, wait_until
 from test_browser import ARTIFACTS, BROWSER_ARGS, CHROMIUM, PAGE_TIMEOUT_MS, _vehicle_pixels
 
-from quadstack.bench.gcs import pose_rates, summarize_frame
+from quadstack.bench.gcs import FrameReader, pose_rates
 
 CLICK_TIMEOUT_MS = 30_000  # Playwright's default: the page once failed even 60 s here, redrawn all the time
 
@@ -27,8 +27,7 @@ def _pixels(png, rgb, tolerance=40) -> int:
     return int((np.abs(image - np.array(rgb)).max(axis=2) < tolerance).sum())
 
 
-#: The suite runs 2 vehicles. With 25 (add it to the list) the page received 8.4 poses per second per vehicle on
-#: the 2-core machine, below the 10 Hz asserted: the ground station is not yet smooth with 25.
+#: The suite runs 2 vehicles; the ground station with 25: tests/e2e/test_gcs_fleet_browser.py.
 @pytest.mark.parametrize("vehicles", [2])
 def test_formation_tab_and_a_steady_panel(start_sitl, vehicles):
     from playwright.sync_api import sync_playwright
@@ -38,14 +37,14 @@ def test_formation_tab_and_a_steady_panel(start_sitl, vehicles):
     gcs, output = start_process([sys.executable, "-m", "quadstack.cli", "gcs", "--connect",
                                  f"udpin:127.0.0.1:{mavlink_port}", "--port", str(web_port)], "quadstack gcs: open")
     ARTIFACTS.mkdir(exist_ok=True)
-    frames = []
+    frames, reader = [], FrameReader()
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
             page = browser.new_page(viewport={"width": 1400, "height": 900})
             page.set_default_timeout(PAGE_TIMEOUT_MS)
             page.on("websocket", lambda ws: ws.on("framereceived", lambda f: frames.append(
-                (time.monotonic(), summarize_frame(f)))))
+                (time.monotonic(), reader.summarize(f)))))
             page.goto(f"http://127.0.0.1:{web_port}")
             wait_until(lambda: page.get_by_role("cell", name="on ground", exact=True).count() == vehicles, 120,
                        interval=0.5, what="every vehicle's row in the status table")
