@@ -1,6 +1,6 @@
 """Every live vehicle in the 3D view, drawn by a handful of batched scene nodes whatever the fleet's size (K_E, m,
 z up): the models (hull, translucent rotors, translucent red nose: one instance per vehicle each), the setpoints,
-one node of trails of a fixed size (changed in place), and a label per vehicle. Poses are written into arrays as telemetry brings them and sent by `draw`,
+the trails as one point cloud of a fixed size (changed in place), and a label per vehicle. Poses are written into arrays as telemetry brings them and sent by `draw`,
 once per frame, as one update per node: 25 vehicles cost the same few messages as one. (A scene node per vehicle
 part cost viser about 0.1 ms a message in Python and the browser a draw call each; 25 vehicles were 300 nodes.)
 
@@ -30,7 +30,9 @@ LABEL_HEIGHT = 0.25  # m above the centre, times the model's scale
 LABEL_HZ = 10.0
 LABEL_STILL_M = 0.01
 TRAIL_STEP_M = 0.02  # a trail point is kept every this much motion: a hovering vehicle's jitter adds none
-TRAIL_PX = 2.0  # trail width on screen (pixels): one pass to draw, where world-unit lines take two
+#: m: a trail is drawn as points this wide, 2 cm apart. As 7500 line segments (25 trails) software WebGL took 0.7 s
+#: of CPU a frame, against 0.4 s for the rest of the view.
+TRAIL_POINT_M = 0.025
 
 
 def box(dimensions, centre=(0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
@@ -193,9 +195,9 @@ class FleetView:
                                                             batched_colors=NOSE_COLOR, opacity=ROTOR_OPACITY,
                                                             **common),
         }
-        segments, trail_rgb = self._trail_arrays()
-        self._nodes[TRAILS_NODE] = self.scene.add_line_segments(TRAILS_NODE, segments, trail_rgb, thickness=TRAIL_PX,
-                                                                thickness_units="screen")
+        points, trail_rgb = self._trail_arrays()
+        self._nodes[TRAILS_NODE] = self.scene.add_point_cloud(TRAILS_NODE, points, trail_rgb, point_size=TRAIL_POINT_M,
+                                                              point_shape="circle", point_shading="flat")
         setpoints, shown = self._setpoint_rows()
         self._nodes[SETPOINTS_NODE] = self.scene.add_batched_meshes_simple(
             SETPOINTS_NODE, *SETPOINT_MESH, np.tile(np.float32([1, 0, 0, 0]), (n, 1)), setpoints,
@@ -250,28 +252,24 @@ class FleetView:
                 self._label_texts[sid] = self._label_handles[sid].text = text
 
     def _trail_arrays(self) -> tuple[np.ndarray, np.ndarray]:
-        """Every vehicle's trail as TRAIL_POINTS - 1 segments (rows x segments, 2, 3; m, K_E) and their colours,
-        newest last: a trail not yet that long repeats its oldest segment, and one of fewer than two points is a
-        speck inside its vehicle (below the floor's centre before any pose). The node keeps its shape, so it is
-        changed in place, never made again."""
-        c = TRAIL_POINTS - 1
-        segments = np.zeros((len(self.system_ids), c, 2, 3), np.float32)
-        colors = np.zeros(segments.shape, np.uint8)
+        """Every vehicle's trail as TRAIL_POINTS points (rows x TRAIL_POINTS, 3; m, K_E) and their colours, newest
+        last: a trail not yet that long repeats its oldest point, and an empty one is a point inside its vehicle
+        (below the floor's centre before any pose). The node keeps its shape, so it is changed in place."""
+        points = np.zeros((len(self.system_ids), TRAIL_POINTS, 3), np.float32)
+        colors = np.zeros(points.shape, np.uint8)
         for k, sid in enumerate(self.system_ids):
             trail = self.trails[sid]
-            if len(trail) >= 2:
-                pts = np.array(trail)
-                n = len(pts) - 1
-                segments[k, c - n:, 0], segments[k, c - n:, 1] = pts[:-1], pts[1:]
-                colors[k, c - n:] = _trail_colors(sid, n)
-                segments[k, :c - n], colors[k, :c - n] = segments[k, c - n], colors[k, c - n]
+            if trail:
+                n = len(trail)
+                points[k, TRAIL_POINTS - n:] = trail
+                colors[k, TRAIL_POINTS - n:] = _trail_colors(sid, n)[:, 0]
+                points[k, :TRAIL_POINTS - n], colors[k, :TRAIL_POINTS - n] = trail[0], colors[k, TRAIL_POINTS - n]
             else:
-                at = self.positions[k] if np.all(np.isfinite(self.positions[k])) else (0.0, 0.0, -0.05)
-                segments[k] = np.array([at, np.add(at, (0.0, 0.0, 1e-4))])
-        return segments.reshape(-1, 2, 3), colors.reshape(-1, 2, 3)
+                points[k] = self.positions[k] if np.all(np.isfinite(self.positions[k])) else (0.0, 0.0, -0.05)
+        return points.reshape(-1, 3), colors.reshape(-1, 3)
 
     def _draw_trails(self) -> None:
-        segments, colors = self._trail_arrays()
+        points, colors = self._trail_arrays()
         trails = self._nodes[TRAILS_NODE]
-        trails.points = segments
+        trails.points = points
         trails.colors = colors

@@ -130,11 +130,10 @@ def test_setpoints_and_one_trail_node_for_the_fleet(server):
     assert 0.4 * (TRAIL_POINTS + 50) < len(fleet.trails[2]) < 0.6 * (TRAIL_POINTS + 50)
     trails = fleet._nodes[fv.TRAILS_NODE]
     assert [h for h in server.scene._handle_from_node_name.values() if h.name == fv.TRAILS_NODE] == [trails]
-    blocks = trails.points.reshape(2, TRAIL_POINTS - 1, 2, 3)  # one block per vehicle, newest segment last
-    np.testing.assert_allclose(blocks[0, -1, 1], fleet.trails[1][-1], atol=1e-6)
-    np.testing.assert_allclose(blocks[0, 0, 0], fleet.trails[1][0], atol=1e-6)
-    short = len(fleet.trails[2]) - 1  # segments of vehicle 2's trail; the rest repeat its oldest
+    blocks = np.asarray(trails.points, float).reshape(2, TRAIL_POINTS, 3)  # a block per vehicle, newest last
+    np.testing.assert_allclose(blocks[0], fleet.trails[1], rtol=1e-3, atol=2e-3)  # float16 on the wire
+    short = len(fleet.trails[2])  # vehicle 2's trail; the rest of its block repeats its oldest point
+    np.testing.assert_allclose(blocks[1, -short:], fleet.trails[2], rtol=1e-3, atol=2e-3)
     np.testing.assert_allclose(blocks[1, :-short], np.broadcast_to(blocks[1, -short], blocks[1, :-short].shape))
-    np.testing.assert_allclose(blocks[1, -1, 1], fleet.trails[2][-1], atol=1e-6)
-    colors = trails.colors.reshape(2, TRAIL_POINTS - 1, 2, 3)
+    colors = trails.colors.reshape(2, TRAIL_POINTS, 3)
     assert (colors[0, 0] > colors[0, -1]).all()  # the oldest faded towards white
