@@ -38,7 +38,9 @@ VEHICLE_SCALE = 2.5
 #: makes every browser render the view again: with 25 vehicles on the ground 5 mm still redrew the fleet 20 times
 #: a second, which without a GPU kept the page too busy to take a click. At 2.5x scale 2 cm is a pixel or two.
 DISARMED_STILL = (0.02, 2.0)
-HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
+#: s: a heartbeat older than this (1 Hz expected: two missed) shows its age in the status table. At 1.5 s a SITL
+#: slowed by a busy machine flipped rows between "ok" and "2 s", and each change rewrites the 25-row table.
+HEARTBEAT_LATE_S = 2.5
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
                 "OFFBOARD": (6, 0)}

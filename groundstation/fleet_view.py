@@ -27,6 +27,9 @@ NOSE_COLOR = (230, 60, 60)  # motor 1 at the front and the heading bar
 ROTOR_OPACITY = 0.6
 SETPOINT_RADIUS = 0.04  # m
 LABEL_HEIGHT = 0.25  # m above the centre, times the model's scale
+#: s: the batched nodes are made again this long after the last vehicle appeared (a fleet is heard over a second
+#: or two; each making is a new mesh in every browser, and 25 in a row kept a software-rendered page busy).
+ADD_SETTLE_S = 0.5
 LABEL_HZ = 10.0
 LABEL_STILL_M = 0.01
 TRAIL_STEP_M = 0.02  # a trail point is kept every this much motion: a hovering vehicle's jitter adds none
@@ -109,6 +112,7 @@ class FleetView:
         self._trails_drawn_s = -math.inf
         self._nodes: dict[str, viser.SceneNodeHandle] = {}
         self._pose_dirty = self._setpoints_dirty = self._trails_dirty = False
+        self._added, self._make_at_s = False, -math.inf
 
     def row(self, system_id: int) -> int:
         return self.system_ids.index(system_id)
@@ -129,7 +133,7 @@ class FleetView:
         self._anchors[system_id] = anchor
         self._label_handles[system_id] = self.scene.add_label(f"{LABEL_PREFIX}{system_id}/label", f"#{system_id}",
                                                               position=(0.0, 0.0, LABEL_HEIGHT * self.scale))
-        self._nodes = {}
+        self._nodes, self._added = {}, True
 
     def set_pose(self, system_id: int, position, quaternion) -> None:
         """The vehicle's pose (K_E, m; quaternion w, x, y, z of FLU in ENU); a non-finite position is ignored."""
@@ -211,6 +215,10 @@ class FleetView:
         if not self.system_ids:
             return
         if not self._nodes:
+            if self._added:  # vehicles still appearing: the nodes are made once they stop
+                self._added, self._make_at_s = False, now_s + ADD_SETTLE_S
+            if now_s < self._make_at_s:
+                return
             self._make_nodes()
         models = [self._nodes[name] for name in (HULL_NODE, ROTORS_NODE, NOSE_NODE)]
         if self._pose_dirty:

@@ -74,10 +74,10 @@ def test_twenty_five_vehicles_followed_and_every_tab_clickable(start_sitl):
                 return times
 
             wait_until(lambda: rows("on ground"), 240, interval=0, what="every vehicle's row in the status table")
-            click_every_tab("on-ground")
             shot = ARTIFACTS / "fleet-on-ground.png"
-            page.screenshot(path=shot)
-            assert _vehicles_drawn(shot) == 10  # every colour of the palette: 25 vehicles at 2.5x their size
+            wait_until(lambda: page.screenshot(path=shot) and _vehicles_drawn(shot) == 10, 120, interval=0.5,
+                       what="every colour of the palette drawn: 25 vehicles at 2.5x their size")
+            click_every_tab("on-ground")
 
             take_off_all(fleet, pump, 120)
             wait_until(lambda: rows("in air"), 300, interval=0, what="every vehicle in the air")

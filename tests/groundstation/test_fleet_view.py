@@ -52,6 +52,8 @@ def test_rows_are_ascending_ids_and_a_vehicle_is_hidden_until_its_first_pose(ser
     fleet.set_pose(3, (1.0, 2.0, 0.5), LEVEL)
     fleet.set_pose(1, (np.nan, 0.0, 0.0), LEVEL)  # no estimate yet: ignored
     fleet.draw(0.0)
+    assert not fleet._nodes  # made once no vehicle appeared for ADD_SETTLE_S
+    fleet.draw(fv.ADD_SETTLE_S)
     assert fleet.system_ids == [1, 2, 3]
     hull = fleet._nodes[fv.HULL_NODE]
     np.testing.assert_allclose(hull.batched_positions[2], (1.0, 2.0, 0.5))
@@ -67,7 +69,8 @@ def test_rows_are_ascending_ids_and_a_vehicle_is_hidden_until_its_first_pose(ser
     fleet.draw(0.1)
     np.testing.assert_allclose(hull.batched_scales, (1.0, 0.0, 1.0))
     fleet.add(4)  # a new vehicle: the nodes are made again with a row more
-    fleet.draw(0.2)
+    fleet.draw(1.0)
+    fleet.draw(1.0 + fv.ADD_SETTLE_S)
     assert fleet._nodes[fv.HULL_NODE] is not hull and fleet._nodes[fv.HULL_NODE].batched_positions.shape == (4, 3)
 
 
@@ -77,6 +80,7 @@ def test_a_frame_sends_one_update_per_node_for_the_whole_fleet(server):
         fleet.add(sid)
         fleet.set_pose(sid, (0.1 * sid, 0.0, 1.0), LEVEL)
     fleet.draw(0.0)
+    fleet.draw(fv.ADD_SETTLE_S)
     sent = []
     queue = server.scene._websock_interface.queue_message
     server.scene._websock_interface.queue_message = lambda m: (sent.append(m), queue(m))
@@ -94,6 +98,7 @@ def test_labels_follow_vehicles_that_moved_at_most_label_hz(server):
     fleet.add(2)
     fleet.set_pose(1, (0.0, 0.0, 1.0), LEVEL)
     fleet.set_pose(2, (1.0, 0.0, 1.0), LEVEL)
+    fleet.draw(-1.0)
     fleet.draw(0.0)
     anchors = fleet._anchors
     assert anchors[1].visible and tuple(anchors[2].position) == (1.0, 0.0, 1.0)
@@ -112,6 +117,7 @@ def test_setpoints_and_one_trail_node_for_the_fleet(server):
     fleet.add(1)
     fleet.add(2)
     fleet.show_setpoint(2, (0.0, 1.0, 1.5))
+    fleet.draw(-1.0)
     fleet.draw(0.0)
     setpoints = fleet._nodes[fv.SETPOINTS_NODE]
     np.testing.assert_allclose(setpoints.batched_scales, (0.0, 1.0))

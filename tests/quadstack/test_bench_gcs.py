@@ -15,7 +15,7 @@ from viser import _messages
 from viser.infra._async_message_buffer import AsyncMessageBuffer
 from viser.infra._infra import _message_producer
 
-from groundstation.fleet_view import FleetView
+from groundstation.fleet_view import ADD_SETTLE_S, FleetView
 from quadstack.bench.gcs import FrameReader, FrameSummary, pose_rates
 from quadstack.bench.viser_frames import decode_frame
 
@@ -143,8 +143,9 @@ def test_a_live_fleet_view_counts_the_poses_of_each_vehicle_that_moved():
             for sid in (12, 1):
                 fleet.add(sid)
                 fleet.set_pose(sid, (0.0, 0.0, 0.1 * sid), level)
+            fleet.draw(0.0)  # the nodes are made once no vehicle appeared for ADD_SETTLE_S
             with server.atomic():
-                fleet.draw(0.0)
+                fleet.draw(ADD_SETTLE_S)
             receive((0.0, 0.0, 1.2))
             assert reader.rows == [1, 12]
             for k in range(1, 6):
@@ -152,7 +153,7 @@ def test_a_live_fleet_view_counts_the_poses_of_each_vehicle_that_moved():
                 if k % 2:
                     fleet.set_pose(1, (0.0, 0.1 * k, 1.0), level)
                 with server.atomic():
-                    fleet.draw(float(k))
+                    fleet.draw(ADD_SETTLE_S + k)
                 receive((0.1 * k, 0.0, 1.0))  # one at a time: viser merges updates still queued
         total, turned = Counter(), Counter()
         for s in summaries:
