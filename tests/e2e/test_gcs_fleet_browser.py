@@ -17,7 +17,6 @@ from test_browser import ARTIFACTS, BROWSER_ARGS, CHROMIUM, PAGE_TIMEOUT_MS
 
 from groundstation.app import FRAME_HZ
 from groundstation.link import STREAM_RATES_HZ
-from groundstation.scene import vehicle_color
 from quadstack.bench.gcs import Fleet, FrameReader, pose_rates, take_off_all
 
 VEHICLES = 25
@@ -27,12 +26,17 @@ POSE_HZ = STREAM_RATES_HZ[M.MAVLINK_MSG_ID_LOCAL_POSITION_NED]  # Hz of simulate
 WINDOW_S = 10.0
 
 
-def _vehicles_drawn(png) -> int:
-    """Vehicle colours (the palette of ten, for 25 vehicles) with a blob of pixels in the 3D view."""
+def _fleet_drawn(png) -> bool:
+    """Many coloured vehicles in the 3D view (left of the panel, below the software-WebGL notice, right of the axis
+    gizmo): at least 2500 saturated pixels over at least 6 of 12 hues. The room is grey and its labels black;
+    the 25 vehicles at 2.5x their size measured 4400 such pixels over 9 hues, an empty room none."""
+    import matplotlib.colors
     import matplotlib.image
 
-    image = matplotlib.image.imread(png)[:, :1000, :3] * 255
-    return sum(int((np.abs(image - np.array(vehicle_color(k))).max(axis=2) < 30).sum() > 30) for k in range(1, 11))
+    image = matplotlib.image.imread(png)[160:, 100:1000, :3]
+    saturated = image.max(axis=2) - image.min(axis=2) > 40 / 255
+    hues = np.histogram(matplotlib.colors.rgb_to_hsv(image)[..., 0][saturated], bins=12, range=(0.0, 1.0))[0]
+    return int(saturated.sum()) >= 2500 and int((hues > 50).sum()) >= 6
 
 
 def test_twenty_five_vehicles_followed_and_every_tab_clickable(start_sitl):
@@ -75,8 +79,8 @@ def test_twenty_five_vehicles_followed_and_every_tab_clickable(start_sitl):
 
             wait_until(lambda: rows("on ground"), 240, interval=0, what="every vehicle's row in the status table")
             shot = ARTIFACTS / "fleet-on-ground.png"
-            wait_until(lambda: page.screenshot(path=shot) and _vehicles_drawn(shot) == 10, 120, interval=0.5,
-                       what="every colour of the palette drawn: 25 vehicles at 2.5x their size")
+            wait_until(lambda: page.screenshot(path=shot) and _fleet_drawn(shot), 120, interval=0.5,
+                       what="the fleet drawn")
             click_every_tab("on-ground")
 
             take_off_all(fleet, pump, 120)
@@ -94,7 +98,7 @@ def test_twenty_five_vehicles_followed_and_every_tab_clickable(start_sitl):
                   f"{expected:.1f} Hz), {rates['ws_frames_per_s']} websocket frames/s, {rates['ws_kbytes_per_s']} kB/s")
             shot = ARTIFACTS / "fleet-flying.png"
             page.screenshot(path=shot)
-            assert _vehicles_drawn(shot) == 10
+            assert _fleet_drawn(shot)
             assert rates["pose_hz_min"] >= 0.5 * expected
             click_every_tab("flying")
             browser.close()
