@@ -172,7 +172,7 @@ class GroundStationApp:
 
     # ----- the loop -----
     def _status_markdown(self) -> str:
-        rows = ["| # | armed | mode | landed | battery | link | pos. | est. | mission |",
+        rows = ["| # | armed | mode | landed | battery | lost | pos. | est. | mission |",
                 "|---|---|---|---|---|---|---|---|---|"]
         now = self.clock()
         for sid in sorted(self.link.vehicles):
@@ -180,10 +180,11 @@ class GroundStationApp:
             # coarse enough to change only when something happens: the table is rewritten only when its text
             # changes, and each rewrite reflows the panel under the operator's pointer
             age = now - s.last_heartbeat_s if s.last_heartbeat_s else None
-            hb = "-" if age is None else "ok" if age < HEARTBEAT_LATE_S else f"{age:.0f} s"
+            # the link: packets lost, and the heartbeat's age once late (short, so that a row of 25 stays one line)
+            hb = ", no heartbeat" if age is None else "" if age < HEARTBEAT_LATE_S else f", heartbeat {age:.0f} s"
             battery = f"{s.battery_voltage:.1f} V {s.battery_percent}%" if s.battery_voltage else "-"
             rows.append(f"| {sid} | {'yes' if s.armed else 'no'} | {s.mode} | {s.landed} | {battery} | "
-                        f"{100 * s.packet_loss:.0f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
+                        f"{100 * s.packet_loss:.0f}%{hb} | {'ok' if s.positioning_ok else 'LOST'} | "
                         f"{'ok' if s.estimator_ok else '-'} | "
                         f"{f'{s.mission_current + 1}/{s.mission_total}' if s.mission_total else '-'} |")
         return "\n".join(rows)

@@ -91,19 +91,20 @@ class GroundLink:
         return self.vehicles[system_id]
 
     def focus(self, system_id: int | None, now_s: float) -> None:
-        """Ask `system_id` for every stream (STREAM_RATES_HZ) and the vehicle focused before for the fleet's
-        (FLEET_STREAM_RATES_HZ); vehicles not heard yet are asked when they are."""
-        previous, self.focused = self.focused, system_id
-        if previous != system_id:
-            self._request_streams(previous, now_s)
-            self._request_streams(system_id, now_s)
+        """Ask `system_id` for every stream (STREAM_RATES_HZ) and the others for the fleet's
+        (FLEET_STREAM_RATES_HZ): each vehicle whose set changes; vehicles not heard yet are asked when they are."""
+        before = {sid: self._rates(sid) for sid in self.vehicles}
+        self.focused = system_id
+        for sid, rates in before.items():
+            if self._rates(sid) is not rates:
+                self._request_streams(sid, now_s)
 
-    def _request_streams(self, system_id: int | None, now_s: float) -> None:
+    def _rates(self, system_id: int) -> dict[int, float]:
+        return STREAM_RATES_HZ if self.focused in (None, system_id) else FLEET_STREAM_RATES_HZ
+
+    def _request_streams(self, system_id: int, now_s: float) -> None:
         """SET_MESSAGE_INTERVAL for each stream the vehicle is to send (0 Hz: off, -1 us)."""
-        if system_id not in self.vehicles:
-            return
-        rates = STREAM_RATES_HZ if self.focused in (None, system_id) else FLEET_STREAM_RATES_HZ
-        for message_id, hz in rates.items():
+        for message_id, hz in self._rates(system_id).items():
             self.vehicles[system_id].commands.command(M.MAV_CMD_SET_MESSAGE_INTERVAL,
                                                       [message_id, 1e6 / hz if hz > 0 else -1], now_s)
 
