@@ -188,7 +188,8 @@ class FleetView:
         positions = np.nan_to_num(self.positions).astype(np.float32)
         wxyzs = self.wxyzs.astype(np.float32)
         colors = np.array([vehicle_color(s) for s in self.system_ids], np.uint8)
-        common = dict(batched_scales=self._scales(), flat_shading=True, lod="off", cast_shadow=False,
+        self._scales_sent = self._scales()
+        common = dict(batched_scales=self._scales_sent, flat_shading=True, lod="off", cast_shadow=False,
                       receive_shadow=False)
         self._nodes = {
             HULL_NODE: self.scene.add_batched_meshes_simple(HULL_NODE, *HULL_MESH, wxyzs, positions,
