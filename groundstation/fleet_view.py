@@ -24,7 +24,7 @@ SETPOINTS_NODE = "/fleet/setpoints"
 TRAILS_NODE = "/fleet/trails"
 LABEL_PREFIX = "/vehicles/"  # "/vehicles/{id}": a frame at the vehicle's position holding its label
 NOSE_COLOR = (230, 60, 60)  # motor 1 at the front and the heading bar
-ROTOR_OPACITY = 0.6
+ROTOR_OPACITY = 0.75  # rotors let the arms show through, still in the vehicle's colour
 SETPOINT_RADIUS = 0.04  # m
 LABEL_HEIGHT = 0.25  # m above the centre, times the model's scale
 #: s: the batched nodes are made again this long after the last vehicle appeared (a fleet is heard over a second
@@ -83,7 +83,7 @@ def merged(*meshes) -> tuple[np.ndarray, np.ndarray]:
 
 
 ROTORS = ((ARM, 0.0), (0.0, -ARM), (-ARM, 0.0), (0.0, ARM))  # m, FLU: motor 1 at the front
-HULL_MESH = merged(box((2 * ARM, 0.025, 0.015)), box((0.025, 2 * ARM, 0.015)), box((0.12, 0.12, 0.05)))
+HULL_MESH = merged(box((2 * ARM, 0.03, 0.02)), box((0.03, 2 * ARM, 0.02)), box((0.14, 0.14, 0.05)))
 ROTORS_MESH = merged(*(cylinder(ROTOR_RADIUS, 0.012, (x, y, 0.03)) for x, y in ROTORS[1:]))
 NOSE_MESH = merged(cylinder(ROTOR_RADIUS, 0.012, (*ROTORS[0], 0.03)), box((0.12, 0.03, 0.03), (0.14, 0.0, 0.03)))
 SETPOINT_MESH = sphere(SETPOINT_RADIUS)
