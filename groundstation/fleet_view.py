@@ -1,5 +1,6 @@
 """Every live vehicle in the 3D view, drawn by a handful of batched scene nodes whatever the fleet's size (K_E, m,
-z up): the models (hull, translucent rotors, translucent red nose: one instance per vehicle each), the setpoints,
+z up): the models (body, translucent rotors, translucent red nose: one instance per vehicle each; the arms one
+node of line segments), the setpoints,
 the trails as one point cloud of a fixed size (changed in place), and a label per vehicle. Poses are written into arrays as telemetry brings them and sent by `draw`,
 once per frame, as one update per node: 25 vehicles cost the same few messages as one. (A scene node per vehicle
 part cost viser about 0.1 ms a message in Python and the browser a draw call each; 25 vehicles were 300 nodes.)
@@ -20,6 +21,7 @@ from groundstation.scene import ARM, ROTOR_RADIUS, TRAIL_POINTS, TRAIL_REDRAW_S,
 HULL_NODE = "/fleet/hull"
 ROTORS_NODE = "/fleet/rotors"
 NOSE_NODE = "/fleet/nose"
+ARMS_NODE = "/fleet/arms"  # line segments in the vehicles' colours, unlit: the model's outline from afar
 SETPOINTS_NODE = "/fleet/setpoints"
 TRAILS_NODE = "/fleet/trails"
 LABEL_PREFIX = "/vehicles/"  # "/vehicles/{id}": a frame at the vehicle's position holding its label
@@ -83,7 +85,8 @@ def merged(*meshes) -> tuple[np.ndarray, np.ndarray]:
 
 
 ROTORS = ((ARM, 0.0), (0.0, -ARM), (-ARM, 0.0), (0.0, ARM))  # m, FLU: motor 1 at the front
-HULL_MESH = merged(box((2 * ARM, 0.03, 0.02)), box((0.03, 2 * ARM, 0.02)), box((0.14, 0.14, 0.05)))
+HULL_MESH = box((0.12, 0.12, 0.05))
+ARMS = np.array([[[-ARM, 0, 0], [ARM, 0, 0]], [[0, -ARM, 0], [0, ARM, 0]]])  # m, FLU: motor axes
 ROTORS_MESH = merged(*(cylinder(ROTOR_RADIUS, 0.012, (x, y, 0.03)) for x, y in ROTORS[1:]))
 NOSE_MESH = merged(cylinder(ROTOR_RADIUS, 0.012, (*ROTORS[0], 0.03)), box((0.12, 0.03, 0.03), (0.14, 0.0, 0.03)))
 SETPOINT_MESH = sphere(SETPOINT_RADIUS)
@@ -200,6 +203,9 @@ class FleetView:
                                                             batched_colors=NOSE_COLOR, opacity=ROTOR_OPACITY,
                                                             **common),
         }
+        arm_rgb = np.repeat(colors, 4, axis=0).reshape(-1, 2, 3)
+        self._nodes[ARMS_NODE] = self.scene.add_line_segments(ARMS_NODE, self._arm_segments(), arm_rgb,
+                                                              thickness=0.025)
         points, trail_rgb = self._trail_arrays()
         self._nodes[TRAILS_NODE] = self.scene.add_point_cloud(TRAILS_NODE, points, trail_rgb, point_size=TRAIL_POINT_M,
                                                               point_shape="circle", point_shading="flat")
@@ -222,6 +228,9 @@ class FleetView:
                 return
             self._make_nodes()
         models = [self._nodes[name] for name in (HULL_NODE, ROTORS_NODE, NOSE_NODE)]
+        scales = self._scales()  # a vehicle's first pose shows it
+        if self._pose_dirty or not np.array_equal(scales, self._scales_sent):
+            self._nodes[ARMS_NODE].points = self._arm_segments()
         if self._pose_dirty:
             self._pose_dirty = False
             positions = np.nan_to_num(self.positions).astype(np.float32)
@@ -229,8 +238,7 @@ class FleetView:
             for node in models:
                 node.batched_positions = positions
                 node.batched_wxyzs = wxyzs
-        scales = self._scales()  # a vehicle's first pose shows it
-        if self._scales_sent is None or not np.array_equal(scales, self._scales_sent):
+        if not np.array_equal(scales, self._scales_sent):
             self._scales_sent = scales
             for node in models:
                 node.batched_scales = scales
@@ -259,6 +267,19 @@ class FleetView:
         for sid, text in self.labels.items():
             if self._label_texts[sid] != text:
                 self._label_texts[sid] = self._label_handles[sid].text = text
+
+    def _arm_segments(self) -> np.ndarray:
+        """Every drawn vehicle's two arms (rows x 2, 2, 3; m, K_E) at its pose and scale; a vehicle not drawn has
+        its arms at a point below the floor's centre."""
+        w, x, y, z = self.wxyzs.T
+        rotations = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                              2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                              2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], axis=1).reshape(-1, 3, 3)
+        drawn = np.all(np.isfinite(self.positions), axis=1)
+        origin = np.where(drawn[:, None], self.positions, (0.0, 0.0, -0.05))
+        local = ARMS * self.scale
+        arms = origin[:, None, None, :] + np.einsum("nij,akj->naki", rotations, local) * drawn[:, None, None, None]
+        return arms.reshape(-1, 2, 3).astype(np.float32)
 
     def _trail_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Every vehicle's trail as TRAIL_POINTS points (rows x TRAIL_POINTS, 3; m, K_E) and their colours, newest

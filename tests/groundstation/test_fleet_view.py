@@ -41,8 +41,7 @@ def test_the_meshes_are_closed_and_outward():
     assert _closed(*fv.sphere(0.04))
     v, f = fv.merged(fv.box((1, 1, 1)), fv.box((1, 1, 1), (3, 0, 0)))
     assert len(v) == 16 and f.max() == 15 and _closed(v, f)
-    vertices, _ = fv.HULL_MESH
-    assert np.ptp(vertices[:, 0]) == pytest.approx(0.46)  # motor axes 0.23 m from the centre
+    assert np.ptp(fv.ARMS[0, :, 0]) == pytest.approx(0.46)  # motor axes 0.23 m from the centre
 
 
 def test_rows_are_ascending_ids_and_a_vehicle_is_hidden_until_its_first_pose(server):
@@ -88,8 +87,12 @@ def test_a_frame_sends_one_update_per_node_for_the_whole_fleet(server):
         fleet.set_pose(sid, (0.1 * sid, 0.05, 1.0), (np.cos(0.1), 0.0, 0.0, np.sin(0.1)))
     fleet.draw(0.01)  # labels were placed at 0.0: not again before 1 / fv.LABEL_HZ
     updates = sorted((m.name, tuple(m.updates)) for m in sent)
-    assert updates == sorted((name, (prop,)) for name in (fv.HULL_NODE, fv.ROTORS_NODE, fv.NOSE_NODE)
-                             for prop in ("batched_positions", "batched_wxyzs"))
+    assert updates == sorted([(name, (prop,)) for name in (fv.HULL_NODE, fv.ROTORS_NODE, fv.NOSE_NODE)
+                              for prop in ("batched_positions", "batched_wxyzs")] + [(fv.ARMS_NODE, ("points",))])
+    arms = fleet._nodes[fv.ARMS_NODE].points.reshape(25, 2, 2, 3)  # turned 2 * 0.1 rad about z, at 1x
+    a = 0.2
+    np.testing.assert_allclose(arms[0, 0, 1], (0.1 + 0.23 * np.cos(a), 0.05 + 0.23 * np.sin(a), 1.0), atol=1e-6)
+    np.testing.assert_allclose(arms[0, 1, 1], (0.1 - 0.23 * np.sin(a), 0.05 + 0.23 * np.cos(a), 1.0), atol=1e-6)
 
 
 def test_labels_follow_vehicles_that_moved_at_most_label_hz(server):
