@@ -15,26 +15,32 @@ import numpy as np
 import viser
 from pymavlink.dialects.v20 import common as M
 
+from groundstation.fleet_view import FleetView
 from groundstation.formation_panel import FormationPanel, set_text
 from groundstation.link import GroundLink, Vehicle
 from groundstation.logs_panel import LogsPanel
 from groundstation.missions_panel import MissionsPanel
 from groundstation.parameters_panel import ParametersPanel
 from groundstation.positioning_view import PositioningView
-from groundstation.scene import VehicleModel, add_room
+from groundstation.scene import MissionView, add_room
 from groundstation.signing_panel import SigningPanel
 from groundstation.tuning_panel import TuningPanel
 
-FRAME_HZ = 60.0  # scene loop; a vehicle moves when its telemetry brings a new pose (50 Hz requested)
+#: The loop: the link read and the scene drawn (every vehicle's new pose in one batched update) this often,
+#: whenever telemetry comes (50 Hz poses requested); the browser's view is as smooth as this.
+FRAME_HZ = 40.0
 PANEL_HZ = 4.0  # status text, plots, progress bars
 #: Vehicles drawn this many times their true size by default: at 1x a 0.46 m vehicle is a few pixels in the view
 #: of the whole room (the Vehicles tab's slider changes it; 1 is true scale).
 VEHICLE_SCALE = 2.5
-#: (m, deg): a disarmed vehicle's estimate moving less than this is not redrawn. Its jitter (0.2 mm median, 2 mm
-#: at the 90th percentile per pose) is invisible, and each scene update makes every browser render the view
-#: again: without a GPU that kept the page too busy to take a click (the Vehicles and Commands tabs).
-DISARMED_STILL = (0.005, 0.5)
-HEARTBEAT_LATE_S = 1.5  # s: a heartbeat older than this (1 Hz expected) shows its age in the status table
+#: (m, deg): a disarmed vehicle's estimate moving less than this from the pose drawn is not redrawn. Its jitter
+#: (0.2 mm median, 2 mm at the 90th percentile per pose) wanders past 5 mm now and then, and each scene update
+#: makes every browser render the view again: with 25 vehicles on the ground 5 mm still redrew the fleet 20 times
+#: a second, which without a GPU kept the page too busy to take a click. At 2.5x scale 2 cm is a pixel or two.
+DISARMED_STILL = (0.02, 2.0)
+#: s: a heartbeat older than this (1 Hz expected: two missed) shows its age in the status table. At 1.5 s a SITL
+#: slowed by a busy machine flipped rows between "ok" and "2 s", and each change rewrites the 25-row table.
+HEARTBEAT_LATE_S = 2.5
 #: DO_SET_MODE (PX4 main mode, sub-mode) of the modes the Commands tab offers.
 PX4_SET_MODE = {"HOLD": (4, 3), "MISSION": (4, 4), "RTL": (4, 5), "LAND": (4, 6), "TAKEOFF": (4, 2),
                 "OFFBOARD": (6, 0)}
@@ -53,13 +59,15 @@ class GroundStationApp:
         add_room(self.server.scene)
         self.positioning = PositioningView(self.server.scene)  # the positioning service: rays and health
         self.link.on_component = self.positioning.handle
-        self.models: dict[int, VehicleModel] = {}
+        self.fleet = FleetView(self.server.scene)
+        self.mission_views: dict[int, MissionView] = {}
         self._pose_seen: dict[int, int] = {}
         self.selected: int | None = None
         self.clock = time.monotonic  # s; tests drive the app on simulated time instead
         self.lock = threading.Lock()  # the link is used by the loop and by the GUI's callback threads
         self._running = False
         self._build_gui({m["name"]: m for m in metadata})
+        self.fleet.set_scale(self.vehicle_scale.value)
 
     @property
     def url(self) -> str:
@@ -109,11 +117,12 @@ class GroundStationApp:
 
     def _select(self, value: str) -> None:
         self.selected = int(value.split()[1]) if value.startswith("vehicle") else None
+        with self.lock:
+            self.link.focus(self.selected, self.clock())
         self.parameters.refresh()
 
     def _scale_vehicles(self) -> None:
-        for model in list(self.models.values()):
-            model.set_scale(self.vehicle_scale.value)
+        self.fleet.set_scale(self.vehicle_scale.value)
 
     def _camera_preset(self) -> None:
         mode = self.camera_mode.value
@@ -163,7 +172,7 @@ class GroundStationApp:
 
     # ----- the loop -----
     def _status_markdown(self) -> str:
-        rows = ["| # | armed | mode | landed | battery | link | pos. | est. | mission |",
+        rows = ["| # | armed | mode | landed | battery | lost | pos. | est. | mission |",
                 "|---|---|---|---|---|---|---|---|---|"]
         now = self.clock()
         for sid in sorted(self.link.vehicles):
@@ -171,10 +180,11 @@ class GroundStationApp:
             # coarse enough to change only when something happens: the table is rewritten only when its text
             # changes, and each rewrite reflows the panel under the operator's pointer
             age = now - s.last_heartbeat_s if s.last_heartbeat_s else None
-            hb = "-" if age is None else "ok" if age < HEARTBEAT_LATE_S else f"{age:.0f} s"
+            # the link: packets lost, and the heartbeat's age once late (short, so that a row of 25 stays one line)
+            hb = ", no heartbeat" if age is None else "" if age < HEARTBEAT_LATE_S else f", heartbeat {age:.0f} s"
             battery = f"{s.battery_voltage:.1f} V {s.battery_percent}%" if s.battery_voltage else "-"
             rows.append(f"| {sid} | {'yes' if s.armed else 'no'} | {s.mode} | {s.landed} | {battery} | "
-                        f"{100 * s.packet_loss:.0f}% lost, {hb} | {'ok' if s.positioning_ok else 'LOST'} | "
+                        f"{100 * s.packet_loss:.0f}%{hb} | {'ok' if s.positioning_ok else 'LOST'} | "
                         f"{'ok' if s.estimator_ok else '-'} | "
                         f"{f'{s.mission_current + 1}/{s.mission_total}' if s.mission_total else '-'} |")
         return "\n".join(rows)
@@ -193,34 +203,45 @@ class GroundStationApp:
                 client.add_notification(f"vehicle {system_id}", line.text, color="red", auto_close_seconds=8.0)
 
     def step(self, now: float) -> None:
-        """Read the link; move each vehicle whose telemetry brought a new pose since the last frame."""
+        """Read the link; draw the frame: every vehicle whose telemetry brought a new pose since the last one,
+        all in one batched update (the server's atomic block: one wake-up of its sender, one websocket frame)."""
         with self.lock:
             self.link.poll(now)
         for sid, v in list(self.link.vehicles.items()):
-            if sid not in self.models:
-                self.models[sid] = VehicleModel(self.server.scene, sid)
-                self.models[sid].set_scale(self.vehicle_scale.value)
-                options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
-                self.vehicle_select.options = options
-                if self.selected is None:
-                    self.vehicle_select.value = options[0]
-                    self._select(options[0])
+            if sid not in self.mission_views:
+                self._add_vehicle(sid)
             s = v.state
             label = f"#{sid} {s.mode}{' armed' if s.armed else ''}"
             if self._pose_seen.get(sid) != s.pose_updates and (
-                    s.armed or label != self.models[sid].label.text
-                    or self.models[sid].moved(s.position, s.quaternion, *DISARMED_STILL)):
+                    s.armed or label != self.fleet.labels[sid]
+                    or self.fleet.moved(sid, s.position, s.quaternion, *DISARMED_STILL)):
                 self._pose_seen[sid] = s.pose_updates
-                self.models[sid].update(s.position, s.quaternion, label, now)
-                self.models[sid].show_setpoint(s.setpoint)
-        self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
-                              now)
-        self.tuning.tick(now)
-        self.formation.tick(now)
-        if self.camera_mode.value == "follow":
-            self._camera_preset()
+                self.fleet.set_pose(sid, s.position, s.quaternion)
+                self.fleet.set_label(sid, label)
+                self.fleet.show_setpoint(sid, s.setpoint)
+        with self.server.atomic():
+            self.fleet.draw(now)
+            self.positioning.draw({sid: (v.state.position, v.state.quaternion) for sid, v in self.link.vehicles.items()},
+                                  now)
+            self.tuning.tick(now)
+            self.formation.tick(now)
+            if self.camera_mode.value == "follow":
+                self._camera_preset()
+
+    def _add_vehicle(self, system_id: int) -> None:
+        self.fleet.add(system_id)
+        self.mission_views[system_id] = MissionView(self.server.scene, system_id)
+        options = [f"vehicle {k}" for k in sorted(self.link.vehicles)]
+        self.vehicle_select.options = options
+        if self.selected is None:
+            self.vehicle_select.value = options[0]
+            self._select(options[0])
 
     def refresh_panels(self) -> None:
+        with self.server.atomic():
+            self._refresh_panels()
+
+    def _refresh_panels(self) -> None:
         set_text(self.status_md, self._status_markdown())
         set_text(self.positioning_md, self.positioning.health.markdown(self.clock()))
         set_text(self.log_md, self._log_markdown())

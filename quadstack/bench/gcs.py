@@ -4,11 +4,14 @@ The SITL (`quadstack sitl --vehicles N --speed 1`) and the ground station (`quad
 own processes, as a user starts them; a headless Chromium driven by Playwright opens the page.
 
 - pose rate: every websocket frame the browser receives is decoded (viser's wire format, see
-  `decode_frame`) and its SetPositionMessage for "/vehicles/{id}" (the vehicle's scene node) counted.
+  `decode_frame`) and, per vehicle, the frames that change its model's pose counted (`FrameReader`: its row
+  of the fleet's batched hull node).
   Once all N vehicles are in the scene this process arms them and takes them off to 1.5 m over MAVLink
   (each vehicle's own port answers any peer), then counts over `seconds` with the default camera, every
   vehicle in view. Reported: position updates per second per vehicle (min / median / max over vehicles)
-  and the websocket's bytes per second (target >= 30 Hz each with 10 vehicles).
+  and the websocket's bytes per second (target >= 30 Hz each with 25 vehicles).
+- tab clicks: the Vehicles, Commands, Parameters and Formation tabs clicked, the vehicles flying, each timed
+  (target: within Playwright's default 30 s timeout; the page's waits here allow PAGE_TIMEOUT_MS).
 - parameter confirmation: Parameters tab, "Download all", then WPT_RADIUS edited in the page 10 times;
   measured in the page's clock (performance.now()) from the edit's `input` event (which is when viser's
   number input sends the value; Enter comes after it) until the page's text shows
@@ -17,11 +20,14 @@ own processes, as a user starts them; a headless Chromium driven by Playwright o
   vehicle's echo), and edits never confirmed (a lost edit fails the target).
 - page_animation_frames_per_s: requestAnimationFrame callbacks per second during the pose window. viser's
   client applies queued messages once per animation frame, so this bounds what the page can show.
+- sitl_real_time_factor: vehicle 1's simulated seconds per wall second in the pose window. A machine too busy
+  for the SITL slows its clock, and the poses there are to show with it (50 Hz of simulated time).
 """
 
 import contextlib
 import json
 import math
+import os
 import re
 import socket
 import statistics
@@ -30,62 +36,92 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
+import numpy as np
+
+from groundstation.fleet_view import HULL_NODE, LABEL_PREFIX
 from quadstack.bench.harness import Process, free_port, launch_chromium, quadstack_command, quietly
 from quadstack.bench.viser_frames import decode_frame
 
-VEHICLE_PREFIX = "/vehicles/"
 PARAM = "WPT_RADIUS"
 PARAM_VALUES = [0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6]  # default 0.1, step 0.01
 TAKEOFF_M = 1.5
 POSE_TARGET_HZ = 30.0
 CONFIRM_TARGET_MS = 300.0
 CONFIRM_TIMEOUT_S = 5.0
+TABS = ("Vehicles", "Commands", "Parameters", "Formation")
+CLICK_TARGET_S = 30.0  # Playwright's default timeout
+PAGE_TIMEOUT_MS = 120_000  # the page's waits: a busy machine renders it slowly, and each click is measured
 
 
-# ----- what the frames carry for the vehicles (pure) -----
+# ----- what the frames carry for the vehicles -----
 def _vehicle_id(name) -> int | None:
-    """System id of the vehicle's own scene node "/vehicles/{id}" (not its children), else None."""
-    if not isinstance(name, str) or not name.startswith(VEHICLE_PREFIX):
+    """System id of a vehicle's label anchor "/vehicles/{id}" (not its children), else None."""
+    if not isinstance(name, str) or not name.startswith(LABEL_PREFIX):
         return None
-    rest = name[len(VEHICLE_PREFIX):]
+    rest = name[len(LABEL_PREFIX):]
     return int(rest) if rest.isdigit() else None
 
 
 @dataclass
 class FrameSummary:
-    """What one frame carries for the vehicles' scene nodes."""
+    """What one frame carries for the vehicles' models."""
 
     nbytes: int
     messages: int = 0
     positions: Counter = field(default_factory=Counter)  # system id -> position updates
     orientations: Counter = field(default_factory=Counter)  # system id -> orientation updates
-    created: set = field(default_factory=set)  # system ids whose node was (re)created
+    created: set = field(default_factory=set)  # system ids whose label anchor was (re)created
     last_position: dict = field(default_factory=dict)  # system id -> (x, y, z) last sent
 
 
-def summarize_frame(frame: bytes | str) -> FrameSummary:
-    """Count, per vehicle, the position and orientation updates in one websocket frame. A position update
-    is a SetPositionMessage, or a generic SceneNodeUpdateMessage whose `updates` hold "position"
-    (likewise "wxyz" / SetOrientationMessage); a FrameMessage creating the node counts as its appearance."""
-    if isinstance(frame, str):  # viser sends binary frames only; a text frame carries no scene update
-        return FrameSummary(len(frame.encode()))
-    out = FrameSummary(len(frame))
-    for m in decode_frame(frame):
-        out.messages += 1
-        sid = _vehicle_id(m.get("name"))
-        if sid is None:
-            continue
-        kind = m.get("type")
-        updates = m.get("updates") if kind == "SceneNodeUpdateMessage" else None
-        updates = updates if isinstance(updates, dict) else {}
-        if kind == "SetPositionMessage" or "position" in updates:
-            out.positions[sid] += 1
-            out.last_position[sid] = tuple(m["position"] if kind == "SetPositionMessage" else updates["position"])
-        if kind == "SetOrientationMessage" or "wxyz" in updates:
-            out.orientations[sid] += 1
-        if kind == "FrameMessage":
-            out.created.add(sid)
-    return out
+class FrameReader:
+    """Reads the page's websocket frames in order and counts, per vehicle, the poses its model receives.
+
+    The live fleet is drawn by batched nodes whose rows are the vehicles in ascending system id
+    (groundstation.fleet_view): a vehicle's pose update is its row of the hull node's `batched_positions`
+    (`batched_wxyzs` for orientation) changed from the one before; the node's creation sets the rows, for the
+    vehicles whose label anchors "/vehicles/{id}" came before it."""
+
+    def __init__(self):
+        self.system_ids: set[int] = set()  # label anchors seen
+        self.rows: list[int] = []  # system id of each hull row
+        self._last = {"batched_positions": None, "batched_wxyzs": None}
+
+    def summarize(self, frame: bytes | str) -> FrameSummary:
+        if isinstance(frame, str):  # viser sends binary frames only; a text frame carries no scene update
+            return FrameSummary(len(frame.encode()))
+        out = FrameSummary(len(frame))
+        for m in decode_frame(frame):
+            out.messages += 1
+            kind, name = m.get("type"), m.get("name")
+            sid = _vehicle_id(name)
+            if sid is not None and kind == "FrameMessage":
+                self.system_ids.add(sid)
+                out.created.add(sid)
+            if name != HULL_NODE:
+                continue
+            if kind == "BatchedMeshesMessage":
+                self.rows = sorted(self.system_ids)
+                self._last = {"batched_positions": None, "batched_wxyzs": None}
+                arrays = m["props"]
+            elif kind == "SceneNodeUpdateMessage" and isinstance(m.get("updates"), dict):
+                arrays = m["updates"]
+            else:
+                continue
+            for prop, width, counter in (("batched_positions", 3, out.positions),
+                                         ("batched_wxyzs", 4, out.orientations)):
+                if prop not in arrays:
+                    continue
+                rows = np.asarray(arrays[prop], np.float32).reshape(-1, width)
+                last = self._last[prop]
+                changed = (np.ones(len(rows), bool) if last is None or last.shape != rows.shape
+                           else np.any(rows != last, axis=1))
+                self._last[prop] = rows
+                for k in np.flatnonzero(changed[:len(self.rows)]):
+                    counter[self.rows[k]] += 1
+                    if width == 3:
+                        out.last_position[self.rows[k]] = tuple(float(x) for x in rows[k])
+        return out
 
 
 def pose_rates(frames: list[tuple[float, FrameSummary]], t0: float, t1: float, vehicles) -> dict:
@@ -113,7 +149,7 @@ def pose_rates(frames: list[tuple[float, FrameSummary]], t0: float, t1: float, v
 
 
 # ----- MAVLink: arm and take off every vehicle -----
-class _Fleet:
+class Fleet:
     """One UDP socket talking to every vehicle's own port (each vehicle answers whoever talks to it)."""
 
     def __init__(self, ports: dict[int, int]):
@@ -126,6 +162,7 @@ class _Fleet:
         self.sock.setblocking(False)
         self.mav = M.MAVLink(None, srcSystem=254, srcComponent=190)
         self.parsers: dict = {}
+        self._sim_time: dict[int, float] = {}
 
     def send(self, sid: int, msg) -> None:
         self.sock.sendto(msg.pack(self.mav), ("127.0.0.1", self.ports[sid]))
@@ -134,6 +171,27 @@ class _Fleet:
     def command(self, sid: int, command: int, *params: float) -> None:
         p = list(params) + [0.0] * (7 - len(params))
         self.send(sid, self.mav.command_long_encode(sid, 1, command, 0, *p))
+
+    def sim_time(self, sid: int) -> float | None:
+        """Vehicle sid's latest simulated time (s: the time_boot_ms of its ATTITUDE, sent to this socket since it
+        first talked to the vehicle), None before one; every other vehicle's datagrams are read and dropped."""
+        address = ("127.0.0.1", self.ports[sid])
+        if address not in self.parsers:
+            self.parsers[address] = self.M.MAVLink(None)
+            self.parsers[address].robust_parsing = True
+        parser = self.parsers[address]
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except ConnectionRefusedError:
+                continue
+            if addr == address:
+                for m in parser.parse_buffer(data) or []:
+                    if m.get_type() == "ATTITUDE":
+                        self._sim_time[sid] = m.time_boot_ms / 1000.0
+        return self._sim_time.get(sid)
 
     def poll(self) -> list:
         out = []
@@ -154,7 +212,7 @@ class _Fleet:
         self.sock.close()
 
 
-def _take_off_all(fleet: _Fleet, pump, timeout: float) -> float:
+def take_off_all(fleet: Fleet, pump, timeout: float) -> float:
     """Arm (retried until the pre-arm check passes) and NAV_TAKEOFF to TAKEOFF_M, every vehicle at once;
     `pump` keeps the browser's events flowing meanwhile. Returns the seconds it took."""
     M = fleet.M
@@ -257,7 +315,18 @@ def _param_confirm_times(page, repeats: int) -> tuple[list[float], list[float], 
     return page_ms, app_ms, lost
 
 
-def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
+def _tab_click_times(page) -> dict[str, float]:
+    """Wall seconds each tab takes to click (Playwright's actionability checks: visible, stable over two animation
+    frames, receiving the pointer), the vehicles flying."""
+    times = {}
+    for tab in TABS:
+        started = time.monotonic()
+        page.get_by_role("tab", name=tab).click()
+        times[tab] = round(time.monotonic() - started, 2)
+    return times
+
+
+def measure(vehicles: int = 25, seconds: float = 10.0) -> dict:
     from playwright.sync_api import sync_playwright
 
     if vehicles < 1 or seconds <= 0:
@@ -266,10 +335,11 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
     ids = list(range(1, vehicles + 1))
     frames: list[tuple[float, FrameSummary]] = []
     errors: list[str] = []
+    reader = FrameReader()
 
     def on_frame(payload) -> None:
         try:
-            frames.append((time.monotonic(), summarize_frame(payload)))
+            frames.append((time.monotonic(), reader.summarize(payload)))
         except Exception as err:  # a frame we cannot read is counted and reported, not fatal here
             errors.append(repr(err))
 
@@ -290,6 +360,7 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
         browser = launch_chromium(p)
         stack.callback(quietly, browser.close)  # a crashed browser must not hide the first error
         page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.set_default_timeout(PAGE_TIMEOUT_MS)
         page.on("websocket", lambda ws: ws.on("framereceived", on_frame))
         page.goto(f"http://127.0.0.1:{web_port}")
 
@@ -307,15 +378,16 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
                 raise RuntimeError(f"vehicles in the page: {sorted(seen())} of {ids}; frame errors {errors[:3]}")
             pump(0.1)
 
-        fleet = _Fleet({sid: base_port + sid for sid in ids})
+        fleet = Fleet({sid: base_port + sid for sid in ids})
         stack.callback(fleet.close)
-        takeoff_s = _take_off_all(fleet, pump, 90)
+        takeoff_s = take_off_all(fleet, pump, 90)
 
         page.evaluate(_COUNT_ANIMATION_FRAMES)
-        t0 = time.monotonic()
+        pump(0.5)
+        sim0, t0 = fleet.sim_time(1), time.monotonic()
         while (left := t0 + seconds - time.monotonic()) > 0:
             pump(min(left, 0.25))
-        t1 = time.monotonic()
+            sim1, t1 = fleet.sim_time(1), time.monotonic()
         animation_frames = page.evaluate("() => window.__qsFrames")
         rates = pose_rates(frames, t0, t1, ids)
         last = {}
@@ -324,12 +396,14 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
                 last.update(s.last_position)
         airborne = sum(1 for sid in ids if sid in last and last[sid][2] > 0.5)
 
+        clicks = _tab_click_times(page)
         confirm_ms, app_ms, lost = _param_confirm_times(page, len(PARAM_VALUES))
 
     result = {"bench": "gcs", "vehicles": vehicles, "seconds": seconds}
     result.update({k: v for k, v in rates.items() if k != "pose_hz"})
     result.update({
         "page_animation_frames_per_s": round(animation_frames / (t1 - t0), 1),
+        "sitl_real_time_factor": round((sim1 - sim0) / (t1 - t0), 2) if None not in (sim0, sim1) else None,
         "vehicles_airborne": airborne,
         "takeoff_accepted_s": round(takeoff_s, 2),
         "param_confirm_ms_median": round(statistics.median(confirm_ms), 1) if confirm_ms else None,
@@ -338,7 +412,10 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
         "param_edits": len(PARAM_VALUES),
         "param_edits_not_confirmed": len(lost),
         "frame_decode_errors": len(errors),
+        "tab_click_s": clicks,
+        "load_average": round(os.getloadavg()[0], 1),
         "targets": {"pose_hz_min>=30": rates["pose_hz_min"] >= POSE_TARGET_HZ,
+                    "tab_click_s<30": max(clicks.values()) < CLICK_TARGET_S,
                     "param_confirm_ms_max<=300": bool(confirm_ms) and not lost
                     and max(confirm_ms) <= CONFIRM_TARGET_MS},
     })
@@ -348,7 +425,7 @@ def measure(vehicles: int = 10, seconds: float = 10.0) -> dict:
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--vehicles", type=int, default=10, help="vehicles (default 10)")
+    parser.add_argument("--vehicles", type=int, default=25, help="vehicles (default 25)")
     parser.add_argument("--seconds", type=float, default=10.0,
                         help="seconds of pose counting in the browser (default 10)")
 

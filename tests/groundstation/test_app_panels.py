@@ -58,12 +58,32 @@ class Harness:
 def test_streams_are_requested_and_vehicles_drawn(gs):
     """On first hearing a vehicle the ground station asks for 50 Hz poses (SET_MESSAGE_INTERVAL, as
     QGroundControl does): over 2 simulated seconds LOCAL_POSITION_NED arrives at 50 Hz, not the default 10."""
-    assert sorted(gs.app.models) == [1, 2] and gs.app.selected == 1
+    assert gs.app.fleet.system_ids == [1, 2] and gs.app.selected == 1
     before = gs.link.vehicles[1].state.pose_updates
     gs.run(2.0)
     per_second = (gs.link.vehicles[1].state.pose_updates - before) / 2.0
     assert per_second == pytest.approx(100.0, abs=3)  # LOCAL_POSITION_NED 50 Hz + ATTITUDE_QUATERNION 50 Hz
     assert "| 1 | no | HOLD |" in gs.app.status_md.content
+
+
+def test_only_the_focused_vehicle_sends_the_tuning_series(gs):
+    """The selected vehicle is asked for every stream, the others for their poses (50 Hz) and status only:
+    vehicle 2 sends no ATTITUDE until it is selected, and vehicle 1 none once it is not."""
+    def attitudes(sid):
+        return len(gs.link.vehicles[sid].state.series["attitude"])
+
+    def rates(seconds=1.0):
+        before = {sid: (attitudes(sid), gs.link.vehicles[sid].state.pose_updates) for sid in (1, 2)}
+        gs.run(seconds)
+        return {sid: ((attitudes(sid) - a) / seconds, (gs.link.vehicles[sid].state.pose_updates - p) / seconds)
+                for sid, (a, p) in before.items()}
+
+    r = rates()
+    assert r[1] == pytest.approx((25.0, 100.0), abs=3) and r[2] == pytest.approx((0.0, 100.0), abs=3)
+    gs.app._select("vehicle 2")
+    gs.run(0.5)  # the two vehicles' SET_MESSAGE_INTERVALs answered one at a time
+    r = rates()
+    assert r[2] == pytest.approx((25.0, 100.0), abs=3) and r[1] == pytest.approx((0.0, 100.0), abs=3)
 
 
 def test_mission_preset_upload_download_and_active_item(gs):
@@ -88,8 +108,7 @@ def test_mission_preset_upload_download_and_active_item(gs):
     gs.app._mode("MISSION")
     gs.run_until(lambda: gs.link.vehicles[1].state.mission_current >= 2, 60, "mission under way")
     gs.app.refresh_panels()
-    model = gs.app.models[1]
-    points, active = model._mission_shown
+    points, active = gs.app.mission_views[1]._mission_shown
     assert len(points) == 8 and active == gs.link.vehicles[1].state.mission_current
     assert "mission" not in gs.app.command_md.content or "accepted" in gs.app.command_md.content
 
