@@ -24,16 +24,9 @@ from numba import njit
 from frames.rotations import euler_from_quat
 from positioning.camera import IMAGE_SIZE_PX
 from positioning.marker import Rig, _rays, _solve_rays
-from positioning.pose import (
-    PENALTY_C,
-    PENALTY_C_MID,
-    Layout,
-    _extract_pose,
-    _penalty_markers,
-    _structure_inputs,
-    rotation_matrix,
-)
+from positioning.pose import PENALTY_C, PENALTY_C_MID, Layout, rotation_matrix
 from positioning.reprojection import _reprojection, euler_covariance
+from positioning.small_linalg import solve_in_place, top_eigenvector
 
 IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX = IMAGE_SIZE_PX
 MAX_MARKERS = 8  # layouts up to this many markers: 2^N subsets tabled
@@ -83,71 +76,208 @@ def subset_tables(layout: Layout) -> SubsetTables:
     return t
 
 
-@njit(cache=True)
-def _mask(flags) -> int:
-    """The tables' row of the markers flagged (bool (N,))."""
-    out = 0
-    for m in range(len(flags)):
-        if flags[m]:
-            out |= 1 << m
-    return out
+def scratch(n_markers: int, n_units: int) -> tuple:
+    """The fleet call's working arrays for layouts of n_markers markers seen by n_units units, reused by every
+    vehicle: the penalty system (A, its right-hand side, the markers x, the fixed part), the structure step's
+    H (N, 3, 3), g (N, 3), start (N, 3), ray weights (N, S), the markers kept (N, 3), the rotation fit's M,
+    K3 and eigenvectors, and the reprojection's normal inverse (6, 6)."""
+    m = 3 * n_markers
+    return (np.empty((m, m)), np.empty(m), np.empty(m), np.empty((m, m)), np.empty((n_markers, 3, 3)),
+            np.empty((n_markers, 3)), np.empty((n_markers, 3)), np.empty((n_markers, n_units)),
+            np.empty((n_markers, 3)), np.empty((3, 3)), np.empty((4, 4)), np.empty((4, 4)), np.empty(4),
+            np.empty((6, 6)))
 
 
 @njit(cache=True)
-def _extract(points, tables, row, virtual_length):
-    """positioning.pose.extract_pose with the subset of tables' row."""
-    n, t = len(points), tables.n_triples[row]
-    return _extract_pose(points, tables.triples[row, :t].copy(), tables.abg[row, :t].copy(), tables.base[row],
-                         tables.pinv[row, :, :n + 1].copy(), virtual_length)
+def _extract_into(points, n, tables, row, virtual_length, work, position, quaternion):
+    """positioning.pose.extract_pose of the first n points (m, K_E) with the subset of tables' row, in loops:
+    position (3,) m and quaternion (4,) (w, x, y, z) into the arrays given."""
+    M, K, V, eigenvector = work
+    triples = tables.n_triples[row]
+    o0 = o1 = o2 = n0 = n1 = n2 = 0.0
+    for t in range(triples):
+        i0, i1, i2 = tables.triples[row, t, 0], tables.triples[row, t, 1], tables.triples[row, t, 2]
+        p0, p1, p2 = points[i0, 0], points[i0, 1], points[i0, 2]
+        a0, a1, a2 = points[i1, 0] - p0, points[i1, 1] - p1, points[i1, 2] - p2
+        b0, b1, b2 = points[i2, 0] - p0, points[i2, 1] - p1, points[i2, 2] - p2
+        c0, c1, c2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        norm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
+        alpha, beta, gamma = tables.abg[row, t, 0], tables.abg[row, t, 1], tables.abg[row, t, 2]
+        o0 += p0 - alpha * a0 - beta * b0 - gamma * c0
+        o1 += p1 - alpha * a1 - beta * b1 - gamma * c1
+        o2 += p2 - alpha * a2 - beta * b2 - gamma * c2
+        if t == tables.base[row]:
+            n0, n1, n2 = c0, c1, c2
+    position[0], position[1], position[2] = o0 / triples, o1 / triples, o2 / triples
+    pinv = tables.pinv[row]
+    for i in range(3):  # M = (pinv @ shifted).T, shifted the points and the virtual marker less the origin
+        centroid = 0.0
+        for k in range(n):
+            centroid += points[k, i]
+        normal_i = n0 if i == 0 else n1 if i == 1 else n2
+        virtual = centroid / n + virtual_length * normal_i - position[i]
+        for j in range(3):
+            total = 0.0
+            for k in range(n):
+                total += pinv[j, k] * (points[k, i] - position[i])
+            M[i, j] = total + pinv[j, n] * virtual
+    # Bar-Itzhack's K3 (positioning.pose._k3) for the order (x, y, z, w)
+    K[0, 0] = (M[0, 0] - M[1, 1] - M[2, 2]) / 3.0
+    K[1, 1] = (M[1, 1] - M[0, 0] - M[2, 2]) / 3.0
+    K[2, 2] = (M[2, 2] - M[0, 0] - M[1, 1]) / 3.0
+    K[3, 3] = (M[0, 0] + M[1, 1] + M[2, 2]) / 3.0
+    K[0, 1] = K[1, 0] = (M[1, 0] + M[0, 1]) / 3.0
+    K[0, 2] = K[2, 0] = (M[2, 0] + M[0, 2]) / 3.0
+    K[0, 3] = K[3, 0] = (M[2, 1] - M[1, 2]) / 3.0
+    K[1, 2] = K[2, 1] = (M[2, 1] + M[1, 2]) / 3.0
+    K[1, 3] = K[3, 1] = (M[0, 2] - M[2, 0]) / 3.0
+    K[2, 3] = K[3, 2] = (M[1, 0] - M[0, 1]) / 3.0
+    top_eigenvector(K, V, eigenvector)
+    sign = 1.0 if eigenvector[3] >= 0 else -1.0
+    quaternion[0] = sign * eigenvector[3]
+    for i in range(3):
+        quaternion[i + 1] = sign * eigenvector[i]
 
 
 @njit(cache=True)
-def _pose(back, centres, uv, area, body, virtual_length, tables):
-    """positioning.pose.estimate_pose, method "penalty", weighting "distance": (found, position (3,),
-    quaternion (4,))."""
-    n_markers = len(body)
+def _penalty_into(tables, row, n, c, iterations, tol, work):
+    """positioning.pose.penalty_markers in loops: Gauss-Newton from x (3n,) on the fixed part F (3n, 3n)
+    (H's blocks plus c_mid A^T A) and g (3n,) of the scratch, the normal equations of the pair terms
+    accumulated directly into A (pair (a, b): +-8 c d d^T on its four blocks, d = x_a - x_b) and solved in
+    place; x holds the markers."""
+    A, rhs, x, F, gb = work
+    m = 3 * n
+    for _ in range(iterations):
+        for i in range(m):
+            total = gb[i]
+            for j in range(m):
+                A[i, j] = F[i, j]
+                total -= F[i, j] * x[j]
+            rhs[i] = total
+        p = 0
+        for a in range(n):
+            for b in range(a + 1, n):
+                d0, d1, d2 = x[3 * a] - x[3 * b], x[3 * a + 1] - x[3 * b + 1], x[3 * a + 2] - x[3 * b + 2]
+                rho = d0 * d0 + d1 * d1 + d2 * d2 - tables.all_r0sq[row, p]
+                p += 1
+                for i in range(3):
+                    di = d0 if i == 0 else d1 if i == 1 else d2
+                    push = 4.0 * c * di * rho
+                    rhs[3 * a + i] -= push
+                    rhs[3 * b + i] += push
+                    for j in range(3):
+                        dj = d0 if j == 0 else d1 if j == 1 else d2
+                        v = 8.0 * c * di * dj
+                        A[3 * a + i, 3 * a + j] += v
+                        A[3 * b + i, 3 * b + j] += v
+                        A[3 * a + i, 3 * b + j] -= v
+                        A[3 * b + i, 3 * a + j] -= v
+        solve_in_place(A, rhs, m)
+        largest = 0.0
+        for i in range(m):
+            x[i] += rhs[i]
+            largest = max(largest, abs(rhs[i]))
+        if largest < tol:
+            break
+
+
+@njit(cache=True)
+def _pose(back, centres, uv, area, body, virtual_length, tables, work, position, quaternion) -> bool:
+    """positioning.pose.estimate_pose, method "penalty", weighting "distance", in loops over the scratch
+    (fleet_fit.scratch): found; position (3,) m and quaternion (4,) into the arrays given."""
+    A, rhs, x, F, H, g, start, W, kept, M, K, V, eigenvector, _ = work
+    n_markers, n_units = area.shape
     dirs, seen, along, terms = _rays(back, centres, uv)
     points, weights = _solve_rays(dirs, seen, along, terms, area, 2, 1)
-    located = seen.sum(axis=1) >= 2
-    row = _mask(located)
-    if located.sum() < 3 or not tables.valid[row]:
-        return False, np.zeros(3), np.zeros(4)
-    used = seen.sum(axis=1) >= 1
-    t = tables.n_triples[row]
-    H, g, start = _structure_inputs(points, located, used, tables.triples[row, :t].copy(),
-                                    tables.abg[row, :t].copy(), tables.base[row],
-                                    tables.pinv[row, :, :located.sum() + 1].copy(), virtual_length, body, dirs,
-                                    seen, along, terms, weights, area, True)
-    row = _mask(used)
-    n, k = used.sum(), tables.n_pairs[row]
-    solved = _penalty_markers(H, g.reshape(-1), start, tables.affine_normal[row, :3 * n, :3 * n].copy(),
-                              tables.all_incidence[row, :k, :n].copy(), tables.all_r0sq[row, :k].copy(), PENALTY_C,
-                              PENALTY_C_MID, 10, 1e-6)
-    markers = np.full((n_markers, 3), np.nan)
-    j = 0
+    located_row = used_row = n_located = n_used = 0
     for m in range(n_markers):
-        if used[m]:
-            markers[m] = solved[j]
-            j += 1
-    found = ~np.isnan(markers[:, 0])
-    row = _mask(found)
-    if not tables.valid[row]:  # the structure step gave NaN
-        return False, np.zeros(3), np.zeros(4)
-    kept = np.empty((found.sum(), 3))
-    j = 0
+        rays = 0
+        for s in range(n_units):
+            rays += seen[m, s]
+        if rays >= 2:
+            located_row |= 1 << m
+            for c in range(3):
+                kept[n_located, c] = points[m, c]
+            n_located += 1
+        if rays >= 1:
+            used_row |= 1 << m
+            n_used += 1
+    if n_located < 3 or not tables.valid[located_row]:
+        return False
+    extract_work = (M, K, V, eigenvector)
+    _extract_into(kept, n_located, tables, located_row, virtual_length, extract_work, position, quaternion)
+    rotation = rotation_matrix(quaternion)
+    for m in range(n_markers):  # the first pose's markers: the structure step's start
+        for c in range(3):
+            start[m, c] = position[c] + (rotation[c, 0] * body[m, 0] + rotation[c, 1] * body[m, 1]
+                                         + rotation[c, 2] * body[m, 2])
+    count, total = 0, 0.0  # the used rays' weights, a lone ray's at the first pose's distance, to mean 1
     for m in range(n_markers):
-        if found[m]:
-            kept[j] = markers[m]
-            j += 1
-    position, quaternion = _extract(kept, tables, row, virtual_length)
-    return True, position, quaternion
+        lone = not located_row >> m & 1
+        for s in range(n_units):
+            if not seen[m, s]:
+                W[m, s] = 0.0
+                continue
+            if lone:
+                d_pr = dirs[m, s, 0] * start[m, 0] + dirs[m, s, 1] * start[m, 1] + dirs[m, s, 2] * start[m, 2] \
+                    - along[m, s]
+                W[m, s] = (1.0 / area[m, s]) / (d_pr * d_pr)
+            else:
+                W[m, s] = weights[m, s]
+            count += 1
+            total += W[m, s]
+    scale = count / total
+    j = 0
+    for m in range(n_markers):  # H, g of (3.13) per used marker; x its start
+        if not used_row >> m & 1:
+            continue
+        H[j], g[j], weight = 0.0, 0.0, 0.0
+        for s in range(n_units):
+            if seen[m, s]:
+                w = W[m, s] * scale
+                weight += w
+                for i in range(3):
+                    for k in range(3):
+                        H[j, i, k] -= w * terms[m, s, 3 * i + k]
+                    g[j, i] += w * terms[m, s, 9 + i]
+        for i in range(3):
+            H[j, i, i] += weight
+            x[3 * j + i] = start[m, i]
+        j += 1
+    size = 3 * n_used
+    affine = tables.affine_normal[used_row]
+    gb = g.reshape(-1)
+    for i in range(size):
+        for k in range(size):
+            F[i, k] = PENALTY_C_MID * affine[i, k]
+    for b in range(n_used):
+        for i in range(3):
+            for k in range(3):
+                F[3 * b + i, 3 * b + k] += H[b, i, k]
+    _penalty_into(tables, used_row, n_used, PENALTY_C, 10, 1e-6, (A, rhs, x, F, gb))
+    found_row = n_found = j = 0
+    for m in range(n_markers):
+        if not used_row >> m & 1:
+            continue
+        if not np.isnan(x[3 * j]):
+            found_row |= 1 << m
+            for c in range(3):
+                kept[n_found, c] = x[3 * j + c]
+            n_found += 1
+        j += 1
+    if not tables.valid[found_row]:  # the structure step gave NaN
+        return False
+    _extract_into(kept, n_found, tables, found_row, virtual_length, extract_work, position, quaternion)
+    return True
 
 
 @njit(cache=True)
-def _fit(P, back, centres, uv, area, body, virtual_length, tables):
+def _fit(P, back, centres, uv, area, body, virtual_length, tables, work):
     """positioning.service's _fit: (found, position, quaternion, rotation, normal, variance factor, tests (N, S),
     worst marker, worst unit)."""
-    found, position, quaternion = _pose(back, centres, uv, area, body, virtual_length, tables)
+    position, quaternion = np.zeros(3), np.zeros(4)
+    found = _pose(back, centres, uv, area, body, virtual_length, tables, work, position, quaternion)
     tests = np.full(area.shape, np.nan)
     if not found or not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
         return False, position, quaternion, np.eye(3), np.eye(6), 0.0, tests, 0, 0
@@ -167,7 +297,7 @@ def _solvable_without(uv, worst_m, worst_s) -> bool:
 
 
 @njit(cache=True)
-def _estimate(P, back, centres, uv, area, body, virtual_length, tables, average, limits):
+def _estimate(P, back, centres, uv, area, body, virtual_length, tables, work, average, limits):
     """positioning.service's _estimate up to the covariance (average: NaN for none): (status, rejected, the
     chosen fit's position, quaternion, rotation, normal, factor, and its readings uv)."""
     chi2_reading, max_variance_factor, outlier_ratio, max_rejected, rejected_ratio = limits
@@ -178,7 +308,7 @@ def _estimate(P, back, centres, uv, area, body, virtual_length, tables, average,
     chosen_rejected, chosen_uv, first_uv = 0, uv, uv
     for rejected in range(int(max_rejected) + 1):
         ok, position, quaternion, rotation, normal, s2, tests, worst_m, worst_s = _fit(
-            P, back, centres, uv, area, body, virtual_length, tables)
+            P, back, centres, uv, area, body, virtual_length, tables, work)
         if not ok:
             if rejected == 0:
                 return UNRESOLVED, 0, chosen, uv
@@ -232,7 +362,7 @@ def _windows(P, body, position, rotation, kept, out):
 
 
 @njit(cache=True)
-def fit_instant(P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers):
+def fit_instant(P, back, centres, body, virtual_length, tables, work, limits, uv, area, variance, outliers):
     """Every vehicle of an instant (positioning.service's _estimate and predicted windows per vehicle). limits:
     (CHI2_READING, MAX_VARIANCE_FACTOR, OUTLIER_RATIO, MAX_REJECTED, REJECTED_RATIO, VARIANCE_SMOOTHING,
     OUTLIER_RESET). Returns per vehicle its status (NO_READINGS, POSE, UNRESOLVED, INCONSISTENT), the readings
@@ -246,14 +376,14 @@ def fit_instant(P, back, centres, body, virtual_length, tables, limits, uv, area
     attitude, covariance = np.full((vehicles, 3), np.nan), np.full((vehicles, 6, 6), np.nan)
     windows = np.full((vehicles, n_markers, n_units, 2), np.nan)
     for k in range(vehicles):
-        _fit_vehicle(k, P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers,
+        _fit_vehicle(k, P, back, centres, body, virtual_length, tables, work, limits, uv, area, variance, outliers,
                      status, rejected, seen_mask, position, quaternion, attitude, covariance, windows)
     return status, rejected, seen_mask, position, quaternion, attitude, covariance, windows
 
 
 @njit(cache=True)
-def _fit_vehicle(k, P, back, centres, body, virtual_length, tables, limits, uv, area, variance, outliers, status,
-                 rejected, seen_mask, position, quaternion, attitude, covariance, windows):
+def _fit_vehicle(k, P, back, centres, body, virtual_length, tables, work, limits, uv, area, variance, outliers,
+                 status, rejected, seen_mask, position, quaternion, attitude, covariance, windows):
     """fit_instant's vehicle k, its rows of the outputs written."""
     n_markers, n_units = area.shape[1], area.shape[2]
     smoothing, outlier_ratio, outlier_reset = limits[5], limits[2], limits[6]
@@ -268,7 +398,7 @@ def _fit_vehicle(k, P, back, centres, body, virtual_length, tables, limits, uv, 
     average = variance[k]
     try:
         outcome, dropped, chosen, kept_uv = _estimate(P, back, centres, uv[k], area[k], body, virtual_length,
-                                                      tables, average, limits[:5])
+                                                      tables, work, average, limits[:5])
     except Exception:  # numba catches only all: the per-vehicle path's LinAlgError, ZeroDivisionError
         status[k] = UNRESOLVED
         return
@@ -306,9 +436,10 @@ class FleetFit:
     def __init__(self, rig: Rig, layout: Layout, limits: tuple):
         self.rig, self.layout = rig, layout
         self.tables = subset_tables(layout)
+        self.work = scratch(len(layout.body), len(rig.P))
         self.limits = tuple(float(x) for x in limits)
 
     def __call__(self, uv: np.ndarray, area: np.ndarray, variance: np.ndarray, outliers: np.ndarray):
         """fit_instant of uv (V, N, S, 2), area (V, N, S); variance (V,), outliers (V,) updated."""
         return fit_instant(self.rig.P, self.rig.back, self.rig.centres, self.layout.body, self.layout.virtual_length,
-                           self.tables, self.limits, uv, area, variance, outliers)
+                           self.tables, self.work, self.limits, uv, area, variance, outliers)

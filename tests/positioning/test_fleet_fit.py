@@ -1,7 +1,7 @@
 """The vehicles of one instant in one compiled call (positioning/fleet_fit.py) against the per-vehicle path
-(PositioningService(compiled=False)): the same poses, covariances, SEEN masks, variance factors and counts to
-the last bit, and the same predicted windows within 1e-9 px (summed in another order), on seeded instants of
-1, 10 and 100 vehicles, on the corrupted and absurd readings of tests/positioning/test_service.py, and on the
+(PositioningService(compiled=False), the reference): every decision, count and SEEN mask the same, and the poses,
+covariances, variance factors and predicted windows within the tolerances below, on seeded instants of 1, 10 and
+100 vehicles, on the corrupted and absurd readings of tests/positioning/test_service.py, and on the
 fuzzer's hostile frames."""
 
 import numpy as np
@@ -16,31 +16,52 @@ from quadstack.unit_emitter import UnitEmitter, marker_frequencies, room_sensor_
 from sim import dynamics
 from tests.positioning.test_service import UNITS, VEHICLES, frame, service
 
-WINDOW_TOLERANCE_PX = 1e-9
+#: The compiled call's linear algebra is its own (explicit loops, another summation order than LAPACK's), so its
+#: results agree with the reference's to rounding times the pose's conditioning: the penalty step's system weighs
+#: pairs (c = 1e4, midpoints 1e5) against rays of mean weight 1, condition up to ~1e7, so eps 1e-16 on markers 2 m
+#: from the origin becomes up to ~1e-9 m (measured on these sets: 7e-10 m, covariances 1e-9 relative). Tolerances
+#: ten times that: poses 1e-8 m and 1e-8 (quaternions, rad), covariances and variance factors 1e-8 relative (to the
+#: matrix's largest entry), window centres 1e-6 px (1e-8 m of a marker 1 m away is 3e-6 px... through the units'
+#: optics, measured 6e-9 px); every decision, count and SEEN mask identical.
+POSE_TOLERANCE = 1e-8
+RELATIVE_TOLERANCE = 1e-8
+WINDOW_TOLERANCE_PX = 1e-6
 
 
 def _pair(cameras, vehicles) -> tuple[PositioningService, PositioningService]:
     return (PositioningService(cameras, vehicles), PositioningService(cameras, vehicles, compiled=False))
 
 
-def _tick_both(compiled, reference, now_ns: int) -> tuple[list, list, float]:
+def _relative(a, b) -> float:
+    """The largest difference of two arrays over the largest magnitude of b."""
+    return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
+
+
+def _tick_both(compiled, reference, now_ns: int) -> tuple[list, list, dict]:
     """Both services ticked and compared: the compiled one's poses and predicted-windows frames, and the
-    largest difference of a window centre (px)."""
+    largest differences (pose m and rad, covariance and variance relative, window px)."""
     got, want = compiled.tick(now_ns), reference.tick(now_ns)
     assert [(e.system_id, e.time_ns, e.seen, e.ready_ns) for e in got] == \
         [(e.system_id, e.time_ns, e.seen, e.ready_ns) for e in want]
+    worst = dict.fromkeys(("pose", "covariance", "variance", "window"), 0.0)
     for a, b in zip(got, want):
-        for name in ("position", "quaternion", "attitude", "covariance"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)), (a.system_id, name)
+        for name in ("position", "quaternion", "attitude"):
+            worst["pose"] = max(worst["pose"], float(np.max(np.abs(getattr(a, name) - getattr(b, name)))))
+        worst["covariance"] = max(worst["covariance"], _relative(a.covariance, b.covariance))
     assert compiled.stats == reference.stats and compiled.seen == reference.seen
-    assert np.array_equal(compiled.variance, reference.variance, equal_nan=True)
+    assert np.array_equal(np.isnan(compiled.variance), np.isnan(reference.variance))
+    known = ~np.isnan(reference.variance)
+    if known.any():
+        worst["variance"] = float(np.max(np.abs(compiled.variance[known] - reference.variance[known])
+                                         / reference.variance[known]))
     assert np.array_equal(compiled._outliers, reference._outliers)
     assert [w[:3] for w in compiled.windows] == [w[:3] for w in reference.windows]
-    worst = 0.0
     for a, b in zip(compiled.windows, reference.windows):
         assert [w.marker_id for w in a.windows] == [w.marker_id for w in b.windows]
-        worst = max([worst] + [max(abs(p.u - q.u), abs(p.v - q.v)) for p, q in zip(a.windows, b.windows)])
-    assert worst <= WINDOW_TOLERANCE_PX
+        worst["window"] = max([worst["window"]] + [max(abs(p.u - q.u), abs(p.v - q.v))
+                                                   for p, q in zip(a.windows, b.windows)])
+    assert worst["pose"] <= POSE_TOLERANCE and worst["window"] <= WINDOW_TOLERANCE_PX, worst
+    assert worst["covariance"] <= RELATIVE_TOLERANCE and worst["variance"] <= RELATIVE_TOLERANCE, worst
     windows = list(compiled.windows)
     compiled.windows.clear()
     reference.windows.clear()
@@ -72,18 +93,18 @@ def test_a_fleet_equals_one_vehicle_at_a_time(vehicles):
     compiled, reference = _pair(room_units(ROOM_SEED), {k: marker_frequencies(k) for k in ids})
     emitter = UnitEmitter(room_sensor_units(), ids, seed=vehicles)
     poses = windows = 0
-    worst = 0.0
+    worst = {}
     for n in range(40):
         for f in emitter.frames(n * 20_000_000, _fleet_states(vehicles, n * 0.02)):
             compiled.on_frame(f, n)
             reference.on_frame(f, n)
         got, answers, difference = _tick_both(compiled, reference, n)
-        worst = max(worst, difference)
+        worst = {name: max(worst.get(name, 0.0), value) for name, value in difference.items()}
         for answer in answers:
             emitter.apply(answer)
         poses += len(got)
         windows += sum(len(a.windows) for a in answers)
-    print(f"\n{vehicles} vehicles: {poses} poses, {windows} predicted windows, centres {worst:.1e} px apart at most")
+    print(f"\n{vehicles} vehicles: {poses} poses, {windows} predicted windows, largest differences {worst}")
     assert poses >= 0.5 * 40 * vehicles and (windows > 0 or vehicles == 1)
 
 
