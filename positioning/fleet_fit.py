@@ -21,12 +21,12 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from frames.rotations import euler_from_quat
+from frames.rotations import body_to_rates, euler_from_quat
 from positioning.camera import IMAGE_SIZE_PX
 from positioning.marker import Rig, _rays, _solve_rays
 from positioning.pose import PENALTY_C, PENALTY_C_MID, Layout, rotation_matrix
-from positioning.reprojection import _reprojection, euler_covariance
-from positioning.small_linalg import solve_in_place, top_eigenvector
+from positioning.reprojection import normal_matrix, reading_tests
+from positioning.small_linalg import solve_in_place, spd_inverse, top_eigenvector
 
 IMAGE_WIDTH_PX, IMAGE_HEIGHT_PX = IMAGE_SIZE_PX
 MAX_MARKERS = 8  # layouts up to this many markers: 2^N subsets tabled
@@ -274,18 +274,44 @@ def _pose(back, centres, uv, area, body, virtual_length, tables, work, position,
 
 @njit(cache=True)
 def _fit(P, back, centres, uv, area, body, virtual_length, tables, work):
-    """positioning.service's _fit: (found, position, quaternion, rotation, normal, variance factor, tests (N, S),
-    worst marker, worst unit)."""
+    """positioning.service's _fit, the normal matrix inverted by Cholesky: (found, position, quaternion,
+    rotation, N^-1 (6, 6), variance factor, tests (N, S), worst marker, worst unit)."""
     position, quaternion = np.zeros(3), np.zeros(4)
     found = _pose(back, centres, uv, area, body, virtual_length, tables, work, position, quaternion)
     tests = np.full(area.shape, np.nan)
+    inverse = np.eye(6)
     if not found or not (np.all(np.isfinite(position)) and np.all(np.isfinite(quaternion))):
-        return False, position, quaternion, np.eye(3), np.eye(6), 0.0, tests, 0, 0
+        return False, position, quaternion, np.eye(3), inverse, 0.0, tests, 0, 0
     rotation = rotation_matrix(quaternion)
-    normal, residual, k, tests, worst_m, worst_s = _reprojection(P, uv, area, position, rotation, body)
-    if not np.all(np.isfinite(normal)) or np.isnan(tests).all():
-        return False, position, quaternion, rotation, normal, 0.0, tests, 0, 0
-    return True, position, quaternion, rotation, normal, residual / (2 * k - 6), tests, worst_m, worst_s
+    normal = work[-1]
+    normal[:] = 0.0
+    residual, k = normal_matrix(P, uv, area, position, rotation, body, normal)
+    if not spd_inverse(normal, inverse):
+        return False, position, quaternion, rotation, inverse, 0.0, tests, 0, 0
+    worst_m, worst_s = reading_tests(P, uv, area, position, rotation, body, inverse, tests)
+    if np.isnan(tests).all():
+        return False, position, quaternion, rotation, inverse, 0.0, tests, 0, 0
+    return True, position, quaternion, rotation, inverse, residual / (2 * k - 6), tests, worst_m, worst_s
+
+
+@njit(cache=True)
+def _covariance(inverse, s2, attitude, rotation, out):
+    """positioning.reprojection.euler_covariance from N^-1 in loops: G (s2 N^-1) G^T (6, 6) into out."""
+    G = np.zeros((6, 6))
+    rates = body_to_rates(attitude[0], attitude[1])
+    for i in range(3):
+        G[i, i] = 1.0
+        for j in range(3):
+            G[3 + i, 3 + j] = rates[i, 0] * rotation[j, 0] + rates[i, 1] * rotation[j, 1] + rates[i, 2] * rotation[j, 2]
+    for i in range(6):
+        for j in range(6):
+            total = 0.0
+            for a in range(6):
+                row = 0.0
+                for b in range(6):
+                    row += inverse[a, b] * G[j, b]
+                total += G[i, a] * row
+            out[i, j] = s2 * total
 
 
 @njit(cache=True)
@@ -299,7 +325,7 @@ def _solvable_without(uv, worst_m, worst_s) -> bool:
 @njit(cache=True)
 def _estimate(P, back, centres, uv, area, body, virtual_length, tables, work, average, limits):
     """positioning.service's _estimate up to the covariance (average: NaN for none): (status, rejected, the
-    chosen fit's position, quaternion, rotation, normal, factor, and its readings uv)."""
+    chosen fit's position, quaternion, rotation, N^-1, factor, and its readings uv)."""
     chi2_reading, max_variance_factor, outlier_ratio, max_rejected, rejected_ratio = limits
     known = not np.isnan(average)
     limit = min(max_variance_factor, outlier_ratio * average if known else math.inf)
@@ -307,13 +333,13 @@ def _estimate(P, back, centres, uv, area, body, virtual_length, tables, work, av
     chosen = first = (np.zeros(3), np.zeros(4), np.eye(3), np.eye(6), 0.0)
     chosen_rejected, chosen_uv, first_uv = 0, uv, uv
     for rejected in range(int(max_rejected) + 1):
-        ok, position, quaternion, rotation, normal, s2, tests, worst_m, worst_s = _fit(
+        ok, position, quaternion, rotation, inverse, s2, tests, worst_m, worst_s = _fit(
             P, back, centres, uv, area, body, virtual_length, tables, work)
         if not ok:
             if rejected == 0:
                 return UNRESOLVED, 0, chosen, uv
             break
-        fit = (position, quaternion, rotation, normal, s2)
+        fit = (position, quaternion, rotation, inverse, s2)
         outlying = known and not tests[worst_m, worst_s] <= chi2_reading * average
         consistent = s2 <= (limit if rejected == 0 else rejected_ratio * average)
         if consistent and not outlying:
@@ -411,20 +437,18 @@ def _fit_vehicle(k, P, back, centres, body, virtual_length, tables, work, limits
             variance[k] = np.nan
         return
     rejected[k] = dropped
-    p, q, rotation, normal, s2 = chosen
+    p, q, rotation, inverse, s2 = chosen
     if not np.isnan(average) and s2 * outlier_ratio >= average:
         s2 = average + smoothing * (s2 - average)
     angles = euler_from_quat(q)
-    try:
-        cov = euler_covariance(normal, s2, angles, rotation)
-    except Exception:  # as the per-vehicle path: no pose
-        status[k] = UNRESOLVED
-        return
+    cov = covariance[k]
+    _covariance(inverse, s2, angles, rotation, cov)
     if not np.all(np.isfinite(cov)):
+        cov[:] = np.nan
         status[k] = UNRESOLVED
         return
     variance[k], outliers[k] = s2, 0
-    position[k], quaternion[k], attitude[k], covariance[k] = p, q, angles, cov
+    position[k], quaternion[k], attitude[k] = p, q, angles
     kept = ~np.isnan(kept_uv[..., 0])
     if not kept.all():
         _windows(P, body, p, rotation, kept, windows[k])

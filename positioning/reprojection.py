@@ -74,8 +74,21 @@ def _marker_point(rotation, marker, position, arm, X):
 
 @njit(cache=True)
 def _reprojection(P, uv, area, position, rotation, body):
+    normal = np.zeros((6, 6))
+    residual, k = normal_matrix(P, uv, area, position, rotation, body, normal)
+    tests = np.full(area.shape, np.nan)
+    if not np.all(np.isfinite(normal)) or abs(np.linalg.det(normal)) < 1e-300:
+        return normal, residual, k, tests, 0, 0
+    worst_m, worst_s = reading_tests(P, uv, area, position, rotation, body, np.linalg.inv(normal), tests)
+    return normal, residual, k, tests, worst_m, worst_s
+
+
+@njit(cache=True)
+def normal_matrix(P, uv, area, position, rotation, body, normal):
+    """The readings' normal matrix N added into normal (6, 6) (zeros on entry): (residual sum of squares,
+    readings k)."""
     n_markers, n_units = area.shape
-    normal, residual, k = np.zeros((6, 6)), 0.0, 0
+    residual, k = 0.0, 0
     J = np.empty((2, 6))
     X, arm = np.empty(3), np.empty(3)
     for m in range(n_markers):
@@ -89,12 +102,17 @@ def _reprojection(P, uv, area, position, rotation, body):
             for i in range(6):
                 for j in range(6):
                     normal[i, j] += J[0, i] * J[0, j] + J[1, i] * J[1, j]
-    tests = np.full((n_markers, n_units), np.nan)
+    return residual, k
+
+
+@njit(cache=True)
+def reading_tests(P, uv, area, position, rotation, body, inverse, tests):
+    """Each reading's r^T Q^-1 r into tests (N, S) (NaN where missing, untouched) from N^-1 (6, 6): the
+    (marker, unit) of the largest."""
+    n_markers, n_units = area.shape
     worst_m, worst_s, worst = 0, 0, -1.0
-    if not np.all(np.isfinite(normal)) or abs(np.linalg.det(normal)) < 1e-300:
-        return normal, residual, k, tests, worst_m, worst_s
-    inverse = np.linalg.inv(normal)
-    A = np.empty((2, 6))
+    J, A = np.empty((2, 6)), np.empty((2, 6))
+    X, arm = np.empty(3), np.empty(3)
     for m in range(n_markers):
         _marker_point(rotation, body[m], position, arm, X)
         for s in range(n_units):
@@ -115,7 +133,7 @@ def _reprojection(P, uv, area, position, rotation, body):
             tests[m, s] = test
             if not test <= worst:  # NaN wins: it fails every test
                 worst_m, worst_s, worst = m, s, test
-    return normal, residual, k, tests, worst_m, worst_s
+    return worst_m, worst_s
 
 
 @njit(cache=True)
