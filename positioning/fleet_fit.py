@@ -89,6 +89,12 @@ def scratch(n_markers: int, n_units: int) -> tuple:
 
 
 @njit(cache=True)
+def _inverse(x: float) -> float:
+    """1 / x with numpy's infinity for x = 0 (numba's scalar division raises; the reference divides arrays)."""
+    return math.copysign(math.inf, x) if x == 0.0 else 1.0 / x
+
+
+@njit(cache=True)
 def _extract_into(points, n, tables, row, virtual_length, work, position, quaternion):
     """positioning.pose.extract_pose of the first n points (m, K_E) with the subset of tables' row, in loops:
     position (3,) m and quaternion (4,) (w, x, y, z) into the arrays given."""
@@ -102,7 +108,10 @@ def _extract_into(points, n, tables, row, virtual_length, work, position, quater
         b0, b1, b2 = points[i2, 0] - p0, points[i2, 1] - p1, points[i2, 2] - p2
         c0, c1, c2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
         norm = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
+        if norm == 0.0:  # collinear: NaN, as numpy's division gives in the reference (numba's scalar one raises)
+            c0 = c1 = c2 = math.nan
+        else:
+            c0, c1, c2 = c0 / norm, c1 / norm, c2 / norm
         alpha, beta, gamma = tables.abg[row, t, 0], tables.abg[row, t, 1], tables.abg[row, t, 2]
         o0 += p0 - alpha * a0 - beta * b0 - gamma * c0
         o1 += p1 - alpha * a1 - beta * b1 - gamma * c1
@@ -222,7 +231,7 @@ def _pose(back, centres, uv, area, body, virtual_length, tables, work, position,
             if lone:
                 d_pr = dirs[m, s, 0] * start[m, 0] + dirs[m, s, 1] * start[m, 1] + dirs[m, s, 2] * start[m, 2] \
                     - along[m, s]
-                W[m, s] = (1.0 / area[m, s]) / (d_pr * d_pr)
+                W[m, s] = _inverse(area[m, s]) / (d_pr * d_pr)
             else:
                 W[m, s] = weights[m, s]
             count += 1
