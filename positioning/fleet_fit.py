@@ -2,12 +2,14 @@
 the penalty method, its reprojection and w-tests, the rejection of outlying readings, the covariance and the
 predicted windows) over arrays with one row per vehicle.
 
-It calls the kernels the per-vehicle path calls, in the same order, with arrays of the same values and
-layouts, so a vehicle's pose, covariance, variance factor and decisions are equal to that path's bit for bit.
-The predicted windows are the one exception: the markers placed at the pose and their back-projection are
-summed here term by term in index order, where positioning.marker.back_project sums in numpy (BLAS, einsum),
-whose order and fused multiply-adds differ: the window centres differ in their last bits (measured: 1e-13 px
-at most; they leave as float32, whose step at 320 px is 3e-5 px).
+The rays and their triangulation are the per-vehicle path's kernels; everything after them is its own, in
+explicit loops over preallocated scratch (`scratch`), because numba's BLAS/LAPACK calls cost about a
+microsecond each on these 4 to 12 row matrices: the structure step's normal equations per marker, the penalty
+step's Gauss-Newton system accumulated pair by pair and solved in place (positioning.small_linalg), the rotation
+fit's quaternion by Jacobi rotations, the normal matrix inverted by Cholesky, the covariance and the windows
+summed term by term. The per-vehicle path keeps numpy/LAPACK and is the reference: the results agree within
+rounding amplified by the pose's conditioning (tests/positioning/test_fleet_fit.py: poses within 1e-8 m,
+covariances 1e-8 relative), every decision the same.
 
 Arrays: uv (V, N, S, 2) px, area (V, N, S) px^2 for V vehicles, the layout's N markers and S units, NaN where
 unit s did not report marker m; per vehicle, variance (V,) its average variance factor (px^2 per px^2 of area,

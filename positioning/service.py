@@ -21,8 +21,9 @@ with its covariance out, and predicted windows back to the units (3.5). Pure: th
   system id -> the frequencies in layout order). Each vehicle with three markers seen by two units or more
   gets its pose from positioning.pose.estimate_pose (method "penalty" by default, Table 3.3's faster one).
   With that method the vehicles of an instant are solved in one compiled call (positioning/fleet_fit.py: pose,
-  covariance, outlier tests and predicted windows, one row per vehicle), bit for bit the per-vehicle path
-  below, which serves the "constrained" method.
+  covariance, outlier tests and predicted windows, one row per vehicle, its own loops for the linear algebra),
+  equal to the per-vehicle path below within rounding and in every decision; that path serves the
+  "constrained" method and is the reference.
 - Covariance. First order, from the reprojection model at the estimated pose (positioning.reprojection): J
   (2k x 6) the derivative of the k readings' projections with respect to the CoG position and a rotation
   vector in K_E, the readings weighted by 1/area (the premise of (3.15): a window centre's variance grows
@@ -112,7 +113,7 @@ class PositioningService:
         """cameras: the calibrated units, index = unit id; vehicles: system id -> marker frequencies (Hz) in
         the layout's order (default layout: section 3.6's). compiled: an instant's vehicles in one compiled call
         (positioning.fleet_fit; the "penalty" method, layouts up to MAX_MARKERS markers), else one vehicle at
-        a time (every method; the reference the compiled call equals)."""
+        a time (every method; the reference the compiled call agrees with)."""
         self.cameras = list(cameras)
         self.rig = Rig.from_cameras(cameras)
         self.units = len(cameras)

@@ -21,11 +21,11 @@ from tests.positioning.test_service import UNITS, VEHICLES, frame, service
 #: pairs (c = 1e4, midpoints 1e5) against rays of mean weight 1, condition up to ~1e7, so eps 1e-16 on markers 2 m
 #: from the origin becomes up to ~1e-9 m (measured on these sets: 7e-10 m, covariances 1e-9 relative). Tolerances
 #: ten times that: poses 1e-8 m and 1e-8 (quaternions, rad), covariances and variance factors 1e-8 relative (to the
-#: matrix's largest entry), window centres 1e-6 px (1e-8 m of a marker 1 m away is 3e-6 px... through the units'
-#: optics, measured 6e-9 px); every decision, count and SEEN mask identical.
+#: matrix's largest entry), window centres 1e-5 px (1e-8 m at 1 m is 3e-6 px through the units' 320 px optics;
+#: measured 6e-9 px); every decision, count and SEEN mask identical.
 POSE_TOLERANCE = 1e-8
 RELATIVE_TOLERANCE = 1e-8
-WINDOW_TOLERANCE_PX = 1e-6
+WINDOW_TOLERANCE_PX = 1e-5
 
 
 def _pair(cameras, vehicles) -> tuple[PositioningService, PositioningService]:
