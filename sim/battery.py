@@ -73,8 +73,13 @@ def motor_currents(volts, rotor_speeds, k_omega1, k_u, rotor_inertia):
 
 @njit(cache=True)
 def motor_power(volts, rotor_speeds, k_omega1, k_u, rotor_inertia):
-    """Electrical power (W) the four motors take: sum of u_k i_k."""
-    return float(np.sum(volts * motor_currents(volts, rotor_speeds, k_omega1, k_u, rotor_inertia)))
+    """Electrical power (W) the four motors take: sum of u_k i_k, with motor_currents' currents (no temporaries)."""
+    k_e = k_omega1 / k_u
+    resistance = k_e / (k_u * rotor_inertia)
+    power = 0.0
+    for k in range(4):
+        power += volts[k] * max((volts[k] - k_e * rotor_speeds[k]) / resistance, 0.0)
+    return power
 
 
 @njit(cache=True)

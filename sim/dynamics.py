@@ -133,6 +133,10 @@ def _touch_down(x, p):
     x[_QUAT0 + 3] = math.sin(0.5 * psi)
 
 
+#: Rows of step_into's scratch (RK4_ROWS, STATE_SIZE): the four slopes k1..k4 and the trial state.
+RK4_ROWS = 5
+
+
 @njit(cache=True)
 def step(x, volts, p, dt, substeps):
     """Advance state x by dt seconds with volts held (zero-order hold), in `substeps` RK4 steps.
@@ -142,13 +146,19 @@ def step(x, volts, p, dt, substeps):
     u = np.empty(4)
     for k in range(4):
         u[k] = min(max(volts[k], 0.0), p.battery_volts)
-    h = dt / substeps
     x = x.copy()
-    k1 = np.empty(STATE_SIZE)
-    k2 = np.empty(STATE_SIZE)
-    k3 = np.empty(STATE_SIZE)
-    k4 = np.empty(STATE_SIZE)
-    xt = np.empty(STATE_SIZE)
+    step_into(x, u, p, dt, substeps, np.empty((RK4_ROWS, STATE_SIZE)))
+    return x
+
+
+@njit(cache=True)
+def step_into(x, u, p, dt, substeps, scratch):
+    """x <- x advanced by dt (s) in `substeps` RK4 steps with the voltages u (V, already saturated) held.
+
+    scratch: (RK4_ROWS, STATE_SIZE), overwritten; nothing is allocated (the fleet's kernel, sim/fleet.py).
+    """
+    h = dt / substeps
+    k1, k2, k3, k4, xt = scratch[0], scratch[1], scratch[2], scratch[3], scratch[4]
     for _ in range(substeps):
         resting = is_resting(x, p)
         derivative_into(x, u, p, resting, k1)
@@ -172,7 +182,6 @@ def step(x, volts, p, dt, substeps):
                 x[_ROTOR0 + k] = 0.0
         if x[_POS0 + 2] < p.rest_height:
             _touch_down(x, p)
-    return x
 
 
 def initial_state(p: QuadrotorParams, position=(0.0, 0.0, None), yaw: float = 0.0) -> np.ndarray:

@@ -21,9 +21,9 @@ from numba import njit
 
 from packing.layout import Layout
 from sim import battery as batteries
-from sim import dynamics
+from sim import dynamics, sensors
 from sim.gusts import Gusts
-from sim.sensors import BIASES, NOISE_BLOCK, STD, NoiseSource, imu_reading, pose_reading, tachometer_reading
+from sim.sensors import BIASES, NOISE_BLOCK, STD, NoiseSource
 from sim.vehicle_model import QuadrotorParams
 
 #: Physics step. RK4 at 2 ms: the vehicle's fastest eigenvalues are about 10 1/s (rotors, rotational
@@ -50,16 +50,23 @@ CONSTS = Layout([("params", dynamics.N_PARAMS), ("mount_rot", (3, 3)), ("mount_p
                  ("std", STD.size)])
 _PARAMS, _MOUNT_ROT, _MOUNT_POS, _BIASES, _STD = (CONSTS[name] for name in CONSTS)
 _MOUNT_ROT_SHAPE = CONSTS.shapes["mount_rot"]
-_VEL, _OMEGA = dynamics.VEL, dynamics.OMEGA
+_VEL0, _OMEGA0, _STATE_SIZE = dynamics.VEL.start, dynamics.OMEGA.start, dynamics.STATE_SIZE
 #: Where the battery's terminal voltage goes in CONSTS: QuadrotorParams.battery_volts, the motors' limit.
 CONSTS_BATTERY_VOLTS = CONSTS.start("params") + QuadrotorParams._fields.index("battery_volts")
 
 
+#: integrate_and_sense's scratch rows (WORK_ROWS, STATE_SIZE): sim.dynamics.step_into's, the derivative at the
+#: new instant, the state before the interval, the saturated voltages (first 4).
+_WORK_DX, _WORK_X_OLD, _WORK_VOLTS = dynamics.RK4_ROWS, dynamics.RK4_ROWS + 1, dynamics.RK4_ROWS + 2
+WORK_ROWS = dynamics.RK4_ROWS + 3
+
+
 @njit(cache=True)
-def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
+def integrate_and_sense(x, volts, consts, noise, dt, substeps, out, work):
     """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (17).
 
     consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite.
+    work: (WORK_ROWS, STATE_SIZE) scratch, overwritten (nothing is allocated).
     The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
     is drawn for them).
     """
@@ -68,25 +75,21 @@ def integrate_and_sense(x, volts, consts, noise, dt, substeps, out):
     mount_pos = consts[_MOUNT_POS]
     biases = consts[_BIASES]
     std = consts[_STD]
-    u = np.empty(4)
+    dx, x_old, u = work[_WORK_DX], work[_WORK_X_OLD], work[_WORK_VOLTS]
     for k in range(4):
         u[k] = min(max(volts[k], 0.0), p.battery_volts)
-    x_new = dynamics.step(x, u, p, dt, substeps)
-    v_old = x[_VEL].copy()
-    w_old = x[_OMEGA].copy()
-    x[:] = x_new
-    dx = dynamics.derivative(x, u, p, dynamics.is_resting(x, p))
+    for i in range(_STATE_SIZE):
+        x_old[i] = x[i]
+    dynamics.step_into(x, u, p, dt, substeps, work)
+    dynamics.derivative_into(x, u, p, dynamics.is_resting(x, p), dx)
     # The accelerometer and the lever arm see the mean accelerations over the interval (what an
     # anti-aliased MEMS sensor delivers), so impulses such as a touchdown reach the estimator.
-    dx[_VEL] = (x[_VEL] - v_old) / dt
-    dx[_OMEGA] = (x[_OMEGA] - w_old) / dt
-    gyro, accel = imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise[NOISE_IMU])
-    pos, att = pose_reading(x, std, noise[NOISE_POSE])
-    out[OUT_GYRO] = gyro
-    out[OUT_ACCEL] = accel
-    out[OUT_POS] = pos
-    out[OUT_ATT] = att
-    out[OUT_ROTORS] = tachometer_reading(x, std, noise[NOISE_TACH])
+    for i in range(3):
+        dx[_VEL0 + i] = (x[_VEL0 + i] - x_old[_VEL0 + i]) / dt
+        dx[_OMEGA0 + i] = (x[_OMEGA0 + i] - x_old[_OMEGA0 + i]) / dt
+    sensors.imu_reading_into(x, dx, mount_rot, mount_pos, biases, std, noise[NOISE_IMU], out[OUT_GYRO], out[OUT_ACCEL])
+    sensors.pose_reading_into(x, std, noise[NOISE_POSE], out[OUT_POS], out[OUT_ATT])
+    sensors.tachometer_reading_into(x, std, noise[NOISE_TACH], out[OUT_ROTORS])
     out[OUT_POWER] = batteries.motor_power(u, x[dynamics.ROTORS], p.k_omega1, p.k_u, p.rotor_inertia)
 
 
@@ -136,7 +139,7 @@ _NOISE0 = tuple(NOISE.start(name) for name in ("imu", "pose", "tachometer"))
 
 
 @njit(cache=True)
-def _advance_row(f, t, blocks, dt_ns, resume, sense_power, noise, out):
+def _advance_row(f, t, blocks, dt_ns, resume, sense_power, noise, out, work):
     """One row through its period (f: ROW, t: SCHEDULE, blocks: BLOCKS); see advance_packed. False when the row
     stopped for a used-up noise block (t's starved bits say which), True when it reached the period's end."""
     x, consts, volts, battery = f[_STATE], f[_CONSTS], f[_VOLTS], f[_BATTERY]
@@ -169,7 +172,7 @@ def _advance_row(f, t, blocks, dt_ns, resume, sense_power, noise, out):
                     noise[n0 + j] = 0.0
         step_ns = target - t[_TIME]
         dt = step_ns * 1e-9
-        integrate_and_sense(x, volts, consts, noise, dt, -(-step_ns // t[_PHYSICS]), out)
+        integrate_and_sense(x, volts, consts, noise, dt, -(-step_ns // t[_PHYSICS]), out, work)
         batteries.discharge_packed(f[_BATTERY_SPEC], battery, out[OUT_POWER], dt)
         consts[CONSTS_BATTERY_VOLTS] = f[_BATTERY_VOLTAGE]
         t[_TIME] = target
@@ -221,10 +224,11 @@ def advance_packed(rows, dt_ns, resume, sense_power, floats, schedule, blocks):
     """
     noise = np.empty(_NOISE_SIZE)
     out = np.empty(_OUT_SIZE)
+    work = np.empty((WORK_ROWS, _STATE_SIZE))
     stopped = 0
     for i in range(rows.size):
         r = rows[i]
-        if not _advance_row(floats[r], schedule[r], blocks[r], dt_ns, resume, sense_power, noise, out):
+        if not _advance_row(floats[r], schedule[r], blocks[r], dt_ns, resume, sense_power, noise, out, work):
             stopped += 1
     return stopped
 

@@ -16,10 +16,10 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from frames.rotations import cross, euler_from_quat, rot_body_to_world, rot_from_quat
+from frames.rotations import rot_body_to_world
 from packing.layout import Layout
 from sim.dynamics import OMEGA, POS, QUAT, ROTORS, VEL
-from sim.fma import transposed_times
+from sim.fma import fma
 from sim.vehicle_model import GRAVITY
 
 DEG = math.pi / 180.0
@@ -95,7 +95,8 @@ STD = Layout([("gyro", 1), ("accel", 3), ("position", 1), ("attitude", 1), ("tac
 STD_GYRO, STD_ACCEL, STD_POS, STD_ATT, STD_TACH = (STD.start(name) for name in STD)
 #: The IMU's constant biases: gyro (rad/s), then accelerometer (m/s^2), K_s.
 BIASES = Layout([("gyro", 3), ("accel", 3)], size=6)
-_GYRO_BIAS, _ACCEL_BIAS = BIASES["gyro"], BIASES["accel"]
+_GYRO_BIAS0, _ACCEL_BIAS0 = BIASES.start("gyro"), BIASES.start("accel")
+_POS0, _QUAT0, _OMEGA0, _ROTOR0 = POS.start, QUAT.start, OMEGA.start, ROTORS.start
 
 
 @njit(cache=True)
@@ -105,37 +106,75 @@ def specific_force_at(x, accel_world, omega_dot, mount_rot, mount_pos):
     This is (2.61)-(2.62) with the sign a real accelerometer has: at rest it reads +g along body up.
     (The thesis's (2.61) subtracts R_t^T G, i.e. reads -g at rest; (2.64) on board is adapted to match.)
     """
-    r = rot_from_quat(x[QUAT])
-    omega = x[OMEGA]
-    a_body = transposed_times(r, accel_world)
-    gravity_body = r[2, :] * GRAVITY  # R_t^T (0, 0, g)
-    lever = cross(omega_dot, mount_pos) + cross(omega, cross(omega, mount_pos))
-    return transposed_times(mount_rot, a_body + lever + gravity_body)
+    out = np.empty(3)
+    specific_force_into(x, accel_world, omega_dot, mount_rot, mount_pos, out)
+    return out
 
 
 @njit(cache=True)
-def imu_reading(x, dx, mount_rot, mount_pos, biases, std, noise):
-    """(gyro, accel) in K_s. dx: state derivative now; biases: gyro (3) then accel (3); noise: 6 N(0,1)."""
-    gyro = transposed_times(mount_rot, x[OMEGA]) + biases[_GYRO_BIAS] + std[STD_GYRO] * noise[0:3]
-    accel = specific_force_at(x, dx[VEL], dx[OMEGA], mount_rot, mount_pos) + biases[_ACCEL_BIAS]
-    for i in range(3):
-        accel[i] += std[STD_ACCEL + i] * noise[3 + i]
-    return gyro, accel
+def specific_force_into(x, accel_world, omega_dot, mount_rot, mount_pos, out):
+    """out (3) <- specific_force_at's reading, in scalar code (no temporaries: the fleet's kernel, sim/fleet.py).
+
+    R_t as frames.rotations.rot_from_quat, the products m^T v as sim.fma.transposed_times (fused).
+    """
+    qw, qx, qy, qz = x[_QUAT0], x[_QUAT0 + 1], x[_QUAT0 + 2], x[_QUAT0 + 3]
+    r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
+    r01 = 2.0 * (qx * qy - qw * qz)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r10 = 2.0 * (qx * qy + qw * qz)
+    r11 = 1.0 - 2.0 * (qx * qx + qz * qz)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r20 = 2.0 * (qx * qz - qw * qy)
+    r21 = 2.0 * (qy * qz + qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    a0, a1, a2 = accel_world[0], accel_world[1], accel_world[2]
+    b0 = fma(r20, a2, fma(r10, a1, r00 * a0))  # R_t^T a
+    b1 = fma(r21, a2, fma(r11, a1, r01 * a0))
+    b2 = fma(r22, a2, fma(r12, a1, r02 * a0))
+    wx, wy, wz = x[_OMEGA0], x[_OMEGA0 + 1], x[_OMEGA0 + 2]
+    dwx, dwy, dwz = omega_dot[0], omega_dot[1], omega_dot[2]
+    px, py, pz = mount_pos[0], mount_pos[1], mount_pos[2]
+    cx, cy, cz = wy * pz - wz * py, wz * px - wx * pz, wx * py - wy * px  # omega x p_s
+    t0 = b0 + ((dwy * pz - dwz * py) + (wy * cz - wz * cy)) + r20 * GRAVITY
+    t1 = b1 + ((dwz * px - dwx * pz) + (wz * cx - wx * cz)) + r21 * GRAVITY
+    t2 = b2 + ((dwx * py - dwy * px) + (wx * cy - wy * cx)) + r22 * GRAVITY
+    for j in range(3):
+        out[j] = fma(mount_rot[2, j], t2, fma(mount_rot[1, j], t1, mount_rot[0, j] * t0))
 
 
 @njit(cache=True)
-def pose_reading(x, std, noise):
-    """(position, roll-pitch-yaw) of the CoG in K_E with white noise, yaw wrapped to [-pi, pi) (2.54)."""
-    pos = x[POS] + std[STD_POS] * noise[0:3]
-    att = euler_from_quat(x[QUAT]) + std[STD_ATT] * noise[3:6]
-    att[2] = (att[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return pos, att
+def imu_reading_into(x, dx, mount_rot, mount_pos, biases, std, noise, gyro, accel):
+    """gyro (3, rad/s) and accel (3, m/s^2) <- the readings in K_s. dx: state derivative now; biases: gyro (3)
+    then accel (3); noise: 6 N(0,1)."""
+    wx, wy, wz = x[_OMEGA0], x[_OMEGA0 + 1], x[_OMEGA0 + 2]
+    specific_force_into(x, dx[VEL], dx[OMEGA], mount_rot, mount_pos, accel)
+    for j in range(3):
+        omega_s = fma(mount_rot[2, j], wz, fma(mount_rot[1, j], wy, mount_rot[0, j] * wx))
+        gyro[j] = omega_s + biases[_GYRO_BIAS0 + j] + std[STD_GYRO] * noise[j]
+        accel[j] = accel[j] + biases[_ACCEL_BIAS0 + j] + std[STD_ACCEL + j] * noise[3 + j]
 
 
 @njit(cache=True)
-def tachometer_reading(x, std, noise):
-    """Rotor speeds (rad/s) with white noise."""
-    return x[ROTORS] + std[STD_TACH] * noise
+def pose_reading_into(x, std, noise, position, attitude):
+    """position (3, m) and attitude (roll-pitch-yaw, rad) <- the CoG's pose in K_E with white noise, yaw wrapped to
+    [-pi, pi) (2.54); the angles as frames.rotations.euler_from_quat. noise: 6 N(0,1)."""
+    for j in range(3):
+        position[j] = x[_POS0 + j] + std[STD_POS] * noise[j]
+    w, qx, qy, qz = x[_QUAT0], x[_QUAT0 + 1], x[_QUAT0 + 2], x[_QUAT0 + 3]
+    phi = math.atan2(2.0 * (w * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    theta = math.asin(min(1.0, max(-1.0, 2.0 * (w * qy - qz * qx))))
+    psi = math.atan2(2.0 * (w * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    attitude[0] = phi + std[STD_ATT] * noise[3]
+    attitude[1] = theta + std[STD_ATT] * noise[4]
+    yaw = psi + std[STD_ATT] * noise[5]
+    attitude[2] = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@njit(cache=True)
+def tachometer_reading_into(x, std, noise, speeds):
+    """speeds (4) <- the rotor speeds (rad/s) with white noise; noise: 4 N(0,1)."""
+    for k in range(4):
+        speeds[k] = x[_ROTOR0 + k] + std[STD_TACH] * noise[k]
 
 
 class SensorSuite:
