@@ -62,22 +62,23 @@ WORK_ROWS = dynamics.RK4_ROWS + 3
 
 
 @njit(cache=True)
-def integrate_and_sense(x, volts, consts, noise, dt, substeps, out, work):
+def integrate_and_sense(x, volts, p, consts, noise, dt, substeps, out, work):
     """Advance x (in place) by dt (s) under volts, then read every sensor at the new instant into out (17).
 
-    consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite.
+    consts: packed QuadrotorParams, then A_s (9), p_s (3), biases (6), noise stds (7) of SensorSuite; p: its
+    QuadrotorParams unpacked (dynamics.unpack, once per period: the motors' voltage limit, which the battery
+    moves within a period, is read from consts).
     work: (WORK_ROWS, STATE_SIZE) scratch, overwritten (nothing is allocated).
     The caller keeps the readings of the sensors that are due (their noise is zero otherwise, and nothing
     is drawn for them).
     """
-    p = dynamics.unpack(consts[_PARAMS])
     mount_rot = consts[_MOUNT_ROT].reshape(_MOUNT_ROT_SHAPE)
     mount_pos = consts[_MOUNT_POS]
     biases = consts[_BIASES]
     std = consts[_STD]
     dx, x_old, u = work[_WORK_DX], work[_WORK_X_OLD], work[_WORK_VOLTS]
     for k in range(4):
-        u[k] = min(max(volts[k], 0.0), p.battery_volts)
+        u[k] = min(max(volts[k], 0.0), consts[CONSTS_BATTERY_VOLTS])
     for i in range(_STATE_SIZE):
         x_old[i] = x[i]
     dynamics.step_into(x, u, p, dt, substeps, work)
@@ -152,6 +153,7 @@ def _advance_row(f, t, blocks, dt_ns, resume, sense_power, noise, out, work):
         f[_HAS_POSE] = 0.0
         f[_HAS_POWER] = 0.0
     t[_STARVED] = 0
+    p = dynamics.unpack(consts[_PARAMS])
     while t[_TIME] < t[_END]:
         target = min(t[_NEXT], t[_NEXT + 1], t[_NEXT + 2], t[_END])
         imu_due, pose_due, tach_due = t[_NEXT] == target, t[_NEXT + 1] == target, t[_NEXT + 2] == target
@@ -172,7 +174,7 @@ def _advance_row(f, t, blocks, dt_ns, resume, sense_power, noise, out, work):
                     noise[n0 + j] = 0.0
         step_ns = target - t[_TIME]
         dt = step_ns * 1e-9
-        integrate_and_sense(x, volts, consts, noise, dt, -(-step_ns // t[_PHYSICS]), out, work)
+        integrate_and_sense(x, volts, p, consts, noise, dt, -(-step_ns // t[_PHYSICS]), out, work)
         batteries.discharge_packed(f[_BATTERY_SPEC], battery, out[OUT_POWER], dt)
         consts[CONSTS_BATTERY_VOLTS] = f[_BATTERY_VOLTAGE]
         t[_TIME] = target
