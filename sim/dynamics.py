@@ -35,11 +35,12 @@ _POS0, _VEL0, _QUAT0, _OMEGA0, _ROTOR0 = POS.start, VEL.start, QUAT.start, OMEGA
 assert ROTORS.stop == STATE_SIZE  # derivative_into holds everything before the rotors still at rest
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def derivative_into(x, volts, p, resting, dx):
     """dx <- dx/dt for state x under motor voltages volts (V). resting: held by the floor (no body motion).
 
-    Scalar code with no temporaries: this runs four times per RK4 substep.
+    Scalar code with no temporaries: this runs four times per RK4 substep, inlined in numba's IR (a call passes
+    the parameters' tuple by value, about a fifth of step_into's time).
     """
     for k in range(4):
         w = x[_ROTOR0 + k]
