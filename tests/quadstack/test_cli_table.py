@@ -44,7 +44,7 @@ def test_the_defaults_of_each_benchmark():
     assert vars(parse(["bench", "sim"])) | {"run": None} == {"command": "bench", "target": "sim", "vehicles": (1,),
                                                             "seconds": 60.0, "seed": 1, "run": None}
     assert parse(["bench", "mavlink"]).vehicles == 25 and parse(["bench", "mavlink"]).seconds == 60.0
-    assert parse(["bench", "gcs"]).vehicles == 10 and parse(["bench", "gcs"]).seconds == 10.0
+    assert parse(["bench", "gcs"]).vehicles == 25 and parse(["bench", "gcs"]).seconds == 10.0
     assert parse(["bench", "formation"]).vehicles == (25,)
     assert parse(["bench", "positioning-service"]).workers == 1
 
