@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: install
-	$(BIN)/quadstack up --vehicles 1
+	$(BIN)/quadstack up --vehicles 9
 
 fly: install
 	$(BIN)/quadstack fly pentagon --seed 1 --json var/pentagon.json --plot var/plots
