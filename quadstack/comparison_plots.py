@@ -8,7 +8,7 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from quadstack.pentagon import TURN_REFERENCE_M, PentagonFlight
+from quadstack.pentagon import PentagonFlight, corner_turns
 
 DPI = 110
 COLOURS = {"backstepping": "k", "mu": "tab:red", "mu_xy_frame": "tab:blue"}
@@ -72,23 +72,12 @@ def _torques(flights: dict[str, PentagonFlight], path: Path) -> Path:
 
 
 def corner_offsets(r: dict) -> list[np.ndarray]:
-    """Per corner turn (quadstack/pentagon.py's rule: the navigator holds a waypoint at the previous one's position
-    and the reference is within TURN_REFERENCE_M of it), the true horizontal offset (m) from the corner while
+    """Per corner turn (quadstack/pentagon.py corner_turns), the true horizontal offset (m) from the corner while
     held, in the arriving edge's frame: along the edge, then to its left."""
-    active = r["active_waypoint"]
-    first = {w: int(np.argmax(active == w)) for w in np.unique(active[active >= 0])}
-    at = {w: r["target_pos"][k] for w, k in first.items()}
     offsets = []
-    for w in at:
-        if w < 2 or w - 1 not in at or w - 2 not in at or not np.array_equal(at[w], at[w - 1]):
-            continue
-        held = (active == w) & (np.linalg.norm(r["ref_pos"][:, :2] - at[w][:2], axis=1) < TURN_REFERENCE_M)
-        if not held.any():
-            continue
-        edge = at[w][:2] - at[w - 2][:2]
+    for d, edge in corner_turns(r):
         heading = math.atan2(edge[1], edge[0])
         c, s = math.cos(heading), math.sin(heading)
-        d = r["true_pos"][held, :2] - at[w][:2]
         offsets.append(np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1))
     return offsets
 

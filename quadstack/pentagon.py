@@ -152,24 +152,30 @@ def metrics(flight: PentagonFlight) -> dict:
     }
 
 
-def _yaw_turn_drift(r: dict) -> dict:
-    """The yaw coupling: the true horizontal distance (m) from the corner while the navigator holds a corner's
-    turn-on-the-spot waypoint (one at the previous waypoint's position) and the reference has arrived there
-    (within TURN_REFERENCE_M), its maximum and RMS, and the direction (deg) of the largest drift from the
-    heading of the edge arriving at the corner (+ to the left)."""
+def corner_turns(r: dict) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Per corner where the vehicle turns on the spot, while the navigator holds the corner's turn waypoint (one at
+    the previous waypoint's position) and the reference has arrived there (within TURN_REFERENCE_M): the true
+    horizontal offsets from the corner (n, 2; m, K_E) and the arriving edge (2,; m)."""
     active = r["active_waypoint"]
     first = {w: int(np.argmax(active == w)) for w in np.unique(active[active >= 0])}
     at = {w: r["target_pos"][k] for w, k in first.items()}
-    drift, direction = [], []
+    turns = []
     for w in at:
         if w < 2 or w - 1 not in at or w - 2 not in at or not np.array_equal(at[w], at[w - 1]):
             continue
         held = (active == w) & (np.linalg.norm(r["ref_pos"][:, :2] - at[w][:2], axis=1) < TURN_REFERENCE_M)
-        if not held.any():
-            continue
-        offset = r["true_pos"][held, :2] - at[w][:2]
+        if held.any():
+            turns.append((r["true_pos"][held, :2] - at[w][:2], at[w][:2] - at[w - 2][:2]))
+    return turns
+
+
+def _yaw_turn_drift(r: dict) -> dict:
+    """The yaw coupling: the true horizontal distance (m) from the corner while turning on the spot there
+    (corner_turns), its maximum and RMS, and the direction (deg) of the largest drift from the heading of the edge
+    arriving at the corner (+ to the left)."""
+    drift, direction = [], []
+    for offset, edge in corner_turns(r):
         distance = np.linalg.norm(offset, axis=1)
-        edge = at[w][:2] - at[w - 2][:2]
         worst = offset[np.argmax(distance)]
         turn = math.atan2(worst[1], worst[0]) - math.atan2(edge[1], edge[0])
         drift.append(distance)
