@@ -5,7 +5,6 @@ runs, 20,000 datagrams each, seeded, find nothing."""
 
 import itertools
 import json
-import time
 
 from pymavlink.dialects.v20 import common as M
 
@@ -67,9 +66,9 @@ def test_the_vehicle_harness_catches_a_raising_handler_an_unanswered_command_and
     def raise_timesync(self, msg):
         raise RuntimeError("injected")
 
-    def spin(self, msg):
+    def spin(self, msg):  # a busy loop: the watchdog counts the thread's CPU time (a sleeping loop took 80 s here)
         while True:
-            time.sleep(0.001)
+            pass
 
     monkeypatch.setattr(CommandHandler, "command", drop_home)
     monkeypatch.setattr(VehicleEndpoint, "_on_timesync", raise_timesync)
